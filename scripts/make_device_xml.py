@@ -1,0 +1,16 @@
+"""Regenerate assets/phantom15.xml and assets/phantom_desktop.xml from telehaptic_mj.device."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+from telehaptic_mj.device import DEVICES
+from telehaptic_mj.device_xml import device_xml
+
+ASSETS = Path(__file__).resolve().parent.parent / "assets"
+
+if __name__ == "__main__":
+    for key, params in DEVICES.items():
+        path = ASSETS / params.mjcf
+        path.write_text(device_xml(params, key))
+        print(f"wrote {path}")

@@ -1,0 +1,215 @@
+"""The closed-form PHANToM model of the thesis's Chapter 3, for any :class:`DeviceParams`.
+
+Every function takes joint angles ``theta`` of shape ``(..., 3)`` [rad] (theta3 is the
+absolute forearm angle) and broadcasts over the leading axes, so one call serves a single
+pose or a batch of simulations.
+
+* kinematics: :func:`fk` (3.10), :func:`ik` (3.11-3.20), :func:`jac_tip` (dp/dtheta, the
+  Jacobian used for tau = J^T F), :func:`jac_body` (3.24);
+* dynamics: :func:`mass_matrix` (3.79-3.82), :func:`coriolis` (3.83-3.88),
+  :func:`gravity` (3.89-3.90, with l5 in N2: NOTES.md), :func:`forward_dynamics`;
+* state space: :func:`state_derivative`, x = [th1, dth1, th2, dth2, th3, dth3] (3.95).
+
+The printed spatial Jacobian (3.22) is not dp/dtheta (NOTES.md); it is not used for torques.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import numpy.typing as npt
+
+from telehaptic_mj.device import DeviceParams
+
+
+def _angles(theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    th = np.asarray(theta, dtype=float)
+    return th[..., 0], th[..., 1], th[..., 2]
+
+
+def fk(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
+    """Tip position p(theta) of eq. (3.10), shape (..., 3) [m], in the kinematic frame."""
+    t1, t2, t3 = _angles(theta)
+    rho = p.l1 * np.cos(t2) + p.l2 * np.sin(t3)
+    return np.stack(
+        [
+            np.sin(t1) * rho,
+            p.l2 - p.l2 * np.cos(t3) + p.l1 * np.sin(t2),
+            -p.l1 + np.cos(t1) * rho,
+        ],
+        axis=-1,
+    )
+
+
+def ik(p: DeviceParams, pos: npt.ArrayLike) -> np.ndarray:
+    """Joint angles (..., 3) [rad] that put the tip at ``pos`` (..., 3) [m], eq. (3.11-3.20).
+
+    Outside the reachable shell the arccos arguments are clipped to [-1, 1], so the result
+    is the nearest fully stretched or folded pose rather than NaN.
+    """
+    x, y, z = (np.asarray(pos, dtype=float)[..., i] for i in range(3))
+    l1, l2 = p.l1, p.l2
+    t1 = np.arctan2(x, z + l1)
+    big_r = np.hypot(x, z + l1)
+    r = np.sqrt(x * x + (y - l2) ** 2 + (z + l1) ** 2)
+    beta = np.arctan2(y - l2, big_r)
+    gamma = np.arccos(np.clip((l1 * l1 + r * r - l2 * l2) / (2.0 * l1 * r), -1.0, 1.0))
+    t2 = gamma + beta
+    alpha = np.arccos(np.clip((l1 * l1 + l2 * l2 - r * r) / (2.0 * l1 * l2), -1.0, 1.0))
+    t3 = t2 + alpha - 0.5 * np.pi
+    return np.stack([t1, t2, t3], axis=-1)
+
+
+def jac_tip(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
+    """Tip-position Jacobian dp/dtheta of (3.10), shape (..., 3, 3) [m/rad].
+
+    Row i is d p_i, column j is d theta_j; joint torques from a tip force F [N] are
+    tau = J^T F [N m].
+    """
+    t1, t2, t3 = _angles(theta)
+    s1, c1, s2, c2, s3, c3 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2), np.sin(t3), np.cos(t3)
+    rho = p.l1 * c2 + p.l2 * s3
+    zero = np.zeros_like(t1)
+    return np.stack(
+        [
+            np.stack([c1 * rho, -p.l1 * s1 * s2, p.l2 * s1 * c3], axis=-1),
+            np.stack([zero, p.l1 * c2, p.l2 * s3], axis=-1),
+            np.stack([-s1 * rho, -p.l1 * c1 * s2, p.l2 * c1 * c3], axis=-1),
+        ],
+        axis=-2,
+    )
+
+
+def jac_body(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
+    """Body Jacobian of eq. (3.24), shape (..., 6, 3): rows (v_b, w_b) per unit joint rate."""
+    t1, t2, t3 = _angles(theta)
+    zero = np.zeros_like(t1)
+    rows = [
+        [p.l1 * np.cos(t2) + p.l2 * np.sin(t3), zero, zero],
+        [zero, p.l1 * np.cos(t2 - t3), zero],
+        [zero, -p.l1 * np.sin(t2 - t3), p.l2 + zero],
+        [zero, zero, -1.0 + zero],
+        [np.cos(t3), zero, zero],
+        [np.sin(t3), zero, zero],
+    ]
+    return np.stack([np.stack(r, axis=-1) for r in rows], axis=-2)
+
+
+def _coupling(p: DeviceParams) -> float:
+    """l1 (l2 m_a + l3 m_c): the recurring arm-forearm coupling term [kg m^2]."""
+    return p.l1 * (p.l2 * p.m_a + p.l3 * p.m_c)
+
+
+def _m11_coefficients(p: DeviceParams) -> tuple[float, float, float]:
+    """Constant, cos(2 th2) and cos(2 th3) coefficients of M11 (3.79) [kg m^2]."""
+    ia, ic, ibe, idf = p.inertia_a, p.inertia_c, p.inertia_be, p.inertia_df
+    l1, l2, l3 = p.l1, p.l2, p.l3
+    k0 = (
+        4 * ia[1] + 4 * ia[2] + 8 * p.inertia_base_yy + 4 * ibe[1] + 4 * ibe[2]
+        + 4 * ic[1] + 4 * ic[2] + 4 * idf[1] + 4 * idf[2]
+        + 4 * l1**2 * p.m_a + l2**2 * p.m_a + l1**2 * p.m_c + 4 * l3**2 * p.m_c
+    ) / 8.0
+    k2 = (4 * ibe[1] - 4 * ibe[2] + 4 * ic[1] - 4 * ic[2] + l1**2 * (4 * p.m_a + p.m_c)) / 8.0
+    k3 = (4 * ia[1] - 4 * ia[2] + 4 * idf[1] - 4 * idf[2] - l2**2 * p.m_a - 4 * l3**2 * p.m_c) / 8.0
+    return k0, k2, k3
+
+
+def mass_matrix(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
+    """Joint-space inertia M(theta) of eq. (3.79-3.82), shape (..., 3, 3) [kg m^2]."""
+    t1, t2, t3 = _angles(theta)
+    k0, k2, k3 = _m11_coefficients(p)
+    cpl = _coupling(p)
+    m11 = k0 + k2 * np.cos(2 * t2) + k3 * np.cos(2 * t3) + cpl * np.cos(t2) * np.sin(t3)
+    m22 = (4 * (p.inertia_be[0] + p.inertia_c[0] + p.l1**2 * p.m_a) + p.l1**2 * p.m_c) / 4.0
+    m23 = -0.5 * cpl * np.sin(t2 - t3)
+    m33 = (4 * p.inertia_a[0] + 4 * p.inertia_df[0] + p.l2**2 * p.m_a + 4 * p.l3**2 * p.m_c) / 4.0
+    out = np.zeros(np.shape(t1) + (3, 3))
+    out[..., 0, 0] = m11
+    out[..., 1, 1] = m22
+    out[..., 2, 2] = m33
+    out[..., 1, 2] = m23
+    out[..., 2, 1] = m23
+    return out
+
+
+def coriolis(p: DeviceParams, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> np.ndarray:
+    """Coriolis/centrifugal matrix C(theta, dtheta) of eq. (3.83-3.88), shape (..., 3, 3).
+
+    C(theta, dtheta) @ dtheta is the velocity-product torque [N m]; M_dot - 2C is skew.
+    """
+    t1, t2, t3 = _angles(theta)
+    d1, d2, d3 = _angles(dtheta)
+    _, k2, k3 = _m11_coefficients(p)
+    cpl = _coupling(p)
+    # With k2, k3 of M11 the printed expressions read: dM11/dth2 = -2 k2 sin(2th2)
+    # - cpl sin th2 sin th3, dM11/dth3 = -2 k3 sin(2th3) + cpl cos th2 cos th3.
+    dm11_d2 = -2 * k2 * np.sin(2 * t2) - cpl * np.sin(t2) * np.sin(t3)
+    dm11_d3 = -2 * k3 * np.sin(2 * t3) + cpl * np.cos(t2) * np.cos(t3)
+    c11 = 0.5 * (dm11_d2 * d2 + dm11_d3 * d3)
+    c12 = 0.5 * dm11_d2 * d1
+    c13 = 0.5 * dm11_d3 * d1
+    c23 = 0.5 * cpl * np.cos(t2 - t3) * d3
+    c32 = 0.5 * cpl * np.cos(t2 - t3) * d2
+    out = np.zeros(np.shape(t1) + (3, 3))
+    out[..., 0, 0] = c11
+    out[..., 0, 1] = c12
+    out[..., 0, 2] = c13
+    out[..., 1, 0] = -c12
+    out[..., 2, 0] = -c13
+    out[..., 1, 2] = c23
+    out[..., 2, 1] = c32
+    return out
+
+
+def gravity(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
+    """Gravity torque N(theta) of eq. (3.89-3.90), shape (..., 3) [N m].
+
+    N2 uses the BE centre of mass l5 where the thesis prints l3 (NOTES.md): only with l5
+    do the thesis's own equilibria (3.109-3.112) follow.
+    """
+    t1, t2, t3 = _angles(theta)
+    g = p.gravity
+    n2 = 0.5 * g * (2 * p.l1 * p.m_a + 2 * p.l5 * p.m_be + p.l1 * p.m_c) * np.cos(t2)
+    n3 = 0.5 * g * (p.l2 * p.m_a + 2 * p.l3 * p.m_c - 2 * p.l6 * p.m_df) * np.sin(t3)
+    return np.stack([np.zeros_like(t1), n2, n3], axis=-1)
+
+
+def gravity_coefficients(p: DeviceParams) -> tuple[float, float]:
+    """(c2, c3) with N2 = c2 cos(theta2) and N3 = c3 sin(theta3) [N m]."""
+    c2 = 0.5 * p.gravity * (2 * p.l1 * p.m_a + 2 * p.l5 * p.m_be + p.l1 * p.m_c)
+    c3 = 0.5 * p.gravity * (p.l2 * p.m_a + 2 * p.l3 * p.m_c - 2 * p.l6 * p.m_df)
+    return c2, c3
+
+
+def forward_dynamics(
+    p: DeviceParams,
+    theta: npt.ArrayLike,
+    dtheta: npt.ArrayLike,
+    tau: npt.ArrayLike,
+    damping: npt.ArrayLike | None = None,
+) -> np.ndarray:
+    """Joint accelerations (..., 3) [rad/s^2] of M ddtheta + (C + K) dtheta + N = tau (3.124).
+
+    ``damping`` is K1..K3 [N m s/rad]; ``None`` means undamped (3.78).
+    """
+    theta = np.asarray(theta, dtype=float)
+    dtheta = np.asarray(dtheta, dtype=float)
+    m = mass_matrix(p, theta)
+    rhs = np.asarray(tau, dtype=float) - gravity(p, theta)
+    rhs = rhs - np.einsum("...ij,...j->...i", coriolis(p, theta, dtheta), dtheta)
+    if damping is not None:
+        rhs = rhs - np.asarray(damping, dtype=float) * dtheta
+    return np.linalg.solve(m, rhs[..., None])[..., 0]
+
+
+def state_derivative(
+    p: DeviceParams, x: npt.ArrayLike, u: npt.ArrayLike, damping: npt.ArrayLike | None = None
+) -> np.ndarray:
+    """f(x, u) of eq. (3.102-3.104) with x = [th1, dth1, th2, dth2, th3, dth3], shape (..., 6)."""
+    x = np.asarray(x, dtype=float)
+    theta = x[..., 0::2]
+    dtheta = x[..., 1::2]
+    acc = forward_dynamics(p, theta, dtheta, u, damping)
+    out = np.empty_like(x)
+    out[..., 0::2] = dtheta
+    out[..., 1::2] = acc
+    return out
