@@ -1,0 +1,41 @@
+"""Shared fixtures: the two device models, compiled from the committed MJCF.
+
+Each fixture compiles a fresh ``MjModel`` (about a millisecond), so a test may change
+options such as gravity without leaking into other tests.
+"""
+
+from __future__ import annotations
+
+import mujoco
+import pytest
+
+from telehaptic_mj.device import DEVICES, PHANTOM_15, PHANTOM_DESKTOP, DeviceParams
+
+
+def _compile(params: DeviceParams) -> mujoco.MjModel:
+    return mujoco.MjModel.from_xml_path(str(params.mjcf_path()))
+
+
+@pytest.fixture
+def phantom15_model() -> tuple[DeviceParams, mujoco.MjModel]:
+    """(params, model) of the PHANToM 1.5."""
+    return PHANTOM_15, _compile(PHANTOM_15)
+
+
+@pytest.fixture
+def desktop_model() -> tuple[DeviceParams, mujoco.MjModel]:
+    """(params, model) of the PHANToM Desktop."""
+    return PHANTOM_DESKTOP, _compile(PHANTOM_DESKTOP)
+
+
+@pytest.fixture(params=sorted(DEVICES), ids=sorted(DEVICES))
+def device_model(request: pytest.FixtureRequest) -> tuple[DeviceParams, mujoco.MjModel]:
+    """(params, model) of each device in ``DEVICES`` in turn."""
+    params = DEVICES[request.param]
+    return params, _compile(params)
+
+
+@pytest.fixture(params=sorted(DEVICES), ids=sorted(DEVICES))
+def device_params(request: pytest.FixtureRequest) -> DeviceParams:
+    """The parameters of each device in ``DEVICES`` in turn (no MuJoCo)."""
+    return DEVICES[request.param]
