@@ -374,8 +374,9 @@ def test_parallelogram_stays_on_its_branch_under_random_torques(key):
     strict=True,
     reason=(
         "BUG (device_xml.py): joint limits use MuJoCo's default soft solref (0.02 s); under "
-        "peak random torques the 1.5 overshoots its stops by up to 0.45 rad (elbow 81 deg "
-        "vs 55), the Desktop by up to 1.1 rad. solreflimit 0.002 brings the 1.5 to 0.04 rad."
+        "peak random torques (seeds 0-4) the 1.5 overshoots its stops by up to 0.45 rad "
+        "(elbow 81 deg vs 55), the Desktop by up to 1.1 rad. solreflimit 0.002 brings the "
+        "1.5 to 0.04 rad."
     ),
 )
 @pytest.mark.parametrize("key", sorted(DEVICES))
