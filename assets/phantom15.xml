@@ -9,15 +9,19 @@
 
   <default>
     <default class="phantom15">
-      <joint type="hinge" limited="false" armature="0" damping="0" frictionloss="0"/>
+      <!-- Stiff joint limits (time constant 2 ms, the minimum at 1 kHz): MuJoCo's default
+           lets a PHANToM under full torque overshoot a stop by ~0.4 rad, past the
+           parallelogram's singular pose. -->
+      <joint type="hinge" limited="false" armature="0" damping="0" frictionloss="0"
+             solreflimit="0.002 1" solimplimit="0.95 0.99 0.001 0.5 2"/>
       <geom contype="0" conaffinity="0" group="2" mass="0" rgba="0.75 0.75 0.78 1"/>
       <site group="4" size="0.002"/>
       <default class="visual_tube">
         <geom type="capsule" size="0.004"/>
       </default>
       <default class="tip">
-        <!-- The gimbal sphere: the only device geom that collides (with world geoms of
-             conaffinity 1, never with the other device, whose contype/conaffinity are 2/0). -->
+        <!-- The gimbal sphere: the only device geom that collides: with world geoms whose
+             conaffinity has bit 2 (the curves), never with the other device's tip. -->
         <geom type="sphere" size="0.004" contype="2" conaffinity="0" group="3"
               condim="1" rgba="0.9 0.3 0.2 1"/>
       </default>
@@ -28,19 +32,19 @@
     <!-- Segment G: base, theta1 about +y through (0, 0, -l1). -->
     <body name="base_link" pos="0 0 -0.215" childclass="phantom15">
       <inertial pos="0 0 0" mass="0.5" diaginertia="0.001187 0.001187 0.001187"/>
-      <joint name="theta1" axis="0 1 0" range="-1.57079633 1.57079633" limited="true" damping="0.05"/>
+      <joint name="theta1" axis="0 1 0" range="-1.57079632679 1.57079632679" limited="true" damping="0.05"/>
       <geom name="base_post" class="visual_tube" fromto="0 0 0 0 0.17 0"/>
       <!-- Segment BE: upper arm and motor 2, theta2 about -x at the shoulder. -->
       <body name="upper_arm_link" pos="0 0.17 0">
-        <inertial pos="0 0 -0.0368" mass="0.2359" diaginertia="0.000745560221 0.000686534784 5.91e-05"/>
-        <joint name="theta2" axis="-1 0 0" range="-0.872664626 1.57079633" limited="true"
-               damping="0.001" armature="4.39745635e-05"/>
+        <inertial pos="0 0 -0.0368" mass="0.2359" diaginertia="0.000745560220522 0.000686534784 5.91e-05"/>
+        <joint name="theta2" axis="-1 0 0" range="-0.872664625997 1.57079632679" limited="true"
+               damping="0.001" armature="4.39745634784e-05"/>
         <geom name="upper_arm" class="visual_tube" fromto="0 0 -0.0368 0 0 0.215"/>
         <!-- Segment A: forearm, passive hinge; theta3 - theta2 limited (-65
              to 55 deg, published parallelogram limits). -->
         <body name="forearm_link" pos="0 0 0.215">
           <inertial pos="0 -0.085 0" mass="0.0202" diaginertia="4.864e-05 1.843e-07 4.864e-05"/>
-          <joint name="elbow" axis="-1 0 0" range="-1.13446401 0.959931089" limited="true"/>
+          <joint name="elbow" axis="-1 0 0" range="-1.1344640138 0.959931088597" limited="true"/>
           <geom name="forearm" class="visual_tube" fromto="0 0 0 0 -0.17 0" size="0.003"/>
           <geom name="tip_geom" class="tip" pos="0 -0.17 0"/>
           <site name="tip" pos="0 -0.17 0"/>
@@ -49,9 +53,9 @@
       </body>
       <!-- Segment DF: crank and motor 3, theta3 (absolute) about -x at the shoulder. -->
       <body name="crank_link" pos="0 0.17 0">
-        <inertial pos="0 0.0527 0" mass="0.1906" diaginertia="0.000158132711 6.29e-05 9.5248526e-05"/>
-        <joint name="theta3" axis="-1 0 0" range="-1.04719755 1.74532925" limited="true"
-               damping="0.01" armature="2.35158149e-05"/>
+        <inertial pos="0 0.0527 0" mass="0.1906" diaginertia="0.000158132711147 6.29e-05 9.5248526e-05"/>
+        <joint name="theta3" axis="-1 0 0" range="-1.0471975512 1.74532925199" limited="true"
+               damping="0.01" armature="2.35158148526e-05"/>
         <geom name="crank" class="visual_tube" fromto="0 0.0527 0 0 -0.0325 0"/>
         <!-- Segment C: coupler, parallel to the upper arm, passive hinge at the crank end. -->
         <body name="coupler_link" pos="0 -0.0325 0">
@@ -71,9 +75,9 @@
 
   <actuator>
     <!-- Direct-drive joint torques [N m], saturated at the device's peak torque. -->
-    <motor name="theta1_motor" joint="theta1" ctrlrange="-1.8275 1.8275"/>
-    <motor name="theta2_motor" joint="theta2" ctrlrange="-1.8275 1.8275"/>
-    <motor name="theta3_motor" joint="theta3" ctrlrange="-1.445 1.445"/>
+    <motor name="theta1_motor" joint="theta1" ctrlrange="-0.301 0.301"/>
+    <motor name="theta2_motor" joint="theta2" ctrlrange="-0.301 0.301"/>
+    <motor name="theta3_motor" joint="theta3" ctrlrange="-0.238 0.238"/>
   </actuator>
 
   <keyframe>

@@ -9,15 +9,19 @@
 
   <default>
     <default class="desktop">
-      <joint type="hinge" limited="false" armature="0" damping="0" frictionloss="0"/>
+      <!-- Stiff joint limits (time constant 2 ms, the minimum at 1 kHz): MuJoCo's default
+           lets a PHANToM under full torque overshoot a stop by ~0.4 rad, past the
+           parallelogram's singular pose. -->
+      <joint type="hinge" limited="false" armature="0" damping="0" frictionloss="0"
+             solreflimit="0.002 1" solimplimit="0.95 0.99 0.001 0.5 2"/>
       <geom contype="0" conaffinity="0" group="2" mass="0" rgba="0.75 0.75 0.78 1"/>
       <site group="4" size="0.002"/>
       <default class="visual_tube">
         <geom type="capsule" size="0.004"/>
       </default>
       <default class="tip">
-        <!-- The gimbal sphere: the only device geom that collides (with world geoms of
-             conaffinity 1, never with the other device, whose contype/conaffinity are 2/0). -->
+        <!-- The gimbal sphere: the only device geom that collides: with world geoms whose
+             conaffinity has bit 2 (the curves), never with the other device's tip. -->
         <geom type="sphere" size="0.004" contype="2" conaffinity="0" group="3"
               condim="1" rgba="0.9 0.3 0.2 1"/>
       </default>
@@ -27,35 +31,35 @@
   <worldbody>
     <!-- Segment G: base, theta1 about +y through (0, 0, -l1). -->
     <body name="base_link" pos="0 0 -0.13335" childclass="desktop">
-      <inertial pos="0 0 0" mass="0.5" diaginertia="0.000108949068 0.000108949068 0.000108949068"/>
-      <joint name="theta1" axis="0 1 0" range="-1.57079633 1.57079633" limited="true" damping="0.0045892615"/>
+      <inertial pos="0 0 0" mass="0.5" diaginertia="0.000108949068015 0.000108949068015 0.000108949068015"/>
+      <joint name="theta1" axis="0 1 0" range="-1.57079632679 1.57079632679" limited="true" damping="0.00458926150022"/>
       <geom name="base_post" class="visual_tube" fromto="0 0 0 0 0.13335 0"/>
       <!-- Segment BE: upper arm and motor 2, theta2 about -x at the shoulder. -->
       <body name="upper_arm_link" pos="0 0.13335 0">
-        <inertial pos="0 0 -0.0228245581" mass="0.056284864" diaginertia="6.84314163e-05 6.30137531e-05 5.42450709e-06"/>
-        <joint name="theta2" axis="-1 0 0" range="-0.872664626 1.57079633" limited="true"
-               damping="9.178523e-05" armature="4.03621542e-06"/>
-        <geom name="upper_arm" class="visual_tube" fromto="0 0 -0.0228245581 0 0 0.13335"/>
+        <inertial pos="0 0 -0.0228245581395" mass="0.0562848640217" diaginertia="6.84314163227e-05 6.30137530555e-05 5.42450709326e-06"/>
+        <joint name="theta2" axis="-1 0 0" range="-0.872664625997 1.57079632679" limited="true"
+               damping="9.17852300044e-05" armature="4.03621542321e-06"/>
+        <geom name="upper_arm" class="visual_tube" fromto="0 0 -0.0228245581395 0 0 0.13335"/>
         <!-- Segment A: forearm, passive hinge; theta3 - theta2 limited (-65
              to 55 deg, published parallelogram limits). -->
         <body name="forearm_link" pos="0 0 0.13335">
-          <inertial pos="0 -0.066675 0" mass="0.0158451176" diaginertia="2.34760952e-05 1.44567088e-07 2.34760952e-05"/>
-          <joint name="elbow" axis="-1 0 0" range="-1.13446401 0.959931089" limited="true"/>
+          <inertial pos="0 -0.066675 0" mass="0.0158451176471" diaginertia="2.34760952117e-05 1.44567088235e-07 2.34760952117e-05"/>
+          <joint name="elbow" axis="-1 0 0" range="-1.1344640138 0.959931088597" limited="true"/>
           <geom name="forearm" class="visual_tube" fromto="0 0 0 0 -0.13335 0" size="0.003"/>
           <geom name="tip_geom" class="tip" pos="0 -0.13335 0"/>
           <site name="tip" pos="0 -0.13335 0"/>
-          <site name="loop_forearm" pos="0 -0.0201575581 0"/>
+          <site name="loop_forearm" pos="0 -0.0201575581395 0"/>
         </body>
       </body>
       <!-- Segment DF: crank and motor 3, theta3 (absolute) about -x at the shoulder. -->
       <body name="crank_link" pos="0 0.13335 0">
-        <inertial pos="0 0.0326862558 0" mass="0.0454764522" diaginertia="1.45142473e-05 5.77329097e-06 8.74240787e-06"/>
-        <joint name="theta3" axis="-1 0 0" range="-1.04719755 1.74532925" limited="true"
-               damping="0.0009178523" armature="2.15840447e-06"/>
-        <geom name="crank" class="visual_tube" fromto="0 0.0326862558 0 0 -0.0201575581 0"/>
+        <inertial pos="0 0.032686255814 0" mass="0.0454764522363" diaginertia="1.45142472639e-05 5.77329096728e-06 8.74240786649e-06"/>
+        <joint name="theta3" axis="-1 0 0" range="-1.0471975512 1.74532925199" limited="true"
+               damping="0.000917852300044" armature="2.15840447499e-06"/>
+        <geom name="crank" class="visual_tube" fromto="0 0.032686255814 0 0 -0.0201575581395 0"/>
         <!-- Segment C: coupler, parallel to the upper arm, passive hinge at the crank end. -->
-        <body name="coupler_link" pos="0 -0.0201575581 0">
-          <inertial pos="0 0 0.066675" mass="0.0154437907" diaginertia="2.28813839e-05 2.28813839e-05 3.16318605e-07"/>
+        <body name="coupler_link" pos="0 -0.0201575581395 0">
+          <inertial pos="0 0 0.066675" mass="0.0154437906977" diaginertia="2.28813838901e-05 2.28813838901e-05 3.16318604651e-07"/>
           <joint name="coupler" axis="-1 0 0"/>
           <geom name="coupler" class="visual_tube" fromto="0 0 0 0 0 0.13335" size="0.003"/>
           <site name="loop_coupler" pos="0 0 0.13335"/>
@@ -71,9 +75,9 @@
 
   <actuator>
     <!-- Direct-drive joint torques [N m], saturated at the device's peak torque. -->
-    <motor name="theta1_motor" joint="theta1" ctrlrange="-1.053465 1.053465"/>
-    <motor name="theta2_motor" joint="theta2" ctrlrange="-1.053465 1.053465"/>
-    <motor name="theta3_motor" joint="theta3" ctrlrange="-1.053465 1.053465"/>
+    <motor name="theta1_motor" joint="theta1" ctrlrange="-0.2333625 0.2333625"/>
+    <motor name="theta2_motor" joint="theta2" ctrlrange="-0.2333625 0.2333625"/>
+    <motor name="theta3_motor" joint="theta3" ctrlrange="-0.2333625 0.2333625"/>
   </actuator>
 
   <keyframe>

@@ -135,6 +135,8 @@ def coriolis(p: DeviceParams, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> np
     """Coriolis/centrifugal matrix C(theta, dtheta) of eq. (3.83-3.88), shape (..., 3, 3).
 
     C(theta, dtheta) @ dtheta is the velocity-product torque [N m]; M_dot - 2C is skew.
+    C11..C13 are the printed expressions regrouped through the coefficients of M11; C32
+    has its sign corrected (erratum, see the comment below).
     """
     t1, t2, t3 = _angles(theta)
     d1, d2, d3 = _angles(dtheta)
@@ -148,7 +150,10 @@ def coriolis(p: DeviceParams, theta: npt.ArrayLike, dtheta: npt.ArrayLike) -> np
     c12 = 0.5 * dm11_d2 * d1
     c13 = 0.5 * dm11_d3 * d1
     c23 = 0.5 * cpl * np.cos(t2 - t3) * d3
-    c32 = 0.5 * cpl * np.cos(t2 - t3) * d2
+    # The thesis prints C32 = +1/2 cpl cos(th2 - th3) dth2 (3.88); the Christoffel symbols
+    # of M (dM32/dth2 = -1/2 cpl cos(th2 - th3)), MuJoCo's bias force and the skew symmetry
+    # of M_dot - 2C all give the minus sign (tests/test_closedform.py).
+    c32 = -0.5 * cpl * np.cos(t2 - t3) * d2
     out = np.zeros(np.shape(t1) + (3, 3))
     out[..., 0, 0] = c11
     out[..., 0, 1] = c12

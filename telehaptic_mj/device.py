@@ -65,7 +65,8 @@ class DeviceParams:
     damping: tuple[float, float, float]
     """Viscous joint damping K1, K2, K3 [N m s/rad] (thesis eq. 3.124)."""
     torque_limit: tuple[float, float, float]
-    """Peak motor torque per joint [N m]; see the asset README for its derivation."""
+    """Continuous motor torque per joint [N m]: the continuous tip force times each joint's
+    lever at the nominal pose (asset READMEs). Motors and controllers saturate here."""
     peak_force: float
     """Published peak tip force [N]."""
     continuous_force: float
@@ -76,6 +77,10 @@ class DeviceParams:
     theta3_range: tuple[float, float]
     elbow_range: tuple[float, float]
     """Limits of theta3 - theta2 [rad] (published: -65 deg .. +55 deg)."""
+    min_radius: float = 0.04
+    """Smallest horizontal distance of the tip from the theta1 axis [m],
+    l1 cos(theta2) + l2 sin(theta3): the stylus cannot pass through the base, and the
+    IK (3.11) picks theta1 by assuming the tip is in front of the axis."""
     gravity: float = GRAVITY
     source: str = field(default="", compare=False)
 
@@ -107,6 +112,7 @@ class DeviceParams:
             & (self.theta2_range[0] <= t2) & (t2 <= self.theta2_range[1])
             & (self.theta3_range[0] <= t3) & (t3 <= self.theta3_range[1])
             & (self.elbow_range[0] <= rel) & (rel <= self.elbow_range[1])
+            & (self.l1 * np.cos(t2) + self.l2 * np.sin(t3) >= self.min_radius)
         )
 
     def sample_in_limits(self, rng: np.random.Generator, n: int, margin: float = 0.0) -> np.ndarray:
@@ -121,6 +127,7 @@ class DeviceParams:
             cand = rng.uniform(lo, hi, size=(4 * n, 3))
             rel = cand[:, 2] - cand[:, 1]
             ok = (self.elbow_range[0] + margin <= rel) & (rel <= self.elbow_range[1] - margin)
+            ok &= self.in_limits(cand)
             out = np.concatenate([out, cand[ok]])
         return out[:n]
 
@@ -156,9 +163,10 @@ PHANTOM_15 = DeviceParams(
     inertia_df=(7.11e-4, 0.629e-4, 6.246e-4),
     inertia_base_yy=11.87e-4,
     damping=(0.05, 0.001, 0.01),
-    # Peak force 8.5 N (PHANToM Premium 1.5) times the lever of each joint at the
-    # nominal pose: l1 for joints 1 and 2, l2 for joint 3.
-    torque_limit=(8.5 * 0.215, 8.5 * 0.215, 8.5 * 0.170),
+    # Continuous force 1.4 N (thesis Section 4.6) times the lever of each joint at the
+    # nominal pose: l1 for joints 1 and 2, l2 for joint 3. A run lasts 12 s, far longer
+    # than the peak force (8.5 N) may be held.
+    torque_limit=(1.4 * 0.215, 1.4 * 0.215, 1.4 * 0.170),
     peak_force=8.5,
     continuous_force=1.4,
     theta1_range=(-90.0 * _DEG, 90.0 * _DEG),
@@ -178,9 +186,9 @@ def _desktop_from_15(p: DeviceParams) -> DeviceParams:
     section (mass ~ s, transverse inertia ~ s^3, axial ~ s); the motor-bearing segments and
     the base scale geometrically (mass ~ s^3, inertia ~ s^5).
     """
-    l = 0.13335
-    s = l / p.l1
-    sa = l / p.l2  # the forearm tube scales with its own length
+    link = 0.13335
+    s = link / p.l1
+    sa = link / p.l2  # the forearm tube scales with its own length
 
     def tube(m: float, inertia: tuple[float, float, float], axial: int, k: float):
         scaled = tuple(i * (k if ax == axial else k**3) for ax, i in enumerate(inertia))
@@ -192,9 +200,10 @@ def _desktop_from_15(p: DeviceParams) -> DeviceParams:
         p,
         name="PHANToM Desktop",
         mjcf="phantom_desktop.xml",
-        l1=l,
-        l2=l,
+        l1=link,
+        l2=link,
         l3=p.l3 * s,
+        min_radius=p.min_radius * s,
         l5=p.l5 * s,
         l6=p.l6 * s,
         m_a=m_a,
@@ -208,8 +217,8 @@ def _desktop_from_15(p: DeviceParams) -> DeviceParams:
         inertia_base_yy=p.inertia_base_yy * s**5,
         # Damping scales with the inertia it acts on (same damping ratio): ~ s^5.
         damping=tuple(k * s**5 for k in p.damping),
-        # Published peak force 7.9 N times the lever of each joint (l1, l1, l2).
-        torque_limit=(7.9 * l, 7.9 * l, 7.9 * l),
+        # Published continuous force 1.75 N times the lever of each joint (l1, l1, l2).
+        torque_limit=(1.75 * link, 1.75 * link, 1.75 * link),
         peak_force=7.9,
         continuous_force=1.75,
         source="derived from the PHANToM 1.5, see assets/phantom_desktop.md",

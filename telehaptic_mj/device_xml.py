@@ -37,7 +37,9 @@ TIP_RADIUS = 0.004
 
 
 def _f(x: float) -> str:
-    return f"{x:.9g}"
+    # 12 significant digits: enough that M(theta) of the compiled model equals the closed
+    # form to ~1e-12, few enough to stay readable.
+    return f"{x:.12g}"
 
 
 def _v(*xs: float) -> str:
@@ -73,7 +75,7 @@ def device_xml(p: DeviceParams, model_name: str) -> str:
     """The MJCF text of one device (world frame = thesis kinematic frame, y up)."""
     deg = 180.0 / math.pi
     com_be = (0.0, 0.0, p.l5)
-    com_df = (0.0, -(-p.l6), 0.0)  # -l6 times the forearm direction (0, -1, 0) at theta = 0
+    com_df = (0.0, p.l6, 0.0)  # -l6 times the forearm direction (0, -1, 0) at theta = 0
     inertia_be, arm2 = split_x_excess(_com_inertia(p.m_be, p.inertia_be, com_be))
     inertia_df, arm3 = split_x_excess(_com_inertia(p.m_df, p.inertia_df, com_df))
     # Base: only I_yy matters (theta1 is its only joint); the other two axes are chosen
@@ -93,15 +95,19 @@ def device_xml(p: DeviceParams, model_name: str) -> str:
 
   <default>
     <default class="{model_name}">
-      <joint type="hinge" limited="false" armature="0" damping="0" frictionloss="0"/>
+      <!-- Stiff joint limits (time constant 2 ms, the minimum at 1 kHz): MuJoCo's default
+           lets a PHANToM under full torque overshoot a stop by ~0.4 rad, past the
+           parallelogram's singular pose. -->
+      <joint type="hinge" limited="false" armature="0" damping="0" frictionloss="0"
+             solreflimit="0.002 1" solimplimit="0.95 0.99 0.001 0.5 2"/>
       <geom contype="0" conaffinity="0" group="2" mass="0" rgba="0.75 0.75 0.78 1"/>
       <site group="4" size="0.002"/>
       <default class="visual_tube">
         <geom type="capsule" size="0.004"/>
       </default>
       <default class="tip">
-        <!-- The gimbal sphere: the only device geom that collides (with world geoms of
-             conaffinity 1, never with the other device, whose contype/conaffinity are 2/0). -->
+        <!-- The gimbal sphere: the only device geom that collides: with world geoms whose
+             conaffinity has bit 2 (the curves), never with the other device's tip. -->
         <geom type="sphere" size="{_f(TIP_RADIUS)}" contype="2" conaffinity="0" group="3"
               condim="1" rgba="0.9 0.3 0.2 1"/>
       </default>

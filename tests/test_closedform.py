@@ -8,7 +8,6 @@ erratum. Comparisons with MuJoCo live in test_device_models.py.
 from __future__ import annotations
 
 import numpy as np
-import pytest
 
 from telehaptic_mj import closedform as cf
 from telehaptic_mj.device import DeviceParams
@@ -47,15 +46,6 @@ def test_ik_inverts_fk_where_the_tip_is_in_front_of_the_base_axis(device_params)
     assert err < 1e-9
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason=(
-        "BUG (device.py limits vs closedform.ik): the assumed single-joint stops admit poses "
-        "with the tip behind the theta1 axis (rho = l1 cos th2 + l2 sin th3 < 0, e.g. "
-        "th2 = -50 deg, th3 = -60 deg), about 0.07 % of poses in the limits for the 1.5 and "
-        "1.4 % for the Desktop; there ik returns the rho > 0 branch (theta1 +- pi)."
-    ),
-)
 def test_ik_inverts_fk_everywhere_inside_the_limits(device_params):
     p = device_params
     theta = _poses(p, 20000)
@@ -160,15 +150,6 @@ def _christoffel_velocity_product(p: DeviceParams, theta: np.ndarray, dtheta: np
     return c, m_dot
 
 
-_C32_SIGN_BUG = (
-    "BUG (closedform.coriolis): C32 is +cpl/2 cos(th2 - th3) dth2 as printed in (3.88); the "
-    "Christoffel symbols of M (and MuJoCo) give -cpl/2 cos(th2 - th3) dth2, cpl = l1 (l2 m_a "
-    "+ l3 m_c). With that one sign flipped both this test and the skew test pass (errors "
-    "~4e-9). A thesis erratum not yet in NOTES.md."
-)
-
-
-@pytest.mark.xfail(strict=True, reason=_C32_SIGN_BUG)
 def test_coriolis_times_dtheta_equals_christoffel_symbols_of_mass_matrix(device_params):
     p = device_params
     rng = np.random.default_rng(1)
@@ -181,7 +162,6 @@ def test_coriolis_times_dtheta_equals_christoffel_symbols_of_mass_matrix(device_
     assert (np.abs(ours - reference) / scale).max() < 1e-6
 
 
-@pytest.mark.xfail(strict=True, reason=_C32_SIGN_BUG)
 def test_mdot_minus_2c_is_skew_symmetric(device_params):
     p = device_params
     rng = np.random.default_rng(2)

@@ -1,0 +1,163 @@
+"""The shared virtual environment: master, slave and curve in one MuJoCo world.
+
+Composed with ``dm_control.mjcf``: each device file is attached at the world origin under a
+prefix (``master/``, ``slave/``), so both zero-pose tips sit at the origin, as the device
+files' convention says. Only the tips collide, and only with the curve's geoms
+(contype/conaffinity 2; the devices' links have 0). The hands that hold the styluses are
+point masses welded at the tips (``<role>/hand``); their weight is carried by the arms they
+belong to (``gravcomp``), so neither servo has to hold it up.
+
+Everything the 1 kHz loop needs (addresses, ids) is resolved here once, in
+:class:`DeviceIndex`.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass
+
+os.environ.setdefault("MUJOCO_GL", "disable")  # no display needed; silences dm_control's GLFW probe
+
+import mujoco  # noqa: E402
+import numpy as np  # noqa: E402
+from dm_control import mjcf  # noqa: E402
+
+from telehaptic_mj.contact import ContactParams, configure_tip_contacts  # noqa: E402
+from telehaptic_mj.device import PHANTOM_15, PHANTOM_DESKTOP, DeviceParams  # noqa: E402
+
+ROLES = ("master", "slave")
+_JOINTS = ("theta1", "theta2", "elbow", "theta3", "coupler")
+
+
+@dataclass(frozen=True)
+class HandMass:
+    """A hand's mass welded to a stylus tip [kg], with a small inertia [kg m^2]."""
+
+    mass: float
+    inertia: float = 1e-5
+
+
+@dataclass(frozen=True)
+class DeviceIndex:
+    """Ids and addresses of one device in a compiled scene (looked up once)."""
+
+    role: str
+    params: DeviceParams
+    qpos: np.ndarray
+    """qpos addresses of theta1, theta2, elbow, theta3, coupler, shape (5,)."""
+    dof: np.ndarray
+    """dof addresses in the same order, shape (5,)."""
+    actuators: np.ndarray
+    """Actuator ids of theta1_motor..theta3_motor, shape (3,)."""
+    tip_site: int
+    tip_geom: int
+    tip_body: int
+
+    @property
+    def theta_qpos(self) -> np.ndarray:
+        """qpos addresses of theta1, theta2, theta3, shape (3,)."""
+        return self.qpos[[0, 1, 3]]
+
+    @property
+    def theta_dof(self) -> np.ndarray:
+        """dof addresses of theta1, theta2, theta3, shape (3,)."""
+        return self.dof[[0, 1, 3]]
+
+
+@dataclass
+class Scene:
+    """A compiled scene and its indices."""
+
+    model: mujoco.MjModel
+    root: mjcf.RootElement
+    master: DeviceIndex
+    slave: DeviceIndex
+    curve: object | None
+    curve_geoms: np.ndarray
+    """Geom ids of the curve's primitives."""
+
+    @property
+    def devices(self) -> tuple[DeviceIndex, DeviceIndex]:
+        return (self.master, self.slave)
+
+    def xml(self) -> str:
+        """The composed MJCF, for inspection (``telehaptic run --dump-xml``)."""
+        return self.root.to_xml_string()
+
+
+def _attach_device(
+    root: mjcf.RootElement, role: str, params: DeviceParams, hand: HandMass | None
+) -> None:
+    dev = mjcf.from_path(str(params.mjcf_path()))
+    dev.model = role
+    if hand is not None:
+        forearm = dev.find("body", "forearm_link")
+        body = forearm.add("body", name="hand", pos=[0.0, -params.l2, 0.0], gravcomp=1.0)
+        body.add("inertial", pos=[0, 0, 0], mass=hand.mass, diaginertia=[hand.inertia] * 3)
+    mount = root.worldbody.add("site", name=f"{role}_mount", pos=[0.0, 0.0, 0.0], group=5)
+    mount.attach(dev)
+
+
+def _index(model: mujoco.MjModel, role: str, params: DeviceParams) -> DeviceIndex:
+    joints = [model.joint(f"{role}/{j}") for j in _JOINTS]
+    return DeviceIndex(
+        role=role,
+        params=params,
+        qpos=np.array([j.qposadr[0] for j in joints], dtype=int),
+        dof=np.array([j.dofadr[0] for j in joints], dtype=int),
+        actuators=np.array([model.actuator(f"{role}/theta{i}_motor").id for i in (1, 2, 3)]),
+        tip_site=model.site(f"{role}/tip").id,
+        tip_geom=model.geom(f"{role}/tip_geom").id,
+        tip_body=model.site(f"{role}/tip").bodyid[0],
+    )
+
+
+def build_scene(
+    curve: object | None = None,
+    *,
+    master: DeviceParams = PHANTOM_DESKTOP,
+    slave: DeviceParams = PHANTOM_15,
+    contact: ContactParams | None = None,
+    trainer_hand: HandMass | None = None,
+    trainee_hand: HandMass | None = None,
+) -> Scene:
+    """Compose and compile the scene.
+
+    ``curve`` is a :class:`telehaptic_mj.curves.Curve` or ``None`` (free space, case 1).
+    ``contact`` sets the tips' spring-damper (default: the thesis's K and B).
+    """
+    root = mjcf.RootElement(model="telehaptic")
+    root.compiler.angle = "radian"
+    root.option.timestep = 0.001
+    root.option.gravity = [0.0, -master.gravity, 0.0]
+    root.option.integrator = "implicitfast"
+    root.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    _attach_device(root, "master", master, trainer_hand)
+    _attach_device(root, "slave", slave, trainee_hand)
+    n_curve = 0
+    if curve is not None:
+        from telehaptic_mj.curves import add_curve_geoms
+
+        n_curve = add_curve_geoms(root.worldbody, curve)
+    model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    m_idx = _index(model, "master", master)
+    s_idx = _index(model, "slave", slave)
+    configure_tip_contacts(model, [m_idx.tip_geom, s_idx.tip_geom], contact or ContactParams())
+    world = model.geom_bodyid == 0
+    curve_geoms = np.flatnonzero(world & (model.geom_conaffinity & 2 > 0))
+    if curve_geoms.size != n_curve:
+        # add_curve_geoms reports how many geoms it wrote; a mismatch means a world geom
+        # with the curve's collision bits came from elsewhere.
+        raise RuntimeError(f"expected {n_curve} curve geoms, found {curve_geoms.size}")
+    return Scene(
+        model=model, root=root, master=m_idx, slave=s_idx, curve=curve, curve_geoms=curve_geoms
+    )
+
+
+def set_pose(
+    model: mujoco.MjModel, data: mujoco.MjData, dev: DeviceIndex, theta: np.ndarray
+) -> None:
+    """Put a device at joint angles ``theta`` (3,) [rad] with the loop closed, at rest."""
+    t1, t2, t3 = (float(x) for x in theta)
+    data.qpos[dev.qpos] = (t1, t2, t3 - t2, t3, t2 - t3)
+    data.qvel[dev.dof] = 0.0
