@@ -55,6 +55,13 @@ REACH_TOL = 1e-6
 """IK -> FK round-trip error [m] above which a point is outside the reachable shell."""
 REACH_SPACING = 5e-4
 """Spacing [m] of the path points checked for reachability."""
+MAX_REACH_SAMPLES = 20001
+"""Cap on those points: a path longer than 10 m is out of reach anyway."""
+MAX_COORDINATE = 10.0
+"""Control points farther than this [m] from the origin are a unit mistake (mm for m)."""
+MAX_SIZE = 1.0
+"""Primitive sizes above this [m] are a unit mistake."""
+MAX_CONTROL_POINTS = 10000
 
 TORUS_SEGMENTS = 12
 """Capsules per torus, chosen by ``scripts/measure_torus.py`` (``assets/curves/README.md``).
@@ -248,7 +255,8 @@ class Curve:
         s0, s1 = self._s_table[j], self._s_table[j + 1]
         t = t0 + (s - s0) / (s1 - s0) * (t1 - t0)
         for _ in range(_NEWTON_STEPS):
-            speed = np.linalg.norm(self._dspline(t), axis=1)
+            # The floor keeps a (pathological) stationary point of the spline finite.
+            speed = np.maximum(np.linalg.norm(self._dspline(t), axis=1), 1e-300)
             t = np.clip(t - (s0 + _gauss_length(self._dspline, t0, t) - s) / speed, t0, t1)
         return t
 
@@ -423,7 +431,9 @@ def load_curve(path: str | Path) -> Curve:
     try:
         data = json.loads(text, object_pairs_hook=_no_duplicate_keys)
     except _DuplicateKey as exc:
-        raise CurveFileError(path, str(exc), "appears twice") from None
+        raise CurveFileError(path, _key(exc.args[0]), "appears twice") from None
+    except RecursionError:
+        raise CurveFileError(path, "(file)", "not a curve file: nested too deeply") from None
     except json.JSONDecodeError as exc:
         raise CurveFileError(
             path, "(file)", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
@@ -444,26 +454,52 @@ def _no_duplicate_keys(pairs: list[tuple[str, Any]]) -> dict[str, Any]:
     return out
 
 
+def _show(x: Any) -> str:
+    """A value as one short line of JSON, for messages."""
+    text = json.dumps(x)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _key(key: Any) -> str:
+    """A field name as it may appear in a one-line message."""
+    return _show(str(key))[1:-1]
+
+
 def _is_number(x: Any) -> bool:
     return isinstance(x, (int, float)) and not isinstance(x, bool)
 
 
+def _as_float(x: int | float) -> float:
+    """float(x); an integer too large for a float becomes inf (JSON allows any integer)."""
+    try:
+        return float(x)
+    except OverflowError:
+        return math.inf
+
+
 def _finite_positive(source: str, fld: str, x: Any) -> float:
     if not _is_number(x):
-        raise CurveFileError(source, fld, f"must be a number [m], got {json.dumps(x)}")
-    if not math.isfinite(x):
-        raise CurveFileError(source, fld, f"must be finite, got {x}")
-    if x <= 0:
-        raise CurveFileError(source, fld, f"must be positive, got {x}")
-    return float(x)
+        raise CurveFileError(source, fld, f"must be a number [m], got {_show(x)}")
+    value = _as_float(x)
+    if not math.isfinite(value):
+        raise CurveFileError(source, fld, f"must be finite, got {_show(x)}")
+    if value <= 0:
+        raise CurveFileError(source, fld, f"must be positive, got {value:g}")
+    if value > MAX_SIZE:
+        raise CurveFileError(
+            source,
+            fld,
+            f"{value:g} m is absurdly large (at most {MAX_SIZE:g} m; sizes are in metres)",
+        )
+    return value
 
 
 def _vector3(source: str, fld: str, v: Any) -> np.ndarray:
     if not isinstance(v, list) or len(v) != 3 or not all(_is_number(x) for x in v):
-        raise CurveFileError(source, fld, f"must be a list of 3 numbers, got {json.dumps(v)[:60]}")
-    out = np.array(v, dtype=float)
+        raise CurveFileError(source, fld, f"must be a list of 3 numbers, got {_show(v)}")
+    out = np.array([_as_float(x) for x in v])
     if not np.all(np.isfinite(out)):
-        raise CurveFileError(source, fld, f"must be finite, got {v}")
+        raise CurveFileError(source, fld, f"must be finite, got {_show(v)}")
     return out
 
 
@@ -476,7 +512,9 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
     known = REQUIRED_FIELDS + OPTIONAL_FIELDS
     for key in data:
         if key not in known:
-            raise CurveFileError(source, key, f"unknown field; valid fields: {', '.join(known)}")
+            raise CurveFileError(
+                source, _key(key), f"unknown field; valid fields: {', '.join(known)}"
+            )
     for key in REQUIRED_FIELDS:
         if key not in data:
             raise CurveFileError(source, key, "missing (required)")
@@ -492,11 +530,11 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
         raise CurveFileError(
             source,
             "primitive",
-            f"unknown primitive {json.dumps(primitive)}; use one of {PRIMITIVES}",
+            f"unknown primitive {_show(primitive)}; use one of {PRIMITIVES}",
         )
     count = data["count"]
     if not isinstance(count, int) or isinstance(count, bool):
-        raise CurveFileError(source, "count", f"must be an integer, got {json.dumps(count)}")
+        raise CurveFileError(source, "count", f"must be an integer, got {_show(count)}")
 
     size = data["size"]
     if not isinstance(size, dict):
@@ -506,7 +544,7 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
         if key not in wanted:
             raise CurveFileError(
                 source,
-                f"size.{key}",
+                f"size.{_key(key)}",
                 f"unknown for a {primitive}; a {primitive} takes {', '.join(wanted)}",
             )
     for key in wanted:
@@ -519,6 +557,10 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
     path = data["path"]
     if not isinstance(path, list):
         raise CurveFileError(source, "path", "must be a list of [x, y, z] points in metres")
+    if len(path) > MAX_CONTROL_POINTS:
+        raise CurveFileError(
+            source, "path", f"{len(path)} control points; at most {MAX_CONTROL_POINTS}"
+        )
     points = np.array([_vector3(source, f"path[{i}]", p) for i, p in enumerate(path)]).reshape(
         -1, 3
     )
@@ -528,21 +570,30 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
         normal = _vector3(source, "touch_normal", data["touch_normal"])
     else:
         normal = np.array([0.0, 0.0, 1.0])
-    if np.linalg.norm(normal) < 1e-9:
+    norm = float(np.linalg.norm(normal))
+    if not norm >= 1e-9:
         raise CurveFileError(source, "touch_normal", "must not be the zero vector")
+    if not math.isfinite(norm):
+        raise CurveFileError(
+            source, "touch_normal", f"must be a finite direction, got {_show(data['touch_normal'])}"
+        )
 
-    curve = Curve(
-        name=name,
-        description=description,
-        primitive=primitive,
-        count=_check_count(source, count),
-        radius=sizes.get("radius"),
-        major_radius=sizes.get("major_radius"),
-        minor_radius=sizes.get("minor_radius"),
-        control_points=points,
-        touch_normal=normal,
-        source=source,
-    )
+    try:
+        curve = Curve(
+            name=name,
+            description=description,
+            primitive=primitive,
+            count=_check_count(source, count),
+            radius=sizes.get("radius"),
+            major_radius=sizes.get("major_radius"),
+            minor_radius=sizes.get("minor_radius"),
+            control_points=points,
+            touch_normal=normal,
+            source=source,
+        )
+    except (ValueError, FloatingPointError, ZeroDivisionError) as exc:
+        # Defensive: the checks above should leave nothing the spline cannot take.
+        raise CurveFileError(source, "path", f"cannot be interpolated ({exc})") from None
     validate_curve(curve)
     return curve
 
@@ -572,6 +623,14 @@ def _check_points(source: str, points: np.ndarray) -> None:
     bad = np.flatnonzero(~np.all(np.isfinite(points), axis=1))
     if bad.size:
         raise CurveFileError(source, f"path[{bad[0]}]", "must be finite")
+    far = np.flatnonzero(np.abs(points).max(axis=1) > MAX_COORDINATE)
+    if far.size:
+        raise CurveFileError(
+            source,
+            f"path[{far[0]}]",
+            f"{_show(points[far[0]].tolist())} is more than {MAX_COORDINATE:g} m from the "
+            "origin: coordinates are in metres",
+        )
     seg = np.linalg.norm(np.diff(points, axis=0), axis=1)
     short = np.flatnonzero(seg < MIN_SEGMENT)
     if short.size:
@@ -627,7 +686,7 @@ def validate_curve(
     if not np.all(np.isfinite(curve.touch_normal)):
         raise CurveFileError(src, "touch_normal", "must be finite and non-zero")
 
-    n = max(curve.count, int(math.ceil(curve.length / REACH_SPACING)) + 1)
+    n = max(curve.count, min(int(math.ceil(curve.length / REACH_SPACING)) + 1, MAX_REACH_SAMPLES))
     s = np.linspace(0.0, curve.length, n)
     offset = curve.ride_offset(tip_radius) * curve.touch_normal
     path_ride = curve.point_at(s) + offset

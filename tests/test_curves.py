@@ -517,3 +517,78 @@ def test_probe_pushed_outward_with_2n_stays_inside_the_tube(
     # ... and never got through: the tip's centre stayed inside the ring circle, which it
     # would have to cross to leave between two rings.
     assert far < c.major_radius
+
+
+def test_readme_example_is_a_valid_curve_file(tmp_path: Path) -> None:
+    readme = Path(__file__).resolve().parents[1] / "assets" / "curves" / "README.md"
+    text = readme.read_text()
+    example = text.split("```json\n", 1)[1].split("```", 1)[0]
+    path = tmp_path / "my_line.json"
+    path.write_text(example)
+    c = load_curve(path)
+    assert (c.name, c.primitive, c.count) == ("my_line", "sphere", 21)
+    assert c.spacing <= 2 * c.radius
+
+
+def _mutations(rng: np.random.Generator) -> list[str]:
+    """Texts of curve files broken at random: wrong types, odd numbers, cut-off text."""
+    odd = [
+        None,
+        True,
+        "x",
+        [],
+        {},
+        [1, 2],
+        -1,
+        0,
+        1e308,
+        -1e308,
+        10**400,
+        1e-320,
+        3.5,
+        float("nan"),
+        float("inf"),
+        [[0, 0, 0]] * 5,
+        {"radius": [0.004]},
+    ]
+    out = []
+    for k in range(240):
+        base = _good_sphere() if k % 2 else _good_torus()
+        kind = k % 6
+        if kind == 0:  # a field replaced by an odd value
+            key = str(rng.choice(list(base) + ["touch_normal", "extra"]))
+            base[key] = odd[int(rng.integers(len(odd)))]
+        elif kind == 1:  # one coordinate replaced
+            i, j = int(rng.integers(len(base["path"]))), int(rng.integers(3))
+            base["path"][i][j] = odd[int(rng.integers(len(odd)))]
+        elif kind == 2:  # path scaled: millimetres for metres, or shrunk, or shifted
+            f = float(rng.choice([1000.0, 1e-6, -1.0, 3.0]))
+            base["path"] = [[f * v + float(rng.normal(0, 0.02)) for v in p] for p in base["path"]]
+        elif kind == 3:  # sizes
+            base["size"] = {
+                key: float(rng.choice([-1.0, 0.0, 1e-9, 0.05, 2.0, 1e300])) for key in base["size"]
+            }
+        elif kind == 4:  # random points
+            n = int(rng.integers(0, 9))
+            base["path"] = rng.normal(0.0, float(rng.choice([0.01, 0.1])), (n, 3)).tolist()
+        text = json.dumps(base)
+        if kind == 5:  # cut-off or garbled text
+            cut = int(rng.integers(0, len(text)))
+            text = text[:cut] + str(rng.choice(["", "}", "]]", "\x00", "NaN"]))
+        out.append(text)
+    return out
+
+
+def test_fuzzed_curve_files_load_or_fail_with_a_clean_one_line_error(tmp_path: Path) -> None:
+    rng = np.random.default_rng(2024)
+    path = tmp_path / "fuzz.json"
+    failed = 0
+    for text in _mutations(rng):
+        path.write_text(text)
+        try:
+            load_curve(path)
+        except CurveFileError as err:
+            failed += 1
+            msg = str(err)
+            assert msg.startswith(f"{path}: field '") and "\n" not in msg, msg
+    assert failed > 150  # most mutations are caught (some, e.g. a 3x scale, may be valid)
