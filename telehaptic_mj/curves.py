@@ -84,7 +84,9 @@ TORUS_RGBA = "0.25 0.70 0.60 0.55"
 # piece sees a nearly polynomial |c'(t)| and the rule is exact to ~1e-15 relative.
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(10)
 _SUBDIV = 8
-_NEWTON_STEPS = 6
+_NEWTON_STEPS = 4
+"""From the linear guess on a sub-piece (relative error ~1e-3), quadratic convergence
+reaches rounding in 3 steps; 4 for margin."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -113,8 +115,8 @@ class Curve:
     """Shape (3,), unit: from the curve toward the side where the tip rides (spheres)."""
     source: str = "<dict>"
     """Where the curve came from (a file path), for messages."""
-    _spline: CubicSpline = field(init=False, repr=False)
-    _dspline: Any = field(init=False, repr=False)
+    _knots: np.ndarray = field(init=False, repr=False)
+    _coef: np.ndarray = field(init=False, repr=False)
     _t_table: np.ndarray = field(init=False, repr=False)
     _s_table: np.ndarray = field(init=False, repr=False)
     _centres: np.ndarray = field(init=False, repr=False)
@@ -126,30 +128,34 @@ class Curve:
         normal = normal / np.linalg.norm(normal)
         chord = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         u = np.concatenate([[0.0], np.cumsum(chord)])
+        # Only the piecewise-cubic coefficients are kept, (4, n - 1, 3) highest power first:
+        # evaluating them with numpy is ~10x cheaper than calling the scipy object.
         spline = CubicSpline(u, pts, axis=0, bc_type="not-a-knot")
-        dspline = spline.derivative()
+        coef = np.ascontiguousarray(spline.c)
+        object.__setattr__(self, "_knots", u)
+        object.__setattr__(self, "_coef", coef)
         # Arc-length table at _SUBDIV sub-knots per spline interval.
         t_table = np.concatenate(
             [np.linspace(a, b, _SUBDIV, endpoint=False) for a, b in zip(u[:-1], u[1:], strict=True)]
             + [u[-1:]]
         )
-        pieces = _gauss_length(dspline, t_table[:-1], t_table[1:])
-        s_table = np.concatenate([[0.0], np.cumsum(pieces)])
+        piece = np.arange(len(t_table) - 1) // _SUBDIV
+        s_table = np.concatenate(
+            [[0.0], np.cumsum(self._length_between(t_table[:-1], t_table[1:], piece))]
+        )
         for name, value in (
             ("control_points", pts),
             ("touch_normal", normal),
-            ("_spline", spline),
-            ("_dspline", dspline),
             ("_t_table", t_table),
             ("_s_table", s_table),
         ):
             object.__setattr__(self, name, value)
         s = np.linspace(0.0, self.length, self.count) if self.count > 1 else np.zeros(1)
-        t = self._t_of_s(s)
-        centres = spline(t)
-        d = dspline(t)
+        t, i = self._t_of_s(s)
+        centres = self._eval(t, i, 0)
+        d = self._eval(t, i, 1)
         tangents = d / np.linalg.norm(d, axis=1, keepdims=True)
-        for arr in (pts, normal, t_table, s_table, centres, tangents):
+        for arr in (pts, normal, u, coef, t_table, s_table, centres, tangents):
             arr.flags.writeable = False
         object.__setattr__(self, "_centres", centres)
         object.__setattr__(self, "_tangents", tangents)
@@ -174,7 +180,7 @@ class Curve:
     @property
     def control_arc_lengths(self) -> np.ndarray:
         """Arc lengths [m] at which the path passes its control points, shape (n,)."""
-        return np.interp(self._spline.x, self._t_table, self._s_table)
+        return np.interp(self._knots, self._t_table, self._s_table)
 
     @property
     def spacing(self) -> float:
@@ -191,15 +197,18 @@ class Curve:
     def point_at(self, s: npt.ArrayLike) -> np.ndarray:
         """Path points at arc lengths ``s`` in [0, length] [m]; shape s.shape + (3,).
 
-        Costs tens of microseconds (a Newton solve): for a control loop, sample once.
+        A vectorised Newton solve: ~0.1-0.2 ms per call, ~8 ms per 1000 points. Not for a
+        1 kHz loop: sample the whole run once (``point_at`` on an array) and index it.
         """
         s = np.asarray(s, dtype=float)
-        return self._spline(self._t_of_s(s.ravel())).reshape(s.shape + (3,))
+        t, i = self._t_of_s(s.ravel())
+        return self._eval(t, i, 0).reshape(s.shape + (3,))
 
     def tangent_at(self, s: npt.ArrayLike) -> np.ndarray:
         """Unit tangents at arc lengths ``s`` [m]; shape s.shape + (3,)."""
         s = np.asarray(s, dtype=float)
-        d = self._dspline(self._t_of_s(s.ravel()))
+        t, i = self._t_of_s(s.ravel())
+        d = self._eval(t, i, 1)
         return (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(s.shape + (3,))
 
     def sample(self, n: int) -> np.ndarray:
@@ -247,28 +256,38 @@ class Curve:
             return float(self.radius) + tip_radius - np.linalg.norm(rel, axis=-1)
         return tip_radius - torus_sdf(rel, self.tangents, self.major_radius, self.minor_radius)
 
-    def _t_of_s(self, s: np.ndarray) -> np.ndarray:
-        """Spline parameter (chord length) at arc lengths ``s`` (k,) [m]."""
+    def _eval(self, t: np.ndarray, i: np.ndarray, deriv: int) -> np.ndarray:
+        """Spline (deriv 0) or its derivative (1) at parameters ``t`` in intervals ``i``.
+
+        ``t`` and ``i`` of the same shape (...); returns (..., 3).
+        """
+        c = self._coef[:, i]  # (4, ..., 3)
+        dt = (t - self._knots[i])[..., None]
+        if deriv == 0:
+            return ((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3]
+        return (3.0 * c[0] * dt + 2.0 * c[1]) * dt + c[2]
+
+    def _length_between(self, a: np.ndarray, b: np.ndarray, i: np.ndarray) -> np.ndarray:
+        """Arc length [m] from parameter ``a`` to ``b`` (both (k,), inside interval ``i``)."""
+        half = 0.5 * (b - a)
+        nodes = (0.5 * (a + b))[:, None] + half[:, None] * _GL_NODES[None, :]
+        ii = np.broadcast_to(i[:, None], nodes.shape)
+        speed = np.linalg.norm(self._eval(nodes, ii, 1), axis=-1)
+        return half * (speed @ _GL_WEIGHTS)
+
+    def _t_of_s(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Spline parameter (chord length) and interval index at arc lengths ``s`` (k,) [m]."""
         s = np.clip(s, 0.0, self.length)
         j = np.clip(np.searchsorted(self._s_table, s, side="right") - 1, 0, len(self._s_table) - 2)
+        i = j // _SUBDIV
         t0, t1 = self._t_table[j], self._t_table[j + 1]
         s0, s1 = self._s_table[j], self._s_table[j + 1]
         t = t0 + (s - s0) / (s1 - s0) * (t1 - t0)
         for _ in range(_NEWTON_STEPS):
             # The floor keeps a (pathological) stationary point of the spline finite.
-            speed = np.maximum(np.linalg.norm(self._dspline(t), axis=1), 1e-300)
-            t = np.clip(t - (s0 + _gauss_length(self._dspline, t0, t) - s) / speed, t0, t1)
-        return t
-
-
-def _gauss_length(dspline: Any, a: np.ndarray, b: np.ndarray) -> np.ndarray:
-    """Arc length from parameter ``a`` to ``b`` (both (k,)) by 10-point Gauss-Legendre."""
-    a = np.asarray(a, dtype=float)
-    b = np.asarray(b, dtype=float)
-    half = 0.5 * (b - a)
-    nodes = (0.5 * (a + b))[:, None] + half[:, None] * _GL_NODES[None, :]
-    speed = np.linalg.norm(dspline(nodes.ravel()), axis=1).reshape(nodes.shape)
-    return half * (speed @ _GL_WEIGHTS)
+            speed = np.maximum(np.linalg.norm(self._eval(t, i, 1), axis=-1), 1e-300)
+            t = np.clip(t - (s0 + self._length_between(t0, t, i) - s) / speed, t0, t1)
+        return t, i
 
 
 def quat_z_to(directions: npt.ArrayLike) -> np.ndarray:
