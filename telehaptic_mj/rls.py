@@ -82,15 +82,22 @@ def _check_positive_int(name: str, value: object) -> int:
     return int(value)
 
 
-def _check_lam(lam: float) -> float:
-    lam = float(lam)
-    if not 0.0 < lam <= 1.0:
-        raise OptionError(f"lam (forgetting factor) must be in (0, 1], got {lam!r}")
-    return lam
+def _as_float(name: str, value: object) -> float:
+    try:
+        return float(value)  # type: ignore[arg-type]
+    except (TypeError, ValueError) as exc:
+        raise OptionError(f"{name} must be a number, got {value!r}") from exc
 
 
-def _check_positive(name: str, value: float) -> float:
-    value = float(value)
+def _check_lam(lam: object) -> float:
+    value = _as_float("lam", lam)
+    if not 0.0 < value <= 1.0:
+        raise OptionError(f"lam (forgetting factor) must be in (0, 1], got {value!r}")
+    return value
+
+
+def _check_positive(name: str, value: object) -> float:
+    value = _as_float(name, value)
     if not (np.isfinite(value) and value > 0.0):
         raise OptionError(f"{name} must be a positive finite number, got {value!r}")
     return value
@@ -418,40 +425,61 @@ class ARXFilter:
         return np.vecdot(self._next_phi, self.rls.theta, out=self._yhat if out is None else out)
 
 
+def _per_call_us(fn: object, args: list[tuple], n: int) -> float:
+    """Best of seven: microseconds per ``fn(*args[i % len(args)])`` over n calls."""
+    import time
+
+    best, m = np.inf, len(args)
+    for _ in range(7):  # the run least disturbed by other processes
+        t0 = time.perf_counter()
+        for i in range(n):
+            fn(*args[i % m])  # type: ignore[operator]
+        best = min(best, (time.perf_counter() - t0) / n * 1e6)
+    return best
+
+
 def _benchmark(n_steps: int = 10_000) -> dict[str, float]:
     """Wall-clock microseconds per call on this machine, for the report (not a test).
 
     ``python -m telehaptic_mj.rls`` prints them. Data are random but cycled from a
-    preallocated block, so the loop times the filter, not the data generation.
+    preallocated block, so the loop times the filter, not the data generation. Two
+    references put the numbers in proportion on a loaded machine: one small numpy ufunc
+    call, and filterpy's KalmanFilter (predict + update) as RLS for a single channel.
     """
-    import time
+    from filterpy.kalman import KalmanFilter
 
     rng = np.random.default_rng(0)
     out: dict[str, float] = {}
+    buf = np.zeros(3)
+    out["reference: np.add(out=) of 3 floats"] = _per_call_us(
+        lambda: np.add(buf, 1.0, out=buf), [()], n_steps
+    )
+    kf = KalmanFilter(dim_x=4, dim_z=1)
+    kf.P *= 1e4
+    kf.alpha = 1.0 / np.sqrt(0.98)
+
+    def kf_step(z: np.ndarray, h: np.ndarray) -> None:
+        kf.predict()
+        kf.update(z, H=h)
+
+    kf_args = [(rng.standard_normal((1, 1)), rng.standard_normal((1, 4))) for _ in range(64)]
+    out["reference: filterpy KF, 1 channel"] = _per_call_us(kf_step, kf_args, n_steps // 5)
     for n_sim in (1, 64):
-        cases = {
-            "BatchRLS.update": (BatchRLS(n_sim, 3, 4), None),
-            "BatchRLS.update p_max": (BatchRLS(n_sim, 3, 4, p_max=4e4), None),
-            "ARXFilter.step": (None, ARXFilter(n_sim, 3)),
-        }
-        phis = rng.standard_normal((256, n_sim, 3, 4))
-        ys = rng.standard_normal((256, n_sim, 3))
-        us = rng.standard_normal((256, n_sim, 3))
-        for name, (rls, arx) in cases.items():
-            best = np.inf
-            for _ in range(7):  # best of seven: the least disturbed by other processes
-                t0 = time.perf_counter()
-                if rls is not None:
-                    for i in range(n_steps):
-                        rls.update(phis[i & 255], ys[i & 255])
-                else:
-                    for i in range(n_steps):
-                        arx.step(us[i & 255], ys[i & 255])
-                best = min(best, (time.perf_counter() - t0) / n_steps * 1e6)
-            out[f"{name} n_sim={n_sim}"] = best
+        data = [
+            (rng.standard_normal((n_sim, 3, 4)), rng.standard_normal((n_sim, 3)),
+             rng.standard_normal((n_sim, 3)))
+            for _ in range(64)
+        ]
+        rls_args = [(phi, y) for phi, y, _ in data]
+        arx_args = [(u, y) for _, y, u in data]
+        for name, p_max in (("BatchRLS.update", None), ("BatchRLS.update p_max", 4e4)):
+            rls = BatchRLS(n_sim, 3, 4, p_max=p_max)
+            out[f"{name} n_sim={n_sim}"] = _per_call_us(rls.update, rls_args, n_steps)
+        arx = ARXFilter(n_sim, 3)
+        out[f"ARXFilter.step n_sim={n_sim}"] = _per_call_us(arx.step, arx_args, n_steps)
     return out
 
 
 if __name__ == "__main__":
     for key, us in _benchmark().items():
-        print(f"{key:34s} {us:7.2f} us/call")
+        print(f"{key:38s} {us:7.2f} us/call")

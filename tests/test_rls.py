@@ -104,10 +104,10 @@ def test_batch_rls_matches_filterpy_fading_memory_kalman() -> None:
             worst_steady = max(worst_steady, rel)
     # The two are the same recursion with different rounding (Joseph form vs. our symmetric
     # downdate). In the first n_par steps P falls from p0 to O(1/|phi|^2), a cancellation
-    # that loses about log10(p0 |phi|^2) ~ 5 digits: measured 3e-11, bound eps p0 |phi|^2
-    # ~ 1e-10 for |phi| <= 6, so 1e-9. Forgetting then washes such errors out within
-    # ~1/(1 - lambda) = 50 steps: after the transient the two agree to ~1e-14 (measured
-    # 2e-14); 1e-12 shows no error accumulates over 5,000 steps.
+    # that loses about log10(p0 |phi|^2) ~ 5-6 digits: rounding ~ eps p0 |phi|^2 ~ 1e-10
+    # for |phi|^2 ~ 50 (measured 3e-11), so 1e-9. Forgetting then washes such errors out
+    # within ~1/(1 - lambda) = 50 steps: after the transient the two agree to ~1e-14
+    # (measured 5e-14); 1e-12 shows no error accumulates over 5,000 steps.
     print(f"filterpy agreement: first 500 steps {worst_transient:.1e}, then {worst_steady:.1e}")
     assert worst_transient < 1e-9
     assert worst_steady < 1e-12
@@ -394,33 +394,45 @@ def test_updates_allocate_nothing_that_grows_with_the_batch(p_max: float | None)
 def test_benchmark_runs_and_reports_every_case() -> None:
     times = _benchmark(n_steps=50)  # numbers for the report come from python -m
     print(times)
-    assert len(times) == 6
+    assert len(times) == 8
     assert all(np.isfinite(v) and v > 0 for v in times.values())
 
 
 # --------------------------------------------------------------------------- the ARX API
 
 
-def test_predictions_follow_the_arx_equation_with_rarx_ordering() -> None:
+@pytest.mark.parametrize(("na", "nb", "nk"), [(2, 2, 1), (1, 3, 2), (3, 2, 3)])
+def test_regressor_and_predictions_follow_the_arx_equation(na: int, nb: int, nk: int) -> None:
     rng = np.random.default_rng(61)
-    theta = rng.standard_normal((2, 3, 4))  # [a1, a2, b1, b2]
-    arx = ARXFilter(2, 3, theta0=theta)
-    a1, a2, b1, b2 = np.moveaxis(theta, -1, 0)
-    y1 = y2 = u1 = u2 = np.zeros((2, 3))
-    for _ in range(5):
-        # Before any update theta stays theta0, so predictions are checkable by hand.
-        np.testing.assert_allclose(arx.predict(), -a1 * y1 - a2 * y2 + b1 * u1 + b2 * u2,
-                                   rtol=1e-14, atol=1e-14)
-        np.testing.assert_array_equal(arx.phi, np.stack([-y1, -y2, u1, u2], axis=-1))
+    theta = rng.standard_normal((2, 3, na + nb))  # [a1..a_na, b1..b_nb]
+    arx = ARXFilter(2, 3, na=na, nb=nb, nk=nk, theta0=theta)
+    a, b = theta[..., :na], theta[..., na:]
+    ys: list[np.ndarray] = []  # ys[-1] is the latest y pushed
+    us: list[np.ndarray] = []
+
+    def past(hist: list[np.ndarray], lag: int) -> np.ndarray:
+        """hist[-lag], or 0 before the start."""
+        return hist[-lag] if lag <= len(hist) else np.zeros((2, 3))
+
+    for _ in range(8):
+        # phi(t) = [-y(t-1)..-y(t-na), u(t-nk)..u(t-nk-nb+1)], built by hand.
+        phi = np.stack([-past(ys, i) for i in range(1, na + 1)]
+                       + [past(us, nk + j) for j in range(nb)], axis=-1)
+        np.testing.assert_array_equal(arx.phi, phi)
+        # Without updates theta stays theta0, so the predictions are checkable by hand.
+        np.testing.assert_allclose(arx.predict(), np.sum(theta * phi, axis=-1),
+                                   rtol=1e-13, atol=1e-13)
         u, y = rng.standard_normal((2, 2, 3))
-        phi_before = arx.phi.copy()
         y_next = arx.predict_next(u, y).copy()
-        np.testing.assert_array_equal(arx.phi, phi_before)  # predict_next changes nothing
-        np.testing.assert_allclose(y_next, -a1 * y - a2 * y1 + b1 * u + b2 * u1,
-                                   rtol=1e-14, atol=1e-14)
+        np.testing.assert_array_equal(arx.phi, phi)  # predict_next changes no state
+        ys.append(y)
+        us.append(u)
+        # y(t+1) = -sum_i a_i y(t+1-i) + sum_j b_j u(t+1-nk-j): the ARX equation (4.25).
+        y_hand = (-sum(a[..., i] * past(ys, i + 1) for i in range(na))
+                  + sum(b[..., j] * past(us, nk + j) for j in range(nb)))
+        np.testing.assert_allclose(y_next, y_hand, rtol=1e-13, atol=1e-13)
         arx.push(u, y)
         np.testing.assert_array_equal(arx.predict(), y_next)
-        y1, y2, u1, u2 = y, y1, u, u1
 
 
 def test_state_views_are_read_only_and_coefficients_are_copies() -> None:
@@ -450,9 +462,9 @@ def test_reset_restores_the_initial_state() -> None:
 # --------------------------------------------------------------------------- validation
 
 
-@pytest.mark.parametrize("lam", [0.0, -0.5, 1.0001, 2.0, float("nan")])
+@pytest.mark.parametrize("lam", [0.0, -0.5, 1.0001, 2.0, float("nan"), "fast"])
 def test_forgetting_factor_outside_zero_one_is_an_option_error(lam: float) -> None:
-    with pytest.raises(OptionError, match=r"lam .*\(0, 1\]"):
+    with pytest.raises(OptionError, match=r"^lam "):
         BatchRLS(1, 3, 4, lam=lam)
     with pytest.raises(OptionError, match="lam"):
         ARXFilter(1, 3, lam=lam)
