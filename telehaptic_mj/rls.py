@@ -466,8 +466,11 @@ def _benchmark(n_steps: int = 10_000) -> dict[str, float]:
     out["reference: filterpy KF, 1 channel"] = _per_call_us(kf_step, kf_args, n_steps // 5)
     for n_sim in (1, 64):
         data = [
-            (rng.standard_normal((n_sim, 3, 4)), rng.standard_normal((n_sim, 3)),
-             rng.standard_normal((n_sim, 3)))
+            (
+                rng.standard_normal((n_sim, 3, 4)),
+                rng.standard_normal((n_sim, 3)),
+                rng.standard_normal((n_sim, 3)),
+            )
             for _ in range(64)
         ]
         rls_args = [(phi, y) for phi, y, _ in data]

@@ -88,8 +88,10 @@ def test_batch_rls_matches_filterpy_fading_memory_kalman() -> None:
     for t in range(n_steps):
         e = rls.update(phis[t], ys[t])
         e_kf = np.array(
-            [[_kalman_step(kfs[s][c], phis[t, s, c], ys[t, s, c]) for c in range(n_ch)]
-             for s in range(n_sim)]
+            [
+                [_kalman_step(kfs[s][c], phis[t, s, c], ys[t, s, c]) for c in range(n_ch)]
+                for s in range(n_sim)
+            ]
         )
         theta_kf = np.array([[kf.x[:, 0] for kf in row] for row in kfs])
         p_kf = np.array([[kf.P for kf in row] for row in kfs])
@@ -138,8 +140,10 @@ def test_p_max_guard_matches_kalman_that_stops_fading_when_trace_exceeds_cap() -
         worst_theta = max(worst_theta, _rel(arx.theta[0], np.array([kf.x[:, 0] for kf in kfs])))
         p_kf = np.array([kf.P for kf in kfs])
         worst_p_abs = max(worst_p_abs, float(np.abs(arx.rls.P[0] - p_kf).max()))
-    print(f"capped steps {capped_steps}, theta rel {worst_theta:.1e}, "
-          f"P abs {worst_p_abs:.1e}, final P rel {_rel(arx.rls.P[0], p_kf):.1e}")
+    print(
+        f"capped steps {capped_steps}, theta rel {worst_theta:.1e}, "
+        f"P abs {worst_p_abs:.1e}, final P rel {_rel(arx.rls.P[0], p_kf):.1e}"
+    )
     assert capped_steps > 1000  # the guard really acted
     # theta: measured 4e-15 relative.
     assert worst_theta < 1e-12
@@ -215,8 +219,12 @@ def test_forgetting_tracks_a_parameter_jump_within_500_steps() -> None:
     u_pad = np.concatenate([np.zeros((2, 1, n_ch)), u])
     for t in range(n_steps):
         th = theta_a if t < switch else theta_b
-        y[t + 2] = (-th[..., 0] * y[t + 1] - th[..., 1] * y[t]
-                    + th[..., 2] * u_pad[t + 1] + th[..., 3] * u_pad[t])
+        y[t + 2] = (
+            -th[..., 0] * y[t + 1]
+            - th[..., 1] * y[t]
+            + th[..., 2] * u_pad[t + 1]
+            + th[..., 3] * u_pad[t]
+        )
     y = y[2:]
     errors = {}
     for lam in (LAM, 1.0):
@@ -276,8 +284,12 @@ def _constant_input_run(p_max: float | None, n_steps: int = 12_000) -> dict[str,
                 for c in range(n_ch):
                     if first_broken[c] is None and not _is_positive_definite(arx.rls.P[0, c]):
                         first_broken[c] = t + 1
-    return {"arx": arx, "theta_true": theta_true, "first_broken": first_broken,
-            "max_trace": max_trace}
+    return {
+        "arx": arx,
+        "theta_true": theta_true,
+        "first_broken": first_broken,
+        "max_trace": max_trace,
+    }
 
 
 def test_constant_input_winds_up_covariance_without_guard() -> None:
@@ -416,20 +428,24 @@ def test_regressor_and_predictions_follow_the_arx_equation(na: int, nb: int, nk:
 
     for _ in range(8):
         # phi(t) = [-y(t-1)..-y(t-na), u(t-nk)..u(t-nk-nb+1)], built by hand.
-        phi = np.stack([-past(ys, i) for i in range(1, na + 1)]
-                       + [past(us, nk + j) for j in range(nb)], axis=-1)
+        phi = np.stack(
+            [-past(ys, i) for i in range(1, na + 1)] + [past(us, nk + j) for j in range(nb)],
+            axis=-1,
+        )
         np.testing.assert_array_equal(arx.phi, phi)
         # Without updates theta stays theta0, so the predictions are checkable by hand.
-        np.testing.assert_allclose(arx.predict(), np.sum(theta * phi, axis=-1),
-                                   rtol=1e-13, atol=1e-13)
+        np.testing.assert_allclose(
+            arx.predict(), np.sum(theta * phi, axis=-1), rtol=1e-13, atol=1e-13
+        )
         u, y = rng.standard_normal((2, 2, 3))
         y_next = arx.predict_next(u, y).copy()
         np.testing.assert_array_equal(arx.phi, phi)  # predict_next changes no state
         ys.append(y)
         us.append(u)
         # y(t+1) = -sum_i a_i y(t+1-i) + sum_j b_j u(t+1-nk-j): the ARX equation (4.25).
-        y_hand = (-sum(a[..., i] * past(ys, i + 1) for i in range(na))
-                  + sum(b[..., j] * past(us, nk + j) for j in range(nb)))
+        y_hand = -sum(a[..., i] * past(ys, i + 1) for i in range(na)) + sum(
+            b[..., j] * past(us, nk + j) for j in range(nb)
+        )
         np.testing.assert_allclose(y_next, y_hand, rtol=1e-13, atol=1e-13)
         arx.push(u, y)
         np.testing.assert_array_equal(arx.predict(), y_next)
