@@ -1,0 +1,114 @@
+"""The thesis's four cases (Section 5.2), and the comparison run beside them.
+
+1. free space: the trainer traces the curve's path in the air, nothing to touch;
+2. the curve of spheres, no compensation;
+3. as 2 with the per-joint RLS filters;
+4. as 3 inside the tube of tori on the same path.
+
+``3ff`` is case 3 with the non-adaptive feed-forward of the measured environment torque
+in place of the RLS filters: the same information, no adaptation.
+
+A curve given by the user serves every case: a sphere curve is turned into the tube on its
+ride line for case 4, a tube into the sphere curve whose ride line is its path for cases
+2-3 (:func:`companion`), so both cases trace one motion.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from telehaptic_mj.curves import Curve, builtin_curve, curve_from_dict
+from telehaptic_mj.device_xml import TIP_RADIUS
+from telehaptic_mj.errors import OptionError
+from telehaptic_mj.loop import RunConfig
+
+
+@dataclass(frozen=True)
+class Case:
+    key: str
+    title: str
+    surface: str
+    """"none" (free space), "spheres" or "tube"."""
+    compensation: str
+
+
+CASES: dict[str, Case] = {
+    "1": Case("1", "free space", "none", "none"),
+    "2": Case("2", "spheres, no compensation", "spheres", "none"),
+    "3": Case("3", "spheres, RLS", "spheres", "rls"),
+    "4": Case("4", "tube of tori, RLS", "tube", "rls"),
+    "3ff": Case("3ff", "spheres, feed-forward (non-adaptive)", "spheres", "feedforward"),
+}
+THESIS_CASES = ("1", "2", "3", "4")
+DEFAULT_CURVES = ("cubic_spheres", "cubic_tori")
+"""The thesis's curves: Figure 5.1 (39 spheres) and Figure 5.11 (60 tori)."""
+TUBE_CLEARANCE = 0.0002
+"""Gap between the tip and a tube's bore [m] (the built-in tubes' design)."""
+TUBE_WALL = 0.002
+"""Minor radius of a generated tube's tori [m]."""
+
+
+def companion(curve: Curve) -> Curve:
+    """The other primitive on the same tip path: spheres <-> tube (module docstring)."""
+    normal = np.asarray(curve.touch_normal, dtype=float)
+    if curve.primitive == "sphere":
+        offset = curve.ride_offset(TIP_RADIUS)
+        # The thesis threads 60 tori on the path of 39 spheres: spacing ratio 38/59.
+        count = int(round((curve.count - 1) * 59.0 / 38.0)) + 1
+        data = {
+            "name": f"{curve.name}_tube",
+            "description": f"tube on the ride line of {curve.name}",
+            "primitive": "torus",
+            "count": count,
+            "size": {
+                "major_radius": TIP_RADIUS + TUBE_CLEARANCE + TUBE_WALL,
+                "minor_radius": TUBE_WALL,
+            },
+            "path": (curve.control_points + offset * normal).tolist(),
+            "touch_normal": normal.tolist(),
+        }
+    else:
+        radius = 0.004
+        offset = radius + TIP_RADIUS
+        count = int(round((curve.count - 1) * 38.0 / 59.0)) + 1
+        data = {
+            "name": f"{curve.name}_spheres",
+            "description": f"spheres whose ride line is the path of {curve.name}",
+            "primitive": "sphere",
+            "count": count,
+            "size": {"radius": radius},
+            "path": (curve.control_points - offset * normal).tolist(),
+            "touch_normal": normal.tolist(),
+        }
+    return curve_from_dict(data, source=f"{curve.source} (companion)")
+
+
+def curve_pair(curve: Curve | None = None) -> tuple[Curve, Curve]:
+    """(spheres, tube) on one path: the thesis's, or built around a user's curve."""
+    if curve is None:
+        return builtin_curve(DEFAULT_CURVES[0]), builtin_curve(DEFAULT_CURVES[1])
+    if curve.primitive == "sphere":
+        return curve, companion(curve)
+    return companion(curve), curve
+
+
+def case_config(
+    key: str, curves: tuple[Curve, Curve] | None = None, **overrides: Any
+) -> RunConfig:
+    """The :class:`RunConfig` of a case; ``overrides`` replace RunConfig fields."""
+    if key not in CASES:
+        raise OptionError(f"unknown case {key!r}; choose one of {', '.join(CASES)}")
+    case = CASES[key]
+    spheres, tube = curves or curve_pair()
+    base = RunConfig(compensation=case.compensation)
+    if case.surface == "none":
+        base = dataclasses.replace(base, curve=None, path_curve=spheres)
+    elif case.surface == "spheres":
+        base = dataclasses.replace(base, curve=spheres)
+    else:
+        base = dataclasses.replace(base, curve=tube)
+    return dataclasses.replace(base, **overrides)

@@ -1,0 +1,195 @@
+"""``telehaptic run``: the thesis's four cases, headless."""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+from pathlib import Path
+from typing import Any
+
+from telehaptic_mj.cli.progress import Progress
+from telehaptic_mj.errors import OptionError
+
+HELP = "run the thesis's cases headless and print (and save) their metrics"
+DESCRIPTION = """\
+Run the telehaptic loop at 1 kHz for one case or all of them and print a table per case:
+relative tracking error per joint (RMS(theta_ref - theta_slave) / RMS(theta_ref)), the tip
+error, contact, torque use and speed, and the reductions of case 3 and 4 against case 2.
+
+cases:  1  free space (the trainer traces the curve's path in the air)
+        2  the curve of spheres, no compensation
+        3  as 2 with the per-joint RLS filters
+        4  as 3 inside the tube of tori on the same path
+        3ff  as 3 with a non-adaptive feed-forward of the measured environment
+             torque instead of RLS (the honest comparison; run by --all)
+
+exit codes: 0 ok, 2 bad input (one line says what), 3 a run went unstable (the JSON is
+still written, marked failed).
+"""
+EPILOG = """\
+examples:
+  telehaptic run --all --json out/cases.json
+  telehaptic run --case 3 --curve assets/curves/sine_spheres.json --seed 2
+  telehaptic run --all --rrd out/cases.rrd    # then: telehaptic view out/cases.rrd
+"""
+ALL = ("1", "2", "3", "4", "3ff")
+
+
+def _positive(kind: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value <= 0:
+            raise argparse.ArgumentTypeError(f"{kind} must be > 0, got {text}")
+        return value
+
+    return parse
+
+
+def _nonneg(kind: str):
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value < 0:
+            raise argparse.ArgumentTypeError(f"{kind} must be >= 0, got {text}")
+        return value
+
+    return parse
+
+
+def _lam(text: str) -> float:
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"lambda must be a number, got {text!r}") from None
+    if not (0.0 < value <= 1.0):
+        raise argparse.ArgumentTypeError(f"lambda must be in (0, 1], got {text}")
+    return value
+
+
+def _seed(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"seed must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"seed must be >= 0, got {text}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "run",
+        help=HELP,
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    which = p.add_mutually_exclusive_group(required=True)
+    which.add_argument("--case", choices=ALL, help="one case")
+    which.add_argument("--all", action="store_true", help="cases 1-4 and the 3ff comparison")
+    p.add_argument("--curve", type=Path, metavar="PATH",
+                   help="a curve file (assets/curves/README.md); spheres or tori, the other "
+                        "is built on the same path (default: the thesis's cubic)")
+    p.add_argument("--duration", type=_positive("duration"), default=12.0, metavar="S",
+                   help="run length [s] (default 12, as the thesis's figures)")
+    p.add_argument("--seed", type=_seed, action="append", metavar="N",
+                   help="trainee seed; repeat to run several seeds as one batch (default 0)")
+    p.add_argument("--contact-k", type=_nonneg("contact stiffness"), default=0.6, metavar="N/mm",
+                   help="surface stiffness K (default 0.6 N/mm, GHOST)")
+    p.add_argument("--contact-b", type=_nonneg("contact damping"), default=0.4, metavar="N*s/mm",
+                   help="surface damping B (default 0.4 N s/mm, GHOST as printed)")
+    p.add_argument("--lambda", dest="lam", type=_lam, default=0.98, metavar="L",
+                   help="RLS forgetting factor in (0, 1] (default 0.98)")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the metrics as JSON")
+    p.add_argument("--rrd", type=Path, metavar="PATH",
+                   help="write a Rerun recording (one per case: PATH with the case appended)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=main)
+
+
+def _overrides(args: argparse.Namespace) -> dict[str, Any]:
+    from telehaptic_mj.contact import ContactParams
+    from telehaptic_mj.control import RLSSettings
+
+    return {
+        "duration": args.duration,
+        "seeds": tuple(args.seed or (0,)),
+        "contact": ContactParams(stiffness=args.contact_k * 1e3, damping=args.contact_b * 1e3),
+        "rls": dataclasses.replace(RLSSettings(), lam=args.lam),
+    }
+
+
+def _pct(x: float | None) -> str:
+    return "   -  " if x is None else f"{100 * x:6.2f}"
+
+
+def format_table(report: dict[str, Any]) -> str:
+    """The printed table of a ``telehaptic run`` report."""
+    head = (
+        f"{'case':<5} {'':<38} {'rel. tracking error [%]':^29} {'tip error [mm]':^15} "
+        f"{'contact':>7} {'max':>6} {'speed':>7}\n"
+        f"{'':<5} {'':<38} {'th1':>6} {'th2':>6} {'th3':>6} {'mean':>7}  {'RMS':>6} {'max':>7}"
+        f" {'[%]':>7} {'|tau|':>6} {'[x RT]':>7}"
+    )
+    lines = [head, "-" * len(head.splitlines()[0])]
+    for key, c in report["cases"].items():
+        rel = c["relative_tracking_error"]
+        flag = "  FAILED: " + c["failure"] if c["status"] != "ok" else ""
+        lines.append(
+            f"{key:<5} {c['title']:<38} {_pct(rel[0])} {_pct(rel[1])} {_pct(rel[2])} "
+            f"{_pct(sum(rel) / 3):>7}  {c['rms_tip_error_mm']:6.3f} {c['max_tip_error_mm']:7.3f}"
+            f" {100 * c['contact_fraction']:7.1f} {c['max_torque_ratio']:6.2f}"
+            f" {c['realtime_factor']:7.1f}{flag}"
+        )
+    if report["reductions"]:
+        lines.append("")
+        lines.append("reductions (1 - after/before):   mean rel. error   RMS tip error")
+        for name, r in report["reductions"].items():
+            after, before = name.split("_vs_")
+            lines.append(
+                f"  case {after:<3} vs case {before:<3}           "
+                f"{_pct(r['mean_relative_tracking_error'])} %"
+                f"        {_pct(r['rms_tip_error'])} %"
+            )
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    from telehaptic_mj.cases import curve_pair
+    from telehaptic_mj.curves import load_curve
+    from telehaptic_mj.experiment import report_dict, run_cases
+    from telehaptic_mj.io import atomic_write_json
+
+    keys = ALL if args.all else (args.case,)
+    curves = curve_pair(load_curve(args.curve) if args.curve is not None else None)
+    overrides = _overrides(args)
+    if args.rrd is not None and args.rrd.suffix != ".rrd":
+        raise OptionError(f"--rrd {args.rrd}: the recording's name must end in .rrd")
+    bar = Progress(enabled=not args.quiet)
+    try:
+        outcomes = run_cases(keys, curves, progress=bar.update, **overrides)
+    finally:
+        bar.close()
+    report = report_dict(outcomes)
+    print(format_table(report))
+    if args.json is not None:
+        atomic_write_json(args.json, report)
+        print(f"wrote {args.json}")
+    if args.rrd is not None:
+        from telehaptic_mj.recording import record_cases
+
+        for path in record_cases(outcomes, args.rrd):
+            print(f"wrote {path}")
+    failed = [o for o in outcomes if o.failed]
+    if failed:
+        for o in failed:
+            print(f"telehaptic run: case {o.key}: {o.result.failure}", file=sys.stderr)
+        return failed[0].result.failure.exit_code
+    return 0

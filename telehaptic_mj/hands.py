@@ -1,0 +1,219 @@
+"""Models of the two people: the trainer's hand on the master, the trainee's on the slave.
+
+Both hands are the lumped second-order arm/hand model common in haptics: a mass welded to
+the stylus (added to the scene as ``<role>/hand``, see :mod:`telehaptic_mj.scene`) and a
+spring-damper to where the person means the stylus to be. The default values are one
+participant's fit in Scientific Reports 5:18004 (2015), "Haptic perception of force
+magnitude and its relation to postural arm dynamics in 3D", Fig. 3: M = 0.554 kg,
+B = 6.45 N s/m, K = 135 N/m.
+
+* The trainer moves the master's tip along the curve: the intent point runs along the path
+  the tip rides on (see :meth:`telehaptic_mj.curves.Curve.ride_offset`) with a
+  minimum-jerk timing, pressed ``press_depth`` into the surface so the trainer feels the
+  objects.
+* The trainee holds the slave and goes with it, but wanders (a seeded Ornstein-Uhlenbeck
+  offset of the intent) and now and then pushes off the path (seeded smooth force pulses
+  across the path), as the thesis's blind users did (Section 5.2.4).
+
+All per-step methods work on arrays with a leading axis of simulations and write into
+preallocated outputs; the random parts are drawn once, before the run.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from telehaptic_mj.errors import OptionError
+
+
+@dataclass(frozen=True)
+class HandImpedance:
+    """Mass [kg], stiffness [N/m] and damping [N s/m] of a hand holding a stylus."""
+
+    mass: float = 0.554
+    stiffness: float = 135.0
+    damping: float = 6.45
+
+    def __post_init__(self) -> None:
+        for name in ("mass", "stiffness", "damping"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise OptionError(f"hand {name} must be finite and >= 0, got {v!r}")
+
+
+def min_jerk(u: np.ndarray) -> np.ndarray:
+    """Minimum-jerk progress 10u^3 - 15u^4 + 6u^5 for u in [0, 1] (clipped)."""
+    u = np.clip(u, 0.0, 1.0)
+    return u**3 * (10.0 + u * (-15.0 + 6.0 * u))
+
+
+def min_jerk_rate(u: np.ndarray) -> np.ndarray:
+    """d/du of :func:`min_jerk`."""
+    inside = (u > 0.0) & (u < 1.0)
+    return np.where(inside, 30.0 * u**2 * (1.0 - u) ** 2, 0.0)
+
+
+@dataclass(frozen=True)
+class TrainerPlan:
+    """When the trainer's intent moves: hold, trace the path, hold. Times in [s]."""
+
+    duration: float = 12.0
+    hold_start: float = 0.5
+    hold_end: float = 0.5
+
+
+class TrainerHand:
+    """Impedance from the trainer's intent to the master tip, along the curve.
+
+    ``target`` (n_steps, 3) and ``target_vel`` (n_steps, 3) are the intent point and its
+    velocity [m, m/s], computed once for the whole run.
+    """
+
+    def __init__(
+        self,
+        path_points: np.ndarray,
+        path_vel: np.ndarray,
+        impedance: HandImpedance,
+    ) -> None:
+        self.target = np.ascontiguousarray(path_points, dtype=float)
+        self.target_vel = np.ascontiguousarray(path_vel, dtype=float)
+        self.k = impedance.stiffness
+        self.b = impedance.damping
+
+    @classmethod
+    def along_curve(
+        cls,
+        curve: object | None,
+        plan: TrainerPlan,
+        n_steps: int,
+        timestep: float,
+        tip_radius: float,
+        press_depth: float,
+        impedance: HandImpedance,
+        free_path: np.ndarray | None = None,
+    ) -> TrainerHand:
+        """The intent for a run of ``n_steps``: along ``curve`` (or ``free_path`` (k, 3)).
+
+        For a sphere curve the intent rides ``press_depth`` [m] inside the surface the tip
+        touches; for a tube it runs along the tube's centre line.
+        """
+        t = np.arange(n_steps) * timestep
+        span = max(plan.duration - plan.hold_start - plan.hold_end, timestep)
+        u = (t - plan.hold_start) / span
+        prog, prog_rate = min_jerk(u), min_jerk_rate(u) / span
+        if curve is not None:
+            length = curve.length
+            s = prog * length
+            pts = curve.point_at(s)
+            tan = curve.tangent_at(s)
+            offset = curve.ride_offset(tip_radius)
+            normal = np.asarray(curve.touch_normal, dtype=float)
+            if offset > 0.0:
+                pts = pts + (offset - press_depth) * normal
+            vel = tan * (prog_rate * length)[:, None]
+        else:
+            if free_path is None:
+                raise OptionError("a free-space run needs a path for the trainer to follow")
+            # Piecewise-linear path in free space, by arc length.
+            seg = np.linalg.norm(np.diff(free_path, axis=0), axis=1)
+            cum = np.concatenate([[0.0], np.cumsum(seg)])
+            s = prog * cum[-1]
+            pts = np.stack([np.interp(s, cum, free_path[:, i]) for i in range(3)], axis=1)
+            vel = np.gradient(pts, timestep, axis=0)
+        return cls(pts, vel, impedance)
+
+    def force(self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Force of the hand on the master tip [N], shape (n_sim, 3), written to ``out``.
+
+        ``x_tip``, ``v_tip``: (n_sim, 3) tip position [m] and velocity [m/s].
+        """
+        np.subtract(self.target[step], x_tip, out=out)
+        out *= self.k
+        out += self.b * (self.target_vel[step] - v_tip)
+        return out
+
+
+@dataclass(frozen=True)
+class TraineeBehaviour:
+    """How the trainee wanders and pushes (seeded).
+
+    ``wander_std`` [m] and ``wander_time`` [s]: stationary std and correlation time of the
+    intent's offset from the stylus. Pushes arrive as a Poisson process of ``push_rate``
+    [1/s]; each is a raised-cosine force pulse of peak ``push_force`` [N] (scaled by a
+    uniform factor in [0.5, 1]) and length ``push_time`` [s], across the path.
+    """
+
+    wander_std: float = 0.001
+    wander_time: float = 0.4
+    push_rate: float = 0.25
+    push_force: float = 1.2
+    push_time: float = 0.6
+
+    def __post_init__(self) -> None:
+        for name in ("wander_std", "wander_time", "push_rate", "push_force", "push_time"):
+            v = getattr(self, name)
+            if not np.isfinite(v) or v < 0:
+                raise OptionError(f"trainee {name} must be finite and >= 0, got {v!r}")
+        if self.wander_time == 0 or self.push_time == 0:
+            raise OptionError("trainee wander_time and push_time must be > 0")
+
+
+class TraineeHand:
+    """The trainee's hand on the slave tip: goes along, wanders, pushes off the path.
+
+    Force on the tip: F = K w(t) - B v_tip + p(t), with w the wander offset of the intent
+    from the stylus (the trainee goes with the guidance) and p the push pulses; both are
+    drawn up front: ``wander`` and ``push`` of shape (n_steps, n_sim, 3) [m], [N].
+    """
+
+    def __init__(self, wander: np.ndarray, push: np.ndarray, impedance: HandImpedance) -> None:
+        self.wander = wander
+        self.push = push
+        self.k = impedance.stiffness
+        self.b = impedance.damping
+
+    @classmethod
+    def draw(
+        cls,
+        rng: np.random.Generator,
+        n_steps: int,
+        n_sim: int,
+        timestep: float,
+        behaviour: TraineeBehaviour,
+        impedance: HandImpedance,
+        across: np.ndarray,
+    ) -> TraineeHand:
+        """Draw a run's wander and pushes. ``across`` (n_steps, 3): unit vectors across the
+        path at each step (the directions a push takes, with a random sign per push)."""
+        # Ornstein-Uhlenbeck, exact discretisation: w+ = a w + s sqrt(1 - a^2) xi.
+        a = np.exp(-timestep / behaviour.wander_time)
+        scale = behaviour.wander_std * np.sqrt(1 - a * a)
+        noise = rng.standard_normal((n_steps, n_sim, 3)) * scale
+        wander = np.empty((n_steps, n_sim, 3))
+        w = rng.standard_normal((n_sim, 3)) * behaviour.wander_std
+        for i in range(n_steps):  # once per run, not per control step
+            w = a * w + noise[i]
+            wander[i] = w
+        push = np.zeros((n_steps, n_sim, 3))
+        duration = n_steps * timestep
+        width = int(round(behaviour.push_time / timestep))
+        pulse = 0.5 * (1.0 - np.cos(2.0 * np.pi * np.arange(width) / max(width - 1, 1)))
+        for sim in range(n_sim):
+            n_push = int(round(behaviour.push_rate * duration))
+            starts = np.sort(rng.integers(0, max(n_steps - width, 1), size=n_push))
+            for start in starts:
+                sign = rng.choice((-1.0, 1.0))
+                peak = behaviour.push_force * rng.uniform(0.75, 1.0)
+                stop = min(start + width, n_steps)
+                shape = sign * peak * pulse[: stop - start]
+                push[start:stop, sim] += shape[:, None] * across[start:stop]
+        return cls(wander, push, impedance)
+
+    def force(self, step: int, v_tip: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Force of the hand on the slave tip [N], shape (n_sim, 3), written to ``out``."""
+        np.multiply(self.wander[step], self.k, out=out)
+        out -= self.b * v_tip
+        out += self.push[step]
+        return out

@@ -1,0 +1,372 @@
+"""The 1 kHz telehaptic loop: read state -> compute commands -> apply them -> step.
+
+The order of CHAI3D's haptic loop (updateFromDevice, computeInteractionForces,
+applyToDevice). One loop drives ``n_sim`` simulations of one scene through
+``mujoco.batch`` (one run is ``n_sim = 1``); every array has a leading axis of
+simulations, every buffer is allocated before the first step and no name is looked up
+inside the loop.
+
+Each step ``i`` (time t = i h, h = 1 ms):
+
+1. read: joint angles and rates of both devices, both tip positions (MuJoCo's state at
+   t), the constraint torques of the step that ended at t, projected on the actuated
+   joints (tau_env = J^T F of the tips' contacts; the parallelogram's own constraint
+   forces project to zero);
+2. compute: the trainer's hand force on the master tip, the trainee's on the slave tip,
+   the slave's reference angles (its IK of the master tip) and torques
+   (:class:`telehaptic_mj.control.SlaveController`), the master's gravity compensation;
+3. apply: motor torques as ``ctrl``, hand forces as ``xfrc_applied`` on the hand bodies,
+   whose centres of mass sit at the tips (so MuJoCo applies them as tau = J^T F);
+4. step the physics (``mj_step``, then the position and velocity stages at the new state).
+
+Tip velocities are backward differences of the tip positions (the integrator's own
+q+ = q + h v+ makes them the end-of-step velocities to first order).
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from telehaptic_mj import closedform
+from telehaptic_mj.contact import ContactParams
+from telehaptic_mj.control import (
+    COMPENSATORS,
+    CouplingGains,
+    NoCompensation,
+    RLSCompensation,
+    RLSSettings,
+    SlaveController,
+    joint_arx_prior,
+)
+from telehaptic_mj.device_xml import TIP_RADIUS
+from telehaptic_mj.errors import OptionError, SimulationUnstable
+from telehaptic_mj.hands import (
+    HandImpedance,
+    TraineeBehaviour,
+    TraineeHand,
+    TrainerHand,
+    TrainerPlan,
+    min_jerk,
+)
+from telehaptic_mj.scene import HandMass, Scene, build_scene, set_pose
+
+# S^T maps the 5 tree dofs (theta1, theta2, elbow, theta3, coupler) to the 3 actuated
+# joints on the parallelogram's manifold: elbow = theta3 - theta2, coupler = theta2 - theta3.
+_S = np.array(
+    [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, -1.0, 1.0], [0.0, 0.0, 1.0], [0.0, 1.0, -1.0]]
+)
+
+
+@dataclass(frozen=True)
+class RunConfig:
+    """Everything one run (or one batch of runs, one per seed) depends on."""
+
+    curve: object | None = None
+    """A :class:`telehaptic_mj.curves.Curve`, or None for free space."""
+    path_curve: object | None = None
+    """In free space (``curve`` None), the curve whose path the trainer traces in the air."""
+    compensation: str = "none"
+    duration: float = 12.0
+    seeds: tuple[int, ...] = (0,)
+    contact: ContactParams = field(default_factory=ContactParams)
+    gains: CouplingGains = field(default_factory=CouplingGains)
+    rls: RLSSettings = field(default_factory=RLSSettings)
+    trainer: HandImpedance = field(default_factory=HandImpedance)
+    trainee: HandImpedance = field(default_factory=HandImpedance)
+    behaviour: TraineeBehaviour = field(default_factory=TraineeBehaviour)
+    press_depth: float = 0.005
+    """How far [m] the trainer's intent lies inside the surface it traces."""
+    hold: float = 0.5
+    """Rest [s] at the start and end of the trace."""
+    nthread: int = 0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.duration) or self.duration <= 0:
+            raise OptionError(f"duration must be > 0 s, got {self.duration!r}")
+        if 2 * self.hold >= self.duration:
+            raise OptionError(f"duration {self.duration} s leaves no time to trace after the holds")
+        if self.compensation not in COMPENSATORS:
+            raise OptionError(
+                f"unknown compensation {self.compensation!r}; choose one of {sorted(COMPENSATORS)}"
+            )
+        if not self.seeds:
+            raise OptionError("at least one seed is needed")
+        if not np.isfinite(self.press_depth) or not (0 <= self.press_depth < 0.01):
+            raise OptionError(f"press depth must be in [0, 10) mm, got {self.press_depth!r} m")
+
+
+@dataclass
+class Trace:
+    """Everything the loop logged, per step and simulation (SI units).
+
+    Arrays have shape (n_steps, n_sim, ...); ``qpos`` is (n_steps, n_sim, nq) for replay.
+    """
+
+    time: np.ndarray
+    theta_master: np.ndarray
+    theta_ref: np.ndarray
+    theta_slave: np.ndarray
+    tip_master: np.ndarray
+    tip_slave: np.ndarray
+    tau_slave: np.ndarray
+    tau_comp: np.ndarray
+    tau_env_slave: np.ndarray
+    tau_env_master: np.ndarray
+    force_trainer: np.ndarray
+    force_trainee: np.ndarray
+    rls_coefficients: np.ndarray | None
+    qpos: np.ndarray
+    steps_done: int
+
+    def truncated(self, n: int) -> Trace:
+        """The first ``n`` steps (after an unstable run stopped early)."""
+        kw = {
+            k: (v[:n] if isinstance(v, np.ndarray) else v)
+            for k, v in self.__dict__.items()
+            if k != "steps_done"
+        }
+        return Trace(**kw, steps_done=n)
+
+
+@dataclass
+class RunResult:
+    config: RunConfig
+    scene: Scene
+    trace: Trace
+    wall_time: float
+    """Seconds spent in the loop."""
+    failure: SimulationUnstable | None = None
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second, per simulation."""
+        n = self.trace.steps_done
+        return n * self.scene.model.opt.timestep / max(self.wall_time, 1e-12)
+
+
+def _across(curve: object, plan_s: np.ndarray) -> np.ndarray:
+    """Unit vectors across the path (perpendicular to the tangent, in the plane the tip
+    is free to move in): for a raised line, within its plane; for a tube, any normal."""
+    tan = curve.tangent_at(plan_s)
+    normal = np.asarray(getattr(curve, "touch_normal", (0.0, 0.0, 1.0)), dtype=float)
+    across = np.cross(normal, tan)
+    norm = np.linalg.norm(across, axis=1, keepdims=True)
+    return across / np.maximum(norm, 1e-12)
+
+
+class TelehapticLoop:
+    """Builds the scene, the people and the controllers for a :class:`RunConfig`."""
+
+    def __init__(self, config: RunConfig, scene: Scene | None = None) -> None:
+        self.config = c = config
+        self.scene = scene or build_scene(
+            c.curve,
+            contact=c.contact,
+            trainer_hand=HandMass(c.trainer.mass),
+            trainee_hand=HandMass(c.trainee.mass),
+        )
+        m = self.scene.model
+        self.h = float(m.opt.timestep)
+        self.n_steps = int(round(c.duration / self.h))
+        self.n_sim = len(c.seeds)
+        path_curve = c.curve if c.curve is not None else c.path_curve
+        if path_curve is None:
+            raise OptionError("free space needs a path_curve for the trainer to trace")
+        plan = TrainerPlan(duration=c.duration, hold_start=c.hold, hold_end=c.hold)
+        ride = path_curve.ride_offset(TIP_RADIUS)
+        press = c.press_depth if (c.curve is not None and ride > 0) else 0.0
+        self.trainer = TrainerHand.along_curve(
+            path_curve, plan, self.n_steps, self.h, TIP_RADIUS, press, c.trainer
+        )
+        # Progress along the path per step, for the direction of the trainee's pushes.
+        t = np.arange(self.n_steps) * self.h
+        s = min_jerk((t - plan.hold_start) / (plan.duration - plan.hold_start - plan.hold_end))
+        across = _across(path_curve, s * path_curve.length)
+        # Each simulation draws its trainee from its own seed, so a row's numbers do not
+        # depend on which other seeds share the batch.
+        rows = [
+            TraineeHand.draw(
+                np.random.default_rng(seed), self.n_steps, 1, self.h, c.behaviour, c.trainee, across
+            )
+            for seed in c.seeds
+        ]
+        self.trainee = TraineeHand(
+            np.concatenate([r.wander for r in rows], axis=1),
+            np.concatenate([r.push for r in rows], axis=1),
+            c.trainee,
+        )
+        self.start = path_curve.start_point(TIP_RADIUS)
+        comp_cls = COMPENSATORS[c.compensation]
+        if comp_cls is RLSCompensation:
+            comp: NoCompensation = RLSCompensation(self.n_sim, c.rls, self._rls_prior())
+        else:
+            comp = comp_cls(self.n_sim)
+        self.controller = SlaveController(self.scene.slave.params, c.gains, comp, self.n_sim)
+
+    def _rls_prior(self) -> np.ndarray | None:
+        """The filters' start: the Chapter 3 model of each slave joint at the start pose,
+        with the trainee's hand mass at the tip (M + m J^T J, diagonal), as ARX(2, 2, 1)."""
+        if not self.config.rls.prior:
+            return None
+        p = self.scene.slave.params
+        th0 = closedform.ik(p, self.start)
+        jac = closedform.jac_tip(p, th0)
+        m_total = closedform.mass_matrix(p, th0) + self.config.trainee.mass * jac.T @ jac
+        prior = joint_arx_prior(np.diag(m_total) + p.damping_array * 0.0, self.h)
+        return np.broadcast_to(prior, (self.n_sim, 3, 4))
+
+    def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
+        """Run every simulation to the end, or until one goes unstable."""
+        sc, c = self.scene, self.config
+        m = sc.model
+        n, steps, h = self.n_sim, self.n_steps, self.h
+        mdev, sdev = sc.master, sc.slave
+
+        # Initial pose: both tips at the curve's start, at rest.
+        data = mujoco.MjData(m)
+        th_m0 = closedform.ik(mdev.params, self.start)
+        th_s0 = closedform.ik(sdev.params, self.start)
+        set_pose(m, data, mdev, th_m0)
+        set_pose(m, data, sdev, th_s0)
+        mujoco.mj_forward(m, data)
+        batch = mujoco.batch.Batch(m, n, c.nthread, persistent=True)
+        qpos_b = batch.bind("qpos")
+        qvel_b = batch.bind("qvel")
+        qpos_b[:] = data.qpos
+        qvel_b[:] = 0.0
+        batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+        ctrl = batch.bind("ctrl")
+        xfrc = batch.bind("xfrc_applied")
+        site_xpos = batch.bind("site_xpos")
+        qfrc_con = batch.bind("qfrc_constraint")
+
+        # Index maps, resolved once.
+        theta_q = np.concatenate([mdev.theta_qpos, sdev.theta_qpos])  # (6,)
+        theta_v = np.concatenate([mdev.theta_dof, sdev.theta_dof])
+        tips = np.array([mdev.tip_site, sdev.tip_site])
+        hand_m = m.body("master/hand").id
+        hand_s = m.body("slave/hand").id
+        s_env = np.zeros((m.nv, 6))
+        s_env[mdev.dof, 0:3] = _S
+        s_env[sdev.dof, 3:6] = _S
+        act_m, act_s = mdev.actuators, sdev.actuators
+        lim_m = mdev.params.torque_limit_array
+        c2m, c3m = closedform.gravity_coefficients(mdev.params)
+        sp = sdev.params
+
+        # Buffers.
+        th = np.empty((n, 6))
+        dth = np.empty((n, 6))
+        tip = np.empty((n, 2, 3))
+        tip_prev = np.empty((n, 2, 3))
+        vtip = np.empty((n, 2, 3))
+        tau_env = np.zeros((n, 6))
+        f_m = np.empty((n, 3))
+        f_s = np.empty((n, 3))
+        th_ref = np.empty((n, 3))
+        th_ref_prev = np.empty((n, 3))
+        dth_ref = np.zeros((n, 3))
+        tau_m = np.empty((n, 3))
+        np.take(site_xpos, tips, axis=1, out=tip_prev)
+        th_ref_prev[:] = closedform.ik(sp, tip_prev[:, 0])
+
+        has_rls = isinstance(self.controller.compensator, RLSCompensation)
+        tr = Trace(
+            time=np.arange(steps) * h,
+            theta_master=np.empty((steps, n, 3)),
+            theta_ref=np.empty((steps, n, 3)),
+            theta_slave=np.empty((steps, n, 3)),
+            tip_master=np.empty((steps, n, 3)),
+            tip_slave=np.empty((steps, n, 3)),
+            tau_slave=np.empty((steps, n, 3)),
+            tau_comp=np.empty((steps, n, 3)),
+            tau_env_slave=np.empty((steps, n, 3)),
+            tau_env_master=np.empty((steps, n, 3)),
+            force_trainer=np.empty((steps, n, 3)),
+            force_trainee=np.empty((steps, n, 3)),
+            rls_coefficients=np.empty((steps, n, 3, 4)) if has_rls else None,
+            qpos=np.empty((steps, n, m.nq)),
+            steps_done=0,
+        )
+        ctl = self.controller
+        rls_theta = ctl.compensator.rls.theta if has_rls else None
+        failure: SimulationUnstable | None = None
+        every = max(steps // 100, 1)
+        t0 = time.perf_counter()
+        i = 0
+        for i in range(steps):
+            # 1. Read.
+            np.take(qpos_b, theta_q, axis=1, out=th)
+            np.take(qvel_b, theta_v, axis=1, out=dth)
+            np.take(site_xpos, tips, axis=1, out=tip)
+            np.subtract(tip, tip_prev, out=vtip)
+            vtip /= h
+            if i > 0:
+                np.matmul(qfrc_con, s_env, out=tau_env)
+            # 2. Compute.
+            self.trainer.force(i, tip[:, 0], vtip[:, 0], f_m)
+            self.trainee.force(i, vtip[:, 1], f_s)
+            th_ref[:] = closedform.ik(sp, tip[:, 0])
+            if i > 0:
+                np.subtract(th_ref, th_ref_prev, out=dth_ref)
+                dth_ref /= h
+            tau_s = ctl.command(th_ref, dth_ref, th[:, 3:6], dth[:, 3:6], tau_env[:, 3:6])
+            tau_m[:, 0] = 0.0
+            np.multiply(c2m, np.cos(th[:, 1]), out=tau_m[:, 1])
+            np.multiply(c3m, np.sin(th[:, 2]), out=tau_m[:, 2])
+            np.clip(tau_m, -lim_m, lim_m, out=tau_m)
+            # 3. Apply.
+            ctrl[:, act_m] = tau_m
+            ctrl[:, act_s] = tau_s
+            xfrc[:, hand_m, :3] = f_m
+            xfrc[:, hand_s, :3] = f_s
+            # Log (state at t, commands applied over [t, t + h]).
+            tr.theta_master[i] = th[:, 0:3]
+            tr.theta_slave[i] = th[:, 3:6]
+            tr.theta_ref[i] = th_ref
+            tr.tip_master[i] = tip[:, 0]
+            tr.tip_slave[i] = tip[:, 1]
+            tr.tau_slave[i] = tau_s
+            tr.tau_comp[i] = ctl.tau_c
+            tr.tau_env_master[i] = tau_env[:, 0:3]
+            tr.tau_env_slave[i] = tau_env[:, 3:6]
+            tr.force_trainer[i] = f_m
+            tr.force_trainee[i] = f_s
+            tr.qpos[i] = qpos_b
+            if rls_theta is not None:
+                tr.rls_coefficients[i] = rls_theta
+            # 4. Step.
+            tip_prev[:] = tip
+            th_ref_prev[:] = th_ref
+            try:
+                batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+            except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
+                failure = SimulationUnstable(i + 1, "MuJoCo state", str(exc))
+                break
+            if i % every == 0:
+                if not np.all(np.isfinite(qvel_b)):
+                    failure = SimulationUnstable(i + 1, "joint velocity", "is not finite")
+                    break
+                if progress is not None:
+                    progress(i, steps)
+        else:
+            i = steps
+        wall = time.perf_counter() - t0
+        if failure is not None:
+            tr = tr.truncated(i + 1)
+        else:
+            tr.steps_done = steps
+        if progress is not None:
+            progress(steps, steps)
+        return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure)
+
+
+def run(config: RunConfig, progress: Callable[[int, int], None] | None = None) -> RunResult:
+    """Build and run one configuration."""
+    return TelehapticLoop(config).run(progress)
