@@ -30,7 +30,19 @@ Choices and findings (see also NOTES.md):
   are reported. H2, H3 do not depend on K1 (theta1 decouples at an equilibrium).
 * With damping, theta1 under constant tau1 is a pure integrator: it drifts at tau1 / K1
   rad/s, and the centrifugal torque of that drift moves theta2, theta3 slightly off the
-  static equilibrium; :func:`steady_rotation` computes where they settle.
+  static equilibrium (3.6e-3 rad in theta2 for the 1.5); :func:`steady_rotation` computes
+  where they settle, and that is what a damped run is held to.
+* The damped run from (3.128) does not converge (Figure 3.11 says it does), in the closed
+  form and in MuJoCo alike: theta3 starts at the top of its potential (c3 < 0), falls, and
+  throws the arm over; that rotation then sustains itself, tau2 = 0.01 N m against the
+  weak K2 = 0.001 N m s/rad (they balance near tau2 / K2 = 10 rad/s), and theta2 keeps
+  turning (9 turns in 10 s). The equilibrium does attract nearby states: the
+  third run, from rest 0.2 rad off it, settles in both models (about 26 s, the slow mode
+  decaying at 0.21 1/s).
+* The undamped run is chaotic: a 1e-9 rad/s change of the initial rate moves the closed
+  form by 0.01 rad after about 6 s. MuJoCo's semi-implicit 1 ms step lags the closed form by
+  ~a dt t / 2 from the start, and the two part (0.01 rad) after about 0.45 s; MuJoCo's loop
+  stays closed (< 0.1 mm) and on the parallelogram branch through every singular crossing.
 """
 
 from __future__ import annotations
@@ -950,11 +962,16 @@ def _open_loop_rows(name: str, s: dict, thesis_dev: bool) -> list[tuple[str, str
                  f"crosses +-pi/2 {cross['closed_form']}x / {cross['mujoco']}x; MuJoCo loop gap "
                  f"<= {s['mujoco_max_loop_gap_m']:.2g} m, {branch}"))
     if s["target_theta23"] is not None:
-        ts = [("never" if v is None else f"{v:.2f} s")
+        ts = [("never" if v is None else f"from {v:.2f} s")
               for v in (s["settling_time_closed_form"], s["settling_time_mujoco"])]
+        runaway = [key.replace("_", " ") for key in ("closed_form", "mujoco")
+                   if not s[f"settled_{key}"] and abs(s[f"theta2_turns_{key}"]) >= 1.0]
+        note = (f"th2 keeps turning ({', '.join(runaway)}): a self-sustained rotation, "
+                "tau2 against the weak K2 (tau2/K2 = "
+                f"{s['tau'][1] / s['damping'][1]:g} rad/s); " if runaway else "")
         rows.append((f"run '{name}': (th2, th3) within {SETTLE_TOL:g} rad of target", "-",
-                     f"from {ts[0]} (closed form), {ts[1]} (MuJoCo)",
-                     f"target {_angles(s['target_theta23'], 4)}: th1 drifts at tau1/K1 = "
+                     f"{ts[0]} (closed form), {ts[1]} (MuJoCo)",
+                     note + f"target {_angles(s['target_theta23'], 4)}: th1 drifts at tau1/K1 = "
                      f"{s['theta1_drift_rate_expected']:g} rad/s, its centrifugal torque shifts "
                      "the static equilibrium"))
     rows.append((f"run '{name}': max |dth2|, |dth3| in the last 1 s", "-",
