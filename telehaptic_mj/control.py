@@ -130,14 +130,6 @@ class RLSSettings:
             raise OptionError("RLS warmup and b1_min must be >= 0")
 
 
-def _project_max(rls: BatchRLS, index: int, upper: np.ndarray) -> None:
-    """Clamp parameter ``index`` of every filter to at most ``upper``, in place."""
-    n = rls.n_par
-    col = rls._q[..., index, n]
-    np.minimum(col, upper, out=col)
-    rls._q[..., n, index] = col
-
-
 class RLSCompensation(NoCompensation):
     """Per-joint RLS-identified ARX error model and one-step-ahead correction.
 
@@ -178,7 +170,7 @@ class RLSCompensation(NoCompensation):
             phi[..., 3] = self._d2
             self.rls.update(phi, error)
             if self._b1_max is not None:
-                _project_max(self.rls, 2, self._b1_max)
+                self.rls.project_max(2, self._b1_max)
         self._steps += 1
         theta = self.rls.theta
         # e(t+1) predicted with tau_c(t) = 0 and tau_env(t) ~ tau_env(t-1).

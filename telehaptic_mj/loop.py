@@ -63,6 +63,41 @@ _S = np.array(
 )
 
 
+WATCH_EVERY = 10
+"""Steps between the watchdog's checks (10 ms: far shorter than any divergence we saw)."""
+MAX_JOINT_SPEED = 50.0
+"""[rad/s] A PHANToM joint at 50 rad/s moves its tip at ~10 m/s: only a diverging
+integration gets there."""
+MAX_PENETRATION = 0.010
+"""[m] A tip 10 mm inside a surface (5x the 2 mm design bound) has tunnelled through it."""
+
+
+class Watchdog:
+    """Stops a run that goes unstable, naming the step and the quantity."""
+
+    def __init__(self, curve: object | None) -> None:
+        self.curve = curve
+
+    def check(self, step: int, qvel: np.ndarray, tips: np.ndarray) -> SimulationUnstable | None:
+        """``qvel`` (n_sim, nv) [rad/s], ``tips`` (n_sim, 2, 3) [m] at ``step``."""
+        if not np.isfinite(qvel).all() or not np.isfinite(tips).all():
+            return SimulationUnstable(step, "state", "is not finite (NaN or inf)")
+        speed = float(np.abs(qvel).max())
+        if speed > MAX_JOINT_SPEED:
+            return SimulationUnstable(
+                step, "joint speed", f"{speed:.3g} rad/s exceeds {MAX_JOINT_SPEED:g} rad/s"
+            )
+        if self.curve is not None:
+            depth = float(self.curve.penetration(tips.reshape(-1, 3)).max())
+            if depth > MAX_PENETRATION:
+                return SimulationUnstable(
+                    step,
+                    "contact penetration",
+                    f"{1e3 * depth:.3g} mm exceeds {1e3 * MAX_PENETRATION:g} mm",
+                )
+        return None
+
+
 @dataclass(frozen=True)
 class RunConfig:
     """Everything one run (or one batch of runs, one per seed) depends on."""
@@ -298,6 +333,7 @@ class TelehapticLoop:
         rls_theta = ctl.compensator.rls.theta if has_rls else None
         failure: SimulationUnstable | None = None
         every = max(steps // 100, 1)
+        watchdog = Watchdog(c.curve)
         t0 = time.perf_counter()
         i = 0
         for i in range(steps):
@@ -349,12 +385,12 @@ class TelehapticLoop:
             except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
                 failure = SimulationUnstable(i + 1, "MuJoCo state", str(exc))
                 break
-            if i % every == 0:
-                if not np.all(np.isfinite(qvel_b)):
-                    failure = SimulationUnstable(i + 1, "joint velocity", "is not finite")
+            if i % WATCH_EVERY == 0:
+                failure = watchdog.check(i + 1, qvel_b, site_xpos[:, tips])
+                if failure is not None:
                     break
-                if progress is not None:
-                    progress(i, steps)
+            if progress is not None and i % every == 0:
+                progress(i, steps)
         else:
             i = steps
         wall = time.perf_counter() - t0
