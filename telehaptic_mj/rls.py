@@ -248,6 +248,17 @@ class BatchRLS:
         np.add(self._d_t_flat, 1.0, out=self._d_t_flat)
         return self._lam_t
 
+    def project_max(self, index: int, upper: np.ndarray) -> None:
+        """Clamp parameter ``index`` of every pair to at most ``upper`` (n_sim, n_ch), in place.
+
+        A projection of the estimate onto a known half-space (the sign of a gain, say);
+        P is left as it is.
+        """
+        n = self.n_par
+        col = self._q[..., index, n]
+        np.minimum(col, upper, out=col)
+        self._q[..., n, index] = col
+
     def predict(self, phi: np.ndarray, out: np.ndarray | None = None) -> np.ndarray:
         """phi^T theta for every pair, shape (n_sim, n_ch); ``out`` avoids the allocation."""
         return np.vecdot(phi, self.theta, out=out)
