@@ -500,6 +500,21 @@ def simulate_mujoco(
     )
 
 
+def energy(p: DeviceParams, theta: npt.ArrayLike, dtheta: npt.ArrayLike,
+           tau: npt.ArrayLike) -> np.ndarray:
+    """Kinetic plus potential energy under constant torques, shape (...,) [J].
+
+    E = 1/2 dtheta^T M dtheta + c2 sin(theta2) - c3 cos(theta3) - tau . theta, whose gradient
+    of the potential part is N - tau; undamped, E is constant along every true trajectory.
+    """
+    theta = np.asarray(theta, dtype=float)
+    dtheta = np.asarray(dtheta, dtype=float)
+    c2, c3 = cf.gravity_coefficients(p)
+    kinetic = 0.5 * np.einsum("...i,...ij,...j->...", dtheta, cf.mass_matrix(p, theta), dtheta)
+    potential = c2 * np.sin(theta[..., 1]) - c3 * np.cos(theta[..., 2])
+    return kinetic + potential - theta @ np.asarray(tau, dtype=float)
+
+
 def wrap(angle: npt.ArrayLike) -> np.ndarray:
     """Angles wrapped to (-pi, pi] [rad]."""
     a = np.asarray(angle, dtype=float)
@@ -574,6 +589,7 @@ class OpenLoopResult:
     mujoco: MujocoRun
     target: np.ndarray | None
     """(theta2, theta3) [rad] a damped run should settle at (:func:`steady_rotation`)."""
+    params: DeviceParams = PHANTOM_15
 
     @property
     def t(self) -> np.ndarray:
@@ -652,6 +668,12 @@ class OpenLoopResult:
         })
         if k is not None and k[0] > 0:
             out["theta1_drift_rate_expected"] = self.case.tau[0] / k[0]
+        if k is None:
+            # Undamped, E must stay constant: how far each integration strays [J].
+            for key, th, dth in (("closed_form", self.theta_cf, self.dtheta_cf),
+                                 ("mujoco", self.theta_mj, self.mujoco.dtheta)):
+                e = energy(self.params, th, dth, self.case.tau)
+                out[f"energy_drift_{key}_J"] = float(np.abs(e - e[0]).max())
         return out
 
 
@@ -666,7 +688,7 @@ def run_open_loop(p: DeviceParams, case: OpenLoopCase) -> OpenLoopResult:
     eq = stable_equilibrium(p, case.tau[1:])
     if case.damping is not None and case.damping[0] > 0 and eq is not None:
         target = steady_rotation(p, case.tau, case.damping, eq)[1]
-    return OpenLoopResult(case, t, theta, dtheta, mj, target)
+    return OpenLoopResult(case, t, theta, dtheta, mj, target, p)
 
 
 # --- Chapter 3 as data and as a table ----------------------------------------------------
@@ -974,6 +996,12 @@ def _open_loop_rows(name: str, s: dict, thesis_dev: bool) -> list[tuple[str, str
                      note + f"target {_angles(s['target_theta23'], 4)}: th1 drifts at tau1/K1 = "
                      f"{s['theta1_drift_rate_expected']:g} rad/s, its centrifugal torque shifts "
                      "the static equilibrium"))
+    if "energy_drift_mujoco_J" in s:
+        rows.append((f"run '{name}': max |E(t) - E(0)| (E = KE + V - tau.theta)", "-",
+                     f"{s['energy_drift_closed_form_J']:.2g} J (closed form), "
+                     f"{s['energy_drift_mujoco_J']:.2g} J (MuJoCo)",
+                     "undamped, E should be constant: MuJoCo's 1 ms step strays at high rates"
+                     if s["energy_drift_mujoco_J"] > 1e-2 else ""))
     rows.append((f"run '{name}': max |dth2|, |dth3| in the last 1 s", "-",
                  f"{s['last_1s_max_arm_rate_closed_form']:.3g} (closed form), "
                  f"{s['last_1s_max_arm_rate_mujoco']:.3g} (MuJoCo) rad/s", ""))

@@ -283,6 +283,30 @@ def test_undamped_run_does_not_settle_in_either_model(open_loop):
         assert abs(dth[-1, 0]) > abs(dth[len(t) // 2, 0]) > 1.0, key
 
 
+def test_energy_potential_is_the_integral_of_gravity_minus_torque():
+    rng = np.random.default_rng(3)
+    theta = PHANTOM_15.sample_in_limits(rng, 50)
+    tau = np.array([0.01, 0.02, -0.03])
+    h = 1e-6
+    grad = np.stack([(an.energy(PHANTOM_15, theta + h * e, 0 * theta, tau)
+                      - an.energy(PHANTOM_15, theta - h * e, 0 * theta, tau)) / (2 * h)
+                     for e in np.eye(3)], axis=-1)
+    # dV/dtheta = N - tau; central differences good to ~1e-10 N m.
+    np.testing.assert_allclose(grad, cf.gravity(PHANTOM_15, theta) - tau, atol=1e-9)
+
+
+def test_undamped_closed_form_run_conserves_energy_and_mujoco_does_early_on(open_loop):
+    r = open_loop["undamped"]
+    # The closed form to its integrator's tolerance (measured 1.5e-9 J with KE up to 5 J; a
+    # wrong Coriolis sign breaks this by joules).
+    assert r.summary()["energy_drift_closed_form_J"] < 1e-6
+    # MuJoCo while the rates are moderate (first 2 s, |dtheta| < 20 rad/s): measured 1 mJ.
+    # Later, at 100+ rad/s, its 1 ms step gains about 1.5 J by 10 s (reported, not held).
+    n = int(round(2.0 / an.SIM_DT)) + 1
+    e = an.energy(PHANTOM_15, r.theta_mj[:n], r.mujoco.dtheta[:n], r.case.tau)
+    assert np.abs(e - e[0]).max() < 5e-3
+
+
 def test_damped_run_near_the_stable_equilibrium_converges_in_both_models(open_loop):
     r = open_loop["damped_near_equilibrium"]
     ts_cf, ts_mj = r.settling_times()
