@@ -4,13 +4,15 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import importlib.util
 import math
 import sys
+import tempfile
 from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli.progress import Progress
-from telehaptic_mj.errors import OptionError
+from telehaptic_mj.errors import OptionError, TelehapticError
 
 HELP = "run the thesis's cases headless and print (and save) their metrics"
 DESCRIPTION = """\
@@ -35,6 +37,9 @@ examples:
   telehaptic run --all --rrd out/cases.rrd    # then: telehaptic view out/cases.rrd
 """
 ALL = ("1", "2", "3", "4", "3ff")
+MAX_SIMULATED = 1800.0
+"""[s] Most simulated time one ``telehaptic run`` holds in memory (duration x seeds): the
+trace takes about 1.6 kB per 1 ms step and simulation (measured), so ~3 GB."""
 
 
 def _positive(kind: str):
@@ -61,6 +66,16 @@ def _nonneg(kind: str):
         return value
 
     return parse
+
+
+def _duration(text: str) -> float:
+    value = _positive("duration")(text)
+    if value > MAX_SIMULATED:
+        raise argparse.ArgumentTypeError(
+            f"duration must be at most {MAX_SIMULATED:g} s (the trace is held in memory), "
+            f"got {text}"
+        )
+    return value
 
 
 def _lam(text: str) -> float:
@@ -97,7 +112,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--curve", type=Path, metavar="PATH",
                    help="a curve file (assets/curves/README.md); spheres or tori, the other "
                         "is built on the same path (default: the thesis's cubic)")
-    p.add_argument("--duration", type=_positive("duration"), default=12.0, metavar="S",
+    p.add_argument("--duration", type=_duration, default=12.0, metavar="S",
                    help="run length [s] (default 12, as the thesis's figures)")
     p.add_argument("--seed", type=_seed, action="append", metavar="N",
                    help="trainee seed; repeat to run several seeds as one batch (default 0)")
@@ -130,6 +145,14 @@ def _pct(x: float | None) -> str:
     return "   -  " if x is None else f"{100 * x:6.2f}"
 
 
+def _num(x: float | None, spec: str, scale: float = 1.0) -> str:
+    """``x`` formatted with ``spec``, or a dash of the same width for a missing value (a
+    failed run's metrics may be non-finite, which the report holds as None)."""
+    if x is None:
+        return "-".rjust(len(format(0.0, spec)))
+    return format(scale * x, spec)
+
+
 def format_table(report: dict[str, Any]) -> str:
     """The printed table of a ``telehaptic run`` report."""
     head = (
@@ -142,11 +165,13 @@ def format_table(report: dict[str, Any]) -> str:
     for key, c in report["cases"].items():
         rel = c["relative_tracking_error"]
         flag = "  FAILED: " + c["failure"] if c["status"] != "ok" else ""
+        mean = None if None in rel else sum(rel) / 3
         lines.append(
             f"{key:<5} {c['title']:<38} {_pct(rel[0])} {_pct(rel[1])} {_pct(rel[2])} "
-            f"{_pct(sum(rel) / 3):>7}  {c['rms_tip_error_mm']:6.3f} {c['max_tip_error_mm']:7.3f}"
-            f" {100 * c['contact_fraction']:7.1f} {c['max_torque_ratio']:6.2f}"
-            f" {c['realtime_factor']:7.1f}{flag}"
+            f"{_pct(mean):>7}  {_num(c['rms_tip_error_mm'], '6.3f')}"
+            f" {_num(c['max_tip_error_mm'], '7.3f')}"
+            f" {_num(c['contact_fraction'], '7.1f', 100.0)} {_num(c['max_torque_ratio'], '6.2f')}"
+            f" {_num(c['realtime_factor'], '7.1f')}{flag}"
         )
     if report["reductions"]:
         lines.append("")
@@ -161,6 +186,24 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def check_output_path(option: str, path: Path) -> None:
+    """Fail before any simulation if ``path`` cannot be written: its folder is created
+    (as the atomic write would) and a temporary file is made in it and removed."""
+    if path.is_dir():
+        raise OptionError(f"{option} {path}: is a folder; give a file name")
+    folder = path.parent
+    blocker = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise OptionError(f"{option} {path}: {blocker} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(f"{option} {path}: cannot write in the folder {folder} ({why})") from None
+
+
 def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.cases import curve_pair
     from telehaptic_mj.curves import load_curve
@@ -168,19 +211,38 @@ def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.io import atomic_write_json
 
     keys = ALL if args.all else (args.case,)
+    # Every check before the first step: a bad option must not cost a simulation.
+    if args.rrd is not None:
+        if args.rrd.suffix != ".rrd":
+            raise OptionError(f"--rrd {args.rrd}: the recording's name must end in .rrd")
+        if importlib.util.find_spec("telehaptic_mj.recording") is None:
+            raise OptionError(f"--rrd {args.rrd}: recording is not available in this version")
+        check_output_path("--rrd", args.rrd)
+    if args.json is not None:
+        check_output_path("--json", args.json)
+    n_seeds = len(args.seed or (0,))
+    if args.duration * n_seeds > MAX_SIMULATED:
+        raise OptionError(
+            f"--duration {args.duration:g} s x {n_seeds} seeds: at most {MAX_SIMULATED:g} "
+            "simulated seconds per run (the traces are held in memory); use fewer seeds"
+        )
     curves = curve_pair(load_curve(args.curve) if args.curve is not None else None)
     overrides = _overrides(args)
-    if args.rrd is not None and args.rrd.suffix != ".rrd":
-        raise OptionError(f"--rrd {args.rrd}: the recording's name must end in .rrd")
     bar = Progress(enabled=not args.quiet)
     try:
         outcomes = run_cases(keys, curves, progress=bar.update, **overrides)
     finally:
         bar.close()
     report = report_dict(outcomes)
+    # The JSON first: nothing after the runs may lose their numbers.
+    if args.json is not None:
+        try:
+            atomic_write_json(args.json, report)
+        except OSError as exc:
+            why = exc.strerror or type(exc).__name__
+            raise TelehapticError(f"--json {args.json}: cannot write ({why})") from None
     print(format_table(report))
     if args.json is not None:
-        atomic_write_json(args.json, report)
         print(f"wrote {args.json}")
     if args.rrd is not None:
         from telehaptic_mj.recording import record_cases
