@@ -1,0 +1,429 @@
+"""How fast the 1 kHz loop runs, against the same physics stepped bare (no printing here).
+
+One benchmark run of a case (case 3 by default, 12 s) measures, on this machine:
+
+* the **loop**: :meth:`TelehapticLoop.run` as ``telehaptic run`` calls it (no progress
+  callback), its wall time from :attr:`RunResult.wall_time` (the stepping loop only; scene
+  compilation and the hands' precomputed plans are timed apart as ``setup``);
+* the **bare** physics: the same compiled model (``loop.scene.model``), the same initial
+  state (the loop's first logged ``qpos``, at rest), stepped with ``mujoco.mj_step`` only,
+  while at each step the controls and hand forces the loop applied at that step are copied
+  into ``ctrl`` and ``xfrc_applied``. Replaying the loop's own inputs is what makes the
+  contacts "the same": MuJoCo is deterministic, so the bare run retraces the loop's
+  trajectory (checked, untimed: :attr:`BenchResult.replay_max_qpos_error` is the largest
+  deviation from the loop's logged ``qpos``, 0 when bit-identical) and touches the curve
+  at the same steps (:attr:`BenchResult.bare_contact_fraction` against the loop's). Holding
+  the devices in contact with constant inputs instead would step a different, easier
+  trajectory (resting contacts warm-start the solver); replaying the ``qpos`` trajectory
+  would time state resets, not steps. The only Python in the bare loop is three array
+  copies per step (about 1-2 us), so the ratio loop/bare is what the controllers, filters,
+  hands, logging and the watchdog cost;
+* the same replay through ``mujoco.batch.Batch.step(stage=mjSTAGE_VEL)``, which is how the
+  loop calls the physics (a batch of one simulation): the difference to ``mj_step`` is the
+  batch wrapper's own cost;
+* with a recording: the loop's wall time plus :func:`telehaptic_mj.recording.record_run`
+  writing the run's ``.rrd`` (skipped with a note while that module does not exist).
+
+The master's applied torque is not in the trace, so it is recomputed from the logged master
+angles as the loop does (gravity compensation, saturated); the replay check above catches
+any drift between the two. :func:`profile_loop` profiles :meth:`TelehapticLoop.run` with
+cProfile (which inflates Python call costs; use its ranking, not its absolute times).
+
+Everything is single-threaded: one simulation, so the batch's thread pool runs it on the
+calling thread.
+"""
+
+from __future__ import annotations
+
+import cProfile
+import importlib
+import os
+import platform
+import pstats
+import tempfile
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import mujoco
+import mujoco.batch
+import numpy as np
+
+from telehaptic_mj import closedform
+from telehaptic_mj.cases import CASES, case_config
+from telehaptic_mj.loop import RunResult, TelehapticLoop
+from telehaptic_mj.metrics import case_metrics, summarize, touching
+
+TARGET_REALTIME = 20.0
+"""Real-time factor the loop must reach without recording (issue 5, single core)."""
+TARGET_REALTIME_RECORDING = 10.0
+"""Real-time factor with a recording written."""
+TARGET_LOOP_OVER_BARE = 3.0
+"""Most the loop may cost, as a multiple of the bare stepping."""
+
+
+@dataclass
+class Check:
+    """A measured number beside its target."""
+
+    name: str
+    value: float | None
+    target: float
+    at_least: bool
+    """True: value >= target passes; False: value <= target passes."""
+    note: str = ""
+
+    @property
+    def status(self) -> str:
+        if self.value is None:
+            return "N/A"
+        ok = self.value >= self.target if self.at_least else self.value <= self.target
+        return "PASS" if ok else "MISS"
+
+
+@dataclass
+class BenchResult:
+    """One benchmark run. Times in seconds, per-step costs in microseconds per 1 ms step."""
+
+    case: str
+    title: str
+    duration_s: float
+    steps: int
+    timestep_s: float
+    setup_s: float
+    """Building the loop: scene composition and compilation, the hands' plans, filters."""
+    loop_s: float
+    metrics_s: float
+    """case_metrics + summarize of the run (what ``telehaptic run`` does next)."""
+    bare_s: float
+    batch_s: float
+    replay_max_qpos_error: float
+    """Largest |qpos_bare - qpos_loop| over the run [rad]: 0 means the bare run retraced
+    the loop exactly, so it made the same contacts."""
+    loop_contact_fraction: float
+    """Share of steps in which the master tip touches the curve, in the loop."""
+    bare_contact_fraction: float
+    """The same, from the bare run's own contact list (``ncon > 0`` between the tip and
+    the curve, master tip only)."""
+    failure: str | None
+    recording_s: float | None = None
+    recording_bytes: int | None = None
+    recording_note: str = ""
+    machine: dict[str, Any] = field(default_factory=dict)
+
+    @property
+    def simulated_s(self) -> float:
+        return self.steps * self.timestep_s
+
+    @property
+    def loop_us_per_step(self) -> float:
+        return 1e6 * self.loop_s / self.steps
+
+    @property
+    def bare_us_per_step(self) -> float:
+        return 1e6 * self.bare_s / self.steps
+
+    @property
+    def batch_us_per_step(self) -> float:
+        return 1e6 * self.batch_s / self.steps
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second of the loop (no recording)."""
+        return self.simulated_s / self.loop_s
+
+    @property
+    def bare_realtime_factor(self) -> float:
+        return self.simulated_s / self.bare_s
+
+    @property
+    def realtime_factor_recording(self) -> float | None:
+        """Simulated seconds per wall second of loop + recording, None without one."""
+        if self.recording_s is None:
+            return None
+        return self.simulated_s / (self.loop_s + self.recording_s)
+
+    @property
+    def loop_over_bare(self) -> float:
+        return self.loop_s / self.bare_s
+
+    def checks(self) -> list[Check]:
+        return [
+            Check("realtime_factor", self.realtime_factor, TARGET_REALTIME, True),
+            Check(
+                "realtime_factor_recording",
+                self.realtime_factor_recording,
+                TARGET_REALTIME_RECORDING,
+                True,
+                self.recording_note,
+            ),
+            Check("loop_over_bare", self.loop_over_bare, TARGET_LOOP_OVER_BARE, False),
+        ]
+
+    def to_dict(self) -> dict[str, Any]:
+        """Every field and derived number, JSON-ready."""
+        out = asdict(self)
+        for name in (
+            "simulated_s",
+            "loop_us_per_step",
+            "bare_us_per_step",
+            "batch_us_per_step",
+            "realtime_factor",
+            "bare_realtime_factor",
+            "realtime_factor_recording",
+            "loop_over_bare",
+        ):
+            out[name] = getattr(self, name)
+        out["targets"] = {
+            c.name: {
+                "value": c.value,
+                "target": c.target,
+                "at_least": c.at_least,
+                "status": c.status,
+                "note": c.note,
+            }
+            for c in self.checks()
+        }
+        return out
+
+
+def machine_info() -> dict[str, Any]:
+    """What the numbers depend on: CPU, load, versions."""
+    load = os.getloadavg() if hasattr(os, "getloadavg") else (float("nan"),) * 3
+    return {
+        "platform": platform.platform(),
+        "processor": _cpu_model(),
+        "cpu_count": os.cpu_count(),
+        "load_average_1_5_15min": list(load),
+        "python": platform.python_version(),
+        "mujoco": mujoco.__version__,
+        "numpy": np.__version__,
+    }
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
+def replay_inputs(loop: TelehapticLoop, result: RunResult) -> tuple[np.ndarray, np.ndarray]:
+    """The inputs the loop applied at each step of simulation 0.
+
+    Returns ``ctrl`` (n_steps, nu) [N m] and ``hand`` (n_steps, 2, 3) [N]: the trainer's
+    force on the master hand body and the trainee's on the slave's.
+    """
+    sc, tr = loop.scene, result.trace
+    n = tr.steps_done
+    ctrl = np.zeros((n, sc.model.nu))
+    tau_master = getattr(tr, "tau_master", None)  # logged by newer loops
+    if tau_master is not None:
+        ctrl[:, sc.master.actuators] = tau_master[:n, 0]
+    else:
+        # The loop's master command: gravity compensation N2 = c2 cos th2, N3 = c3 sin th3.
+        th = tr.theta_master[:n, 0]
+        c2, c3 = closedform.gravity_coefficients(sc.master.params)
+        tau = np.zeros((n, 3))
+        tau[:, 1] = c2 * np.cos(th[:, 1])
+        tau[:, 2] = c3 * np.sin(th[:, 2])
+        lim = sc.master.params.torque_limit_array
+        ctrl[:, sc.master.actuators] = np.clip(tau, -lim, lim)
+    ctrl[:, sc.slave.actuators] = tr.tau_slave[:n, 0]
+    hand = np.stack([tr.force_trainer[:n, 0], tr.force_trainee[:n, 0]], axis=1)
+    return np.ascontiguousarray(ctrl), np.ascontiguousarray(hand)
+
+
+def _initial_data(model: mujoco.MjModel, qpos0: np.ndarray) -> mujoco.MjData:
+    data = mujoco.MjData(model)
+    data.qpos[:] = qpos0
+    data.qvel[:] = 0.0
+    mujoco.mj_forward(model, data)
+    return data
+
+
+def _hand_ids(model: mujoco.MjModel) -> tuple[int, int]:
+    return model.body("master/hand").id, model.body("slave/hand").id
+
+
+def time_bare(
+    model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray, hand: np.ndarray
+) -> float:
+    """Wall time [s] of ``mj_step`` over the replayed inputs (module docstring)."""
+    data = _initial_data(model, qpos0)
+    hm, hs = _hand_ids(model)
+    d_ctrl, d_xfrc = data.ctrl, data.xfrc_applied
+    step = mujoco.mj_step
+    t0 = time.perf_counter()
+    for i in range(ctrl.shape[0]):
+        d_ctrl[:] = ctrl[i]
+        d_xfrc[hm, :3] = hand[i, 0]
+        d_xfrc[hs, :3] = hand[i, 1]
+        step(model, data)
+    return time.perf_counter() - t0
+
+
+def time_batch(
+    model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray, hand: np.ndarray
+) -> float:
+    """Wall time [s] of the replay through ``Batch.step`` as the loop calls it."""
+    batch = mujoco.batch.Batch(model, 1, 0, persistent=True)
+    batch.bind("qpos")[:] = qpos0
+    batch.bind("qvel")[:] = 0.0
+    stage = mujoco.mjtStage.mjSTAGE_VEL.value
+    batch.forward(stage=stage)
+    b_ctrl, b_xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
+    hm, hs = _hand_ids(model)
+    t0 = time.perf_counter()
+    for i in range(ctrl.shape[0]):
+        b_ctrl[0] = ctrl[i]
+        b_xfrc[0, hm, :3] = hand[i, 0]
+        b_xfrc[0, hs, :3] = hand[i, 1]
+        batch.step(stage=stage)
+    return time.perf_counter() - t0
+
+
+def check_replay(
+    loop: TelehapticLoop, result: RunResult, ctrl: np.ndarray, hand: np.ndarray
+) -> tuple[float, float]:
+    """Untimed replay: (largest |qpos - loop qpos| [rad], share of steps in which the
+    master tip has a contact with the curve)."""
+    sc, tr = loop.scene, result.trace
+    model = sc.model
+    data = _initial_data(model, tr.qpos[0, 0])
+    hm, hs = _hand_ids(model)
+    tip_geom = sc.master.tip_geom
+    curve_geoms = set(sc.curve_geoms.tolist())
+    worst = 0.0
+    touching_steps = 0
+    for i in range(ctrl.shape[0]):
+        worst = max(worst, float(np.abs(data.qpos - tr.qpos[i, 0]).max()))
+        data.ctrl[:] = ctrl[i]
+        data.xfrc_applied[hm, :3] = hand[i, 0]
+        data.xfrc_applied[hs, :3] = hand[i, 1]
+        mujoco.mj_step(model, data)
+        # After mj_step the contact list is the one the step used (at the state before it),
+        # the state whose qfrc_constraint the loop reads at the next step.
+        for c in data.contact[: data.ncon]:
+            g = (int(c.geom1), int(c.geom2))
+            if tip_geom in g and (g[0] in curve_geoms or g[1] in curve_geoms):
+                touching_steps += 1
+                break
+    return worst, touching_steps / max(ctrl.shape[0], 1)
+
+
+def recording_available() -> bool:
+    """Whether :func:`telehaptic_mj.recording.record_run` exists (another helper's work)."""
+    try:
+        module = importlib.import_module("telehaptic_mj.recording")
+    except ModuleNotFoundError as exc:
+        if exc.name == "telehaptic_mj.recording":
+            return False
+        raise
+    return callable(getattr(module, "record_run", None))
+
+
+def time_recording(result: RunResult, case_key: str, folder: Path) -> tuple[float, int]:
+    """Wall time [s] and size [bytes] of :func:`record_run` writing ``result``."""
+    from telehaptic_mj.recording import record_run
+
+    path = folder / f"bench_case{case_key}.rrd"
+    t0 = time.perf_counter()
+    written = record_run(result, path, case_key)
+    wall = time.perf_counter() - t0
+    out = Path(written) if isinstance(written, (str, os.PathLike)) else path
+    return wall, out.stat().st_size if out.exists() else 0
+
+
+def run_benchmark(
+    case: str = "3", duration: float = 12.0, recording: bool = True, **overrides: Any
+) -> BenchResult:
+    """Benchmark one case (module docstring); ``overrides`` replace RunConfig fields."""
+    machine = machine_info()
+    t0 = time.perf_counter()
+    loop = TelehapticLoop(case_config(case, duration=duration, **overrides))
+    setup = time.perf_counter() - t0
+    result = loop.run()
+    t0 = time.perf_counter()
+    summarize(case_metrics(result))
+    metrics_s = time.perf_counter() - t0
+
+    ctrl, hand = replay_inputs(loop, result)
+    qpos0 = result.trace.qpos[0, 0]
+    bare = time_bare(loop.scene.model, qpos0, ctrl, hand)
+    batch = time_batch(loop.scene.model, qpos0, ctrl, hand)
+    worst, bare_contact = check_replay(loop, result, ctrl, hand)
+    loop_contact = float(touching(result.trace.tau_env_master[:, 0:1]).mean())
+
+    bench = BenchResult(
+        case=case,
+        title=CASES[case].title,
+        duration_s=duration,
+        steps=result.trace.steps_done,
+        timestep_s=loop.h,
+        setup_s=setup,
+        loop_s=result.wall_time,
+        metrics_s=metrics_s,
+        bare_s=bare,
+        batch_s=batch,
+        replay_max_qpos_error=worst,
+        loop_contact_fraction=loop_contact,
+        bare_contact_fraction=bare_contact,
+        failure=None if result.failure is None else str(result.failure),
+        machine=machine,
+    )
+    if not recording:
+        bench.recording_note = "recording not measured (--no-recording)"
+    elif not recording_available():
+        bench.recording_note = "recording not available (telehaptic_mj.recording.record_run)"
+    else:
+        with tempfile.TemporaryDirectory(prefix="telehaptic-bench-") as folder:
+            bench.recording_s, bench.recording_bytes = time_recording(result, case, Path(folder))
+    return bench
+
+
+@dataclass
+class ProfileEntry:
+    """One function of a profile; times in microseconds per loop step."""
+
+    function: str
+    calls: int
+    own_us: float
+    """Time in the function itself (cProfile's tottime), per step."""
+    cumulative_us: float
+    """Time in the function and what it calls, per step."""
+
+
+def profile_loop(
+    case: str = "3", duration: float = 4.0, top: int = 15, **overrides: Any
+) -> tuple[float, list[ProfileEntry]]:
+    """cProfile of :meth:`TelehapticLoop.run`: (profiled us per step, top entries by own
+    time). The profiler's per-call overhead inflates Python functions, so read the order."""
+    loop = TelehapticLoop(case_config(case, duration=duration, **overrides))
+    prof = cProfile.Profile()
+    prof.enable()
+    result = loop.run()
+    prof.disable()
+    steps = max(result.trace.steps_done, 1)
+    stats = pstats.Stats(prof)
+    rows = []
+    for (filename, line, name), (_, ncalls, tottime, cumtime, _) in stats.stats.items():
+        where = _short_path(filename)
+        label = f"{where}:{line}({name})" if line else name
+        rows.append(ProfileEntry(label, ncalls, 1e6 * tottime / steps, 1e6 * cumtime / steps))
+    rows.sort(key=lambda r: r.own_us, reverse=True)
+    total = sum(r.own_us for r in rows)
+    return total, rows[:top]
+
+
+def _short_path(filename: str) -> str:
+    """A profile's file name without the install prefix: telehaptic_mj/x.py, numpy/..."""
+    for marker in ("telehaptic_mj", "site-packages/"):
+        k = filename.find(marker)
+        if k >= 0:
+            return filename[k + (len(marker) if marker.endswith("/") else 0) :]
+    return filename

@@ -1,0 +1,151 @@
+"""``telehaptic bench``: how fast the loop runs against bare MuJoCo stepping."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+from typing import Any
+
+HELP = "time the 1 kHz loop against the bare physics (real-time factor, us per step)"
+DESCRIPTION = """\
+Run one case (case 3 by default, 12 s) once and report, for this machine and one core:
+  - the loop's real-time factor (simulated s per wall s) and us per 1 ms step;
+  - the same scene stepped bare (mj_step only), replaying the loop's own controls and
+    hand forces from the same initial state, so it makes the same contacts (checked);
+  - the ratio loop / bare, and the real-time factor with a recording written;
+each beside the issue's target (PASS/MISS). A missed target does not fail the command.
+--profile N adds the N costliest functions of the loop (cProfile).
+"""
+EPILOG = """\
+examples:
+  telehaptic bench
+  telehaptic bench --duration 4 --profile 15 --json out/bench.json
+  python scripts/bench.py --no-recording
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from telehaptic_mj.cli.run import ALL, _duration
+
+    p = sub.add_parser(
+        "bench",
+        help=HELP,
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--case", choices=ALL, default="3", help="the case to time (default 3)")
+    p.add_argument(
+        "--duration",
+        type=_duration,
+        default=12.0,
+        metavar="S",
+        help="simulated time [s] (default 12)",
+    )
+    p.add_argument(
+        "--no-recording", action="store_true", help="skip timing the recording (.rrd) writer"
+    )
+    p.add_argument(
+        "--profile",
+        type=_count,
+        default=0,
+        metavar="N",
+        help="also profile the loop (cProfile, 4 s or --duration if shorter) and list the N "
+        "functions with the most own time",
+    )
+    p.add_argument("--json", type=Path, metavar="PATH", help="write the numbers as JSON")
+    p.set_defaults(func=main)
+
+
+def _count(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be >= 0, got {text}")
+    return value
+
+
+def _fmt(x: float | None, spec: str) -> str:
+    return "-".rjust(len(format(0.0, spec))) if x is None else format(x, spec)
+
+
+def format_bench(b: Any) -> str:
+    """The printed report of a :class:`telehaptic_mj.bench.BenchResult`."""
+    checks = {c.name: c for c in b.checks()}
+
+    def target(name: str) -> str:
+        c = checks[name]
+        sign = ">=" if c.at_least else "<="
+        note = f"  ({c.note})" if c.note and c.value is None else ""
+        return f"{sign} {c.target:g}x  {c.status}{note}"
+
+    m = b.machine
+    load = ", ".join(f"{x:.2f}" for x in m.get("load_average_1_5_15min", []))
+    rec = b.recording_s
+    lines = [
+        f"case {b.case} ({b.title}): {b.simulated_s:g} s simulated, {b.steps} steps of "
+        f"{1e3 * b.timestep_s:g} ms, one simulation on one core",
+        f"machine: {m.get('processor', '?')}, {m.get('cpu_count', '?')} CPUs, load average "
+        f"{load}; mujoco {m.get('mujoco', '?')}, numpy {m.get('numpy', '?')}",
+        "",
+        f"{'':<36}{'wall [s]':>9}{'us/step':>9}{'x real time':>13}   target",
+        f"{'loop (no recording)':<36}{b.loop_s:9.3f}{b.loop_us_per_step:9.1f}"
+        f"{b.realtime_factor:13.1f}   {target('realtime_factor')}",
+        f"{'loop + recording':<36}{_fmt(None if rec is None else b.loop_s + rec, '9.3f')}"
+        f"{_fmt(None if rec is None else 1e6 * (b.loop_s + rec) / b.steps, '9.1f')}"
+        f"{_fmt(b.realtime_factor_recording, '13.1f')}   {target('realtime_factor_recording')}",
+        f"{'bare mj_step (replayed inputs)':<36}{b.bare_s:9.3f}{b.bare_us_per_step:9.1f}"
+        f"{b.bare_realtime_factor:13.1f}",
+        f"{'bare Batch.step (as the loop calls)':<36}{b.batch_s:9.3f}{b.batch_us_per_step:9.1f}"
+        f"{b.simulated_s / b.batch_s:13.1f}",
+        f"{'loop / bare mj_step':<36}{'':9}{b.loop_over_bare:8.2f}x{'':13}   "
+        f"{target('loop_over_bare')}",
+        "",
+        f"same contacts: the bare run retraces the loop to {b.replay_max_qpos_error:.2g} rad "
+        f"(max |qpos difference|); master tip in contact {100 * b.loop_contact_fraction:.1f} % "
+        f"of steps in the loop, {100 * b.bare_contact_fraction:.1f} % bare",
+        f"not in the loop's time: setup (scene, hands, filters) {b.setup_s:.3f} s, metrics "
+        f"{b.metrics_s:.3f} s",
+    ]
+    if rec is not None:
+        lines.append(f"recording: {rec:.3f} s, {b.recording_bytes / 1e6:.2f} MB")
+    if b.failure is not None:
+        lines.append(f"note: the run went unstable ({b.failure}); the times cover its steps")
+    return "\n".join(lines)
+
+
+def format_profile(total_us: float, rows: list[Any]) -> str:
+    lines = [
+        f"profile of TelehapticLoop.run (cProfile; {total_us:.1f} us per step under the "
+        "profiler, whose overhead inflates Python calls):",
+        f"{'own us/step':>12} {'cum us/step':>12} {'calls':>8}  function",
+    ]
+    for r in rows:
+        lines.append(f"{r.own_us:12.2f} {r.cumulative_us:12.2f} {r.calls:8d}  {r.function}")
+    return "\n".join(lines)
+
+
+def main(args: argparse.Namespace) -> int:
+    from telehaptic_mj.bench import profile_loop, run_benchmark
+    from telehaptic_mj.cli.run import check_output_path
+    from telehaptic_mj.io import atomic_write_json
+
+    if args.json is not None:
+        check_output_path("--json", args.json)
+    bench = run_benchmark(args.case, args.duration, recording=not args.no_recording)
+    print(format_bench(bench))
+    doc = bench.to_dict()
+    if args.profile:
+        total, rows = profile_loop(args.case, min(args.duration, 4.0), top=args.profile)
+        print()
+        print(format_profile(total, rows))
+        doc["profile"] = {
+            "us_per_step_profiled": total,
+            "top": [vars(r) for r in rows],
+        }
+    if args.json is not None:
+        atomic_write_json(args.json, doc)
+        print(f"wrote {args.json}")
+    return 0
