@@ -46,7 +46,7 @@ CASES: dict[str, Case] = {
 THESIS_CASES = ("1", "2", "3", "4")
 DEFAULT_CURVES = ("cubic_spheres", "cubic_tori")
 """The thesis's curves: Figure 5.1 (39 spheres) and Figure 5.11 (60 tori)."""
-TUBE_CLEARANCE = 0.0002
+TUBE_CLEARANCE = 0.003
 """Gap between the tip and a tube's bore [m] (the built-in tubes' design)."""
 TUBE_WALL = 0.002
 """Minor radius of a generated tube's tori [m]."""

@@ -16,8 +16,8 @@ measures it); the compensators choose tau_c:
 
 The RLS reading (the thesis leaves open how the filter's output re-enters the loop): per
 joint an ARX(2, 2, 1) model of the tracking error e = theta_ref - theta driven by the
-disturbance torque d = tau_env + tau_c (the thesis's "torque commands" J^T F, plus our own
-correction, which enters the joint at the same place),
+joint torque d = tau_servo + tau_c + tau_env (the coupling's torque command, our
+correction, and the environment's J^T F -- the thesis's "torque commands"),
 
     e(t) = -a1 e(t-1) - a2 e(t-2) + b1 d(t-1) + b2 d(t-2),
 
@@ -25,15 +25,28 @@ identified by exponentially weighted RLS (lambda = 0.98, P(0) = 1e4 I). Every st
 the update, the filter predicts the next error with tau_c = 0 and the environment torque
 held at its last value,
 
-    e0(t+1) = -a1 e(t) - a2 e(t-1) + b1 tau_env(t-1) + b2 d(t-1),
+    e0(t+1) = -a1 e(t) - a2 e(t-1) + b1 (tau_servo(t) + tau_env(t-1)) + b2 d(t-1),
 
 and the correction is the weighted one-step-ahead (minimum-variance) choice
 
     tau_c(t) = -b1 e0(t+1) / (b1^2 + rho)   = argmin  e(t+1)^2 + rho tau_c^2,
 
 a self-tuning regulator on top of the fixed coupling (Goodwin and Sin, "Adaptive
-Filtering, Prediction and Control", 1984, weighted one-step-ahead control). ``rho``
-[rad^2/(N m)^2] bounds the gain where b1 is small; the torque limits bound the rest.
+Filtering, Prediction and Control", 1984, weighted one-step-ahead control). Three things
+keep it coherent and stable (each measured; see the README):
+
+* the filters start from the Chapter 3 model of each joint, with the trainee's hand at
+  the tip (:func:`joint_arx_prior`), not from zero: a joint that sees no contact never
+  learns the sign of b1 from closed-loop data alone;
+* b1 is projected onto its physical sign (a torque reduces the error), at most 0.1 of the
+  prior's b1: without it an early or saturated estimate turns the correction into
+  positive feedback;
+* ``p_max`` (4e4, the trace of P(0)) stops the forgetting while the covariance is large
+  (covariance wind-up under poor excitation, :mod:`telehaptic_mj.rls`).
+
+``rho`` [rad^2/(N m)^2] = 1e-9 is small against b1^2 (~3e-10): the correction is close to
+deadbeat, bounded by the torque limits. The simulation senses exactly and without delay;
+a real device would need a larger rho.
 """
 
 from __future__ import annotations
@@ -101,7 +114,7 @@ class RLSSettings:
 
     lam: float = 0.98
     p0: float = 1e4
-    rho: float = 1e-7
+    rho: float = 1e-9
     """Control weighting [rad^2/(N m)^2]; see the module docstring."""
     p_max: float | None = 4e4
     """Wind-up guard on trace(P) (see :class:`telehaptic_mj.rls.BatchRLS`)."""
@@ -109,8 +122,10 @@ class RLSSettings:
     """Start the filters from the Chapter 3 model of each joint (``joint_arx_prior``)
     instead of zero: with zero, a filter whose joint sees no contact (inside the tube)
     never learns the sign of b1 and stays idle."""
-    warmup: int = 100
-    """Steps of identification before the correction is applied."""
+    warmup: int = 0
+    """Steps of identification before the correction is applied (0: the prior is good
+    enough to act on at once; a warm-up of 100 steps left a start transient that
+    dominated the run's RMS error)."""
     b1_floor: float = 0.1
     """Projection: b1 is kept <= b1_floor times the prior's b1 (both negative)."""
     b1_min: float = 1e-7
