@@ -124,7 +124,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="RLS forgetting factor in (0, 1] (default 0.98)")
     p.add_argument("--json", type=Path, metavar="PATH", help="write the metrics as JSON")
     p.add_argument("--rrd", type=Path, metavar="PATH",
-                   help="write a Rerun recording (one per case: PATH with the case appended)")
+                   help="write a Rerun recording: every case in this one file, side by side")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 

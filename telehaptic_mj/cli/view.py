@@ -1,0 +1,83 @@
+"""``telehaptic view``: open a recording of ``telehaptic run --rrd`` in the Rerun viewer.
+
+Rerun itself is reached only through :mod:`telehaptic_mj.recording`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from telehaptic_mj.errors import InputError
+
+HELP = "open a recording (telehaptic run --rrd) in the Rerun viewer"
+DESCRIPTION = """\
+Open a Rerun recording written by `telehaptic run --rrd PATH` in the Rerun viewer (the
+`rerun` program that comes with rerun-sdk) and wait until its window is closed. The viewer
+opens on the recording's default layout: a compare tab (every case's 3D scene, tip and
+joint errors of all cases) and one tab per case (3D scene beside the thesis-style plots).
+
+Without a display (Linux with neither DISPLAY nor WAYLAND_DISPLAY set) no window can open:
+the command says what to do instead and exits with code 2. --web serves the web viewer
+instead (on port 9090, the data from a server on port 9876), which needs no display: open
+the address it prints in a browser on this machine, or forward both ports.
+
+exit codes: 0 viewer closed, 2 no such file / not a recording / no display.
+"""
+EPILOG = """\
+examples:
+  telehaptic run --all --rrd out/cases.rrd && telehaptic view out/cases.rrd
+  telehaptic view out/cases.rrd --web    # on a machine without a display
+"""
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "view",
+        help=HELP,
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("path", type=Path, metavar="PATH", help="a .rrd recording")
+    p.add_argument(
+        "--web",
+        action="store_true",
+        help="serve the web viewer on http://localhost:9090 instead of a window",
+    )
+    p.set_defaults(func=main)
+
+
+def display_available() -> bool:
+    """Whether a native window can open: on Linux, an X11 or Wayland display is set;
+    macOS and Windows always have one."""
+    if not sys.platform.startswith("linux"):
+        return True
+    return bool(os.environ.get("DISPLAY") or os.environ.get("WAYLAND_DISPLAY"))
+
+
+def no_display_message(path: Path) -> str:
+    """What to do where no window can open (one line)."""
+    return (
+        f"telehaptic view: no display here (neither DISPLAY nor WAYLAND_DISPLAY is set), so "
+        f"the viewer cannot open a window. Either copy {path} to a machine with a display and "
+        f"run `rerun {path.name}` there (pip install rerun-sdk==0.41.0 if it has no Rerun), "
+        f"or run `telehaptic view {path} --web` here and open the address it prints in a "
+        f"browser (port 9090; from another machine forward ports 9090 and 9876 too, e.g. "
+        f"ssh -L 9090:localhost:9090 -L 9876:localhost:9876)."
+    )
+
+
+def main(args: argparse.Namespace) -> int:
+    path: Path = args.path
+    if not path.is_file():
+        raise InputError(f"{path}: no such file")
+    if not args.web and not display_available():
+        print(no_display_message(path), file=sys.stderr)
+        return 2
+    from telehaptic_mj import recording
+
+    recording.check_recording(path)
+    return recording.open_viewer(path, web=args.web)

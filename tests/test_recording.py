@@ -1,0 +1,423 @@
+"""Tests of the Rerun recordings (telehaptic_mj.recording) and ``telehaptic view``.
+
+Every recording here is written in strict mode, so a logging mistake fails the test. Files
+are read back with ``rerun.chunk.RrdReader`` and compared with the run's own metrics
+(:func:`telehaptic_mj.metrics.case_metrics`) and with MuJoCo's kinematics. No test opens a
+viewer. Timing is not asserted: ``python -m telehaptic_mj.recording`` prints the run and
+recording times of a 12 s case.
+"""
+
+from __future__ import annotations
+
+import collections
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import mujoco
+import numpy as np
+import pytest
+import rerun as rr
+from rerun.chunk import RrdReader
+
+from telehaptic_mj import recording
+from telehaptic_mj.cases import case_config
+from telehaptic_mj.device_xml import TIP_RADIUS
+from telehaptic_mj.experiment import CaseOutcome
+from telehaptic_mj.loop import RunResult, TelehapticLoop
+from telehaptic_mj.metrics import case_metrics, summarize, touching
+
+# A short run that still traces: 0.2 s holds around 0.4 s of motion, with contact.
+SHORT = {"duration": 0.8, "hold": 0.2}
+
+
+def _run(key: str, **overrides: object) -> RunResult:
+    return TelehapticLoop(case_config(key, **{**SHORT, **overrides})).run()
+
+
+@pytest.fixture(scope="module")
+def case3(tmp_path_factory: pytest.TempPathFactory) -> tuple[RunResult, dict, Path]:
+    """Case 3 (spheres, RLS), its summary and its strict-mode recording."""
+    result = _run("3")
+    summary = summarize(case_metrics(result))
+    path = tmp_path_factory.mktemp("case3") / "case3.rrd"
+    recording.record_run(result, path, "3", strict=True, summary=summary)
+    return result, summary, path
+
+
+def _chunks(path: Path) -> list:
+    return RrdReader(path).stream().to_chunks()
+
+
+def _component(path: Path, entity: str, component: str) -> tuple[np.ndarray, list]:
+    """(step of each row, values of each row) of one component of an entity, by step."""
+    steps, values = [], []
+    for chunk in _chunks(path):
+        if chunk.entity_path != entity:
+            continue
+        batch = chunk.to_record_batch()
+        if component not in batch.schema.names:
+            continue
+        steps += batch.column("step").to_pylist() if "step" in batch.schema.names else [-1]
+        values += batch.column(component).to_pylist()
+    order = np.argsort(steps, kind="stable")
+    return np.asarray(steps)[order], [values[i] for i in order]
+
+
+# ------------------------------------------------------------------ layout and footer
+
+
+def test_recording_has_the_documented_entities_a_footer_and_a_blueprint(case3) -> None:
+    _, _, path = case3
+    entities = {c.entity_path for c in _chunks(path)}
+    scene = "/case3/scene"
+    expected = {
+        "/case3/info",
+        scene,
+        f"{scene}/curve",
+        f"{scene}/tips",
+        f"{scene}/paths",
+        f"{scene}/trail",
+        f"{scene}/contact_force_10mm_per_N",
+        "/case3/errors/tip_mm",
+        "/case3/joints/master_rad",
+        "/case3/torques/slave_command_Nm",
+        "/case3/torques/compensation_Nm",
+        "/case3/hands/trainer_force_N",
+        "/case3/hands/trainee_force_N",
+    }
+    for role in ("master", "slave"):
+        expected |= {f"/case3/environment/{role}_torque_Nm", f"/case3/environment/{role}_force_N"}
+        for body, geom in (
+            ("base_link", "base_post"),
+            ("upper_arm_link", "upper_arm"),
+            ("forearm_link", "forearm"),
+            ("forearm_link", "tip_geom"),
+            ("crank_link", "crank"),
+            ("coupler_link", "coupler"),
+        ):
+            expected |= {f"{scene}/{role}/{body}", f"{scene}/{role}/{body}/{geom}"}
+    for j in (1, 2, 3):
+        expected |= {
+            f"/case3/joints/theta{j}/reference_rad",
+            f"/case3/joints/theta{j}/slave_rad",
+            f"/case3/errors/theta{j}_rad",
+            f"/case3/rls/theta{j}/a",
+            f"/case3/rls/theta{j}/b_rad_per_Nm",
+        }
+    assert expected <= entities, sorted(expected - entities)
+    reader = RrdReader(path)
+    assert len(reader.blueprints()) == 1
+    # LazyStore reads the footer's chunk manifest; it fails on a file without one.
+    assert len(reader.store()) > 0
+
+
+def test_scene_is_y_up(case3) -> None:
+    _, _, path = case3
+    _, coords = _component(path, "/case3/scene", "ViewCoordinates:xyz")
+    assert coords == [rr.ViewCoordinates.RIGHT_HAND_Y_UP.as_arrow_array().to_pylist()]
+
+
+# ------------------------------------------------------------------ time series
+
+
+def test_every_time_series_has_one_row_per_step_on_the_sim_clock(case3) -> None:
+    result, _, path = case3
+    n = result.trace.steps_done
+    rows: collections.Counter[str] = collections.Counter()
+    for chunk in _chunks(path):
+        batch = chunk.to_record_batch()
+        if "Scalars:scalars" not in batch.schema.names:
+            continue
+        rows[chunk.entity_path] += batch.num_rows
+        step = batch.column("step").to_numpy()
+        # sim_time is a duration in ns; the step index sits on the same clock.
+        sim_time = batch.column("sim_time").cast("int64").to_numpy()
+        np.testing.assert_array_equal(sim_time, np.rint(result.trace.time[step] * 1e9))
+    assert len(rows) == 25  # 6 angles + master + 4 errors + 2 torques + 4 env + 6 RLS + 2 hands
+    assert set(rows.values()) == {n}
+
+
+def test_logged_tip_error_equals_the_json_metrics(case3) -> None:
+    result, summary, path = case3
+    tip_mm = recording.read_series(path, "/case3/errors/tip_mm")[:, 0]
+    assert tip_mm.size == result.trace.steps_done
+    # The same float64 numbers, reduced in another order: equal to rounding.
+    assert tip_mm.max() == pytest.approx(summary["max_tip_error_mm"], rel=1e-12)
+    assert np.sqrt(np.mean(tip_mm**2)) == pytest.approx(summary["rms_tip_error_mm"], rel=1e-12)
+
+
+def test_logged_angles_give_the_json_relative_tracking_error(case3) -> None:
+    _, summary, path = case3
+    for j in range(3):
+        ref = recording.read_series(path, f"/case3/joints/theta{j + 1}/reference_rad")[:, 0]
+        slave = recording.read_series(path, f"/case3/joints/theta{j + 1}/slave_rad")[:, 0]
+        err = recording.read_series(path, f"/case3/errors/theta{j + 1}_rad")[:, 0]
+        np.testing.assert_array_equal(err, ref - slave)
+        rel = np.sqrt(np.mean(err**2)) / np.sqrt(np.mean(ref**2))
+        assert rel == pytest.approx(summary["relative_tracking_error"][j], rel=1e-12)
+
+
+def test_final_logged_rls_coefficients_equal_the_json_metrics(case3) -> None:
+    _, summary, path = case3
+    assert summary["rls_coefficients"]["order"] == ["a1", "a2", "b1", "b2"]
+    for j in range(3):
+        a = recording.read_series(path, f"/case3/rls/theta{j + 1}/a")
+        b = recording.read_series(path, f"/case3/rls/theta{j + 1}/b_rad_per_Nm")
+        final = np.concatenate([a[-1], b[-1]])
+        np.testing.assert_array_equal(final, summary["rls_coefficients"]["per_joint"][j])
+
+
+def test_series_are_named_once_with_units(case3) -> None:
+    _, _, path = case3
+    _, names = _component(path, "/case3/rls/theta2/b_rad_per_Nm", "SeriesLines:names")
+    assert names == [["θ2 b1 [rad/(N m)]", "θ2 b2 [rad/(N m)]"]]
+    _, names = _component(path, "/case3/errors/tip_mm", "SeriesLines:names")
+    assert names == [["case 3: tip error [mm]"]]
+
+
+# ------------------------------------------------------------------ 3D scene
+
+
+def test_3d_frames_are_at_display_rate(case3) -> None:
+    result, _, path = case3
+    steps, _ = _component(path, "/case3/scene/slave/forearm_link", "Transform3D:translation")
+    n = result.trace.steps_done
+    h = float(result.scene.model.opt.timestep)
+    assert steps.size == int(np.ceil(n * h * recording.DISPLAY_RATE))
+    # 1 kHz / 60 Hz = 16.7 steps: the frames are 16 or 17 steps apart.
+    assert set(np.diff(steps)) <= {16, 17}
+
+
+def _rotate(q_xyzw: np.ndarray, v: np.ndarray) -> np.ndarray:
+    out = np.empty(3)
+    mujoco.mju_rotVecQuat(out, v, np.asarray(q_xyzw, dtype=float)[[3, 0, 1, 2]])
+    return out
+
+
+def test_body_transforms_put_link_capsules_and_tips_where_mujoco_does(case3) -> None:
+    result, _, path = case3
+    model = result.scene.model
+    data = mujoco.MjData(model)
+    steps, poses = _component(path, "/case3/scene/slave/forearm_link", "Transform3D:translation")
+    _, quats = _component(path, "/case3/scene/slave/forearm_link", "Transform3D:quaternion")
+    _, (lengths,) = _component(
+        path, "/case3/scene/slave/forearm_link/forearm", "Capsules3D:lengths"
+    )
+    _, (starts,) = _component(
+        path, "/case3/scene/slave/forearm_link/forearm", "Capsules3D:translations"
+    )
+    _, (caps_q,) = _component(
+        path, "/case3/scene/slave/forearm_link/forearm", "Capsules3D:quaternions"
+    )
+    _, (tip_centres,) = _component(
+        path, "/case3/scene/slave/forearm_link/tip_geom", "Ellipsoids3D:centers"
+    )
+    g = model.geom("slave/forearm").id
+    for k in (0, len(steps) // 2, len(steps) - 1):
+        step = steps[k]
+        data.qpos[:] = result.trace.qpos[step, 0]
+        mujoco.mj_kinematics(model, data)
+        pos, q = np.asarray(poses[k][0]), np.asarray(quats[k][0])
+        # Capsule ends in the world: body pose applied to the capsule's local ends.
+        a = pos + _rotate(q, np.asarray(starts[0]))
+        b = pos + _rotate(q, np.asarray(starts[0]) + _rotate(caps_q[0], [0, 0, lengths[0]]))
+        axis = data.geom_xmat[g].reshape(3, 3)[:, 2] * model.geom_size[g, 1]
+        # Rerun stores poses in float32: ~1e-8 m on 0.2 m links; 1 um is far above that
+        # and far below any visible error.
+        np.testing.assert_allclose(a, data.geom_xpos[g] - axis, atol=1e-6)
+        np.testing.assert_allclose(b, data.geom_xpos[g] + axis, atol=1e-6)
+        tip = pos + _rotate(q, np.asarray(tip_centres[0]))
+        np.testing.assert_allclose(tip, result.trace.tip_slave[step, 0], atol=1e-6)
+
+
+def test_contact_arrows_push_the_slave_tip_out_of_the_spheres(case3) -> None:
+    result, _, path = case3
+    tr, curve = result.trace, result.scene.curve
+    steps, vectors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:vectors")
+    _, colors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:colors")
+    _, origins = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:origins")
+    slave_rgba = int.from_bytes(bytes(recording._rgba(recording._ROLE_RGB["slave"])), "big")
+    cosines, arrows_seen = [], 0
+    for step, vec, col, org in zip(steps, vectors, colors, origins, strict=True):
+        touching_now = touching(tr.tau_env_slave[step : step + 1, 0])[0]
+        assert (slave_rgba in col) == touching_now
+        arrows_seen += len(vec)
+        if not touching_now:
+            continue
+        i = col.index(slave_rgba)
+        force = np.asarray(vec[i]) / recording.FORCE_ARROW_SCALE
+        # Drawn from the contact point: on the tip's surface, opposite the push.
+        start = np.asarray(org[i])
+        np.testing.assert_allclose(
+            np.linalg.norm(start - tr.tip_slave[step, 0]), TIP_RADIUS, rtol=1e-5
+        )  # float32 storage
+        assert (tr.tip_slave[step, 0] - start) @ force > 0
+        out = tr.tip_slave[step, 0] - curve.centres
+        nearest = out[np.argmin(np.linalg.norm(out, axis=1))]
+        cosines.append(force @ nearest / np.linalg.norm(force) / np.linalg.norm(nearest))
+    assert arrows_seen > 0 and len(cosines) > 5
+    # Frictionless contacts push along the normal of the touched sphere; where the tip
+    # touches two spheres at once, the sum leans up to ~30 degrees off the nearest one.
+    assert min(cosines) > 0.8
+    assert np.median(cosines) > 0.999
+
+
+def test_tip_forces_reproduce_the_joint_torques(case3) -> None:
+    result, _, _ = case3
+    tr, p = result.trace, result.scene.slave.params
+    force = recording.tip_forces(p, tr.theta_slave[:, 0], tr.tau_env_slave[:, 0])
+    from telehaptic_mj.closedform import jac_tip
+
+    tau = np.einsum("nij,ni->nj", jac_tip(p, tr.theta_slave[:, 0]), force)
+    # Torques up to ~1 N m; the 3x3 solves round at ~1e-15 of that.
+    np.testing.assert_allclose(tau, tr.tau_env_slave[:, 0], atol=1e-12)
+
+
+# ------------------------------------------------------------------ several cases, seeds
+
+
+def test_cases_share_one_file_with_a_prefix_each_and_free_space_has_no_arrows(tmp_path) -> None:
+    outcomes = []
+    for key in ("1", "3"):
+        result = _run(key)
+        outcomes.append(CaseOutcome(key, result, summarize(case_metrics(result))))
+    (path,) = recording.record_cases(outcomes, tmp_path / "cases.rrd", strict=True)
+    assert path == tmp_path / "cases.rrd"
+    entities = {c.entity_path for c in _chunks(path)}
+    assert {
+        "/case1/errors/tip_mm",
+        "/case3/errors/tip_mm",
+        "/case1/scene/slave/forearm_link",
+        "/case3/scene/curve",
+    } <= entities
+    assert "/case1/scene/curve" not in entities  # free space: nothing to draw
+    assert not any(e.startswith("/case1/rls") for e in entities)
+    # The default layout: a compare tab, then a tab per case.
+    reader = RrdReader(path)
+    names = set()
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        for column in batch.schema.names:
+            if column.endswith("display_name"):
+                names |= {n for row in batch.column(column).to_pylist() for n in (row or [])}
+    assert {"compare", "case 1", "case 3", "tip error, all cases [mm]"} <= names
+    _, vectors = _component(path, "/case1/scene/contact_force_10mm_per_N", "Arrows3D:vectors")
+    assert vectors and all(len(v) == 0 for v in vectors)
+    for o in outcomes:
+        tip = recording.read_series(path, f"/case{o.key}/errors/tip_mm")[:, 0]
+        assert tip.max() == pytest.approx(o.summary["max_tip_error_mm"], rel=1e-12)
+
+
+def test_sim_picks_one_simulation_of_a_batch(tmp_path) -> None:
+    result = _run("2", seeds=(0, 1))
+    metrics = case_metrics(result)
+    path = recording.record_run(result, tmp_path / "seed1.rrd", "2", strict=True, sim=1)
+    tip = recording.read_series(path, "/case2/errors/tip_mm")[:, 0]
+    assert tip.max() == pytest.approx(metrics["max_tip_error_mm"][1], rel=1e-12)
+    assert tip.max() != pytest.approx(metrics["max_tip_error_mm"][0], rel=1e-9)
+
+
+# ------------------------------------------------------------------ writing safely
+
+
+def test_interrupted_recording_leaves_the_old_file_and_no_partial_one(
+    tmp_path, case3, monkeypatch
+) -> None:
+    result, _, _ = case3
+    target = tmp_path / "run.rrd"
+    target.write_bytes(b"previous recording")
+    real = recording._log_case
+
+    def log_then_fail(rec, *args, **kwargs):
+        real(rec, *args, **kwargs)
+        rec.flush()  # the partial file now holds data
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(recording, "_log_case", log_then_fail)
+    with pytest.raises(KeyboardInterrupt):
+        recording.record_run(result, target, "3", strict=True)
+    assert target.read_bytes() == b"previous recording"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+    fresh = tmp_path / "fresh.rrd"
+    with pytest.raises(KeyboardInterrupt):
+        recording.record_run(result, fresh, "3")
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["run.rrd"]
+
+
+def test_strict_mode_turns_a_logging_mistake_into_an_error_and_is_restored(
+    tmp_path, case3, monkeypatch
+) -> None:
+    result, _, _ = case3
+    real = recording._series
+
+    def with_bad_colour(*args, **kwargs):
+        bad = recording._Series("errors/bad", ("bad",), (("not", "a colour"),), np.zeros(3))
+        return [*real(*args, **kwargs), bad]
+
+    monkeypatch.setattr(recording, "_series", with_bad_colour)
+    before = rr.strict_mode()
+    with pytest.raises(ValueError):
+        recording.record_run(result, tmp_path / "strict.rrd", "3", strict=True)
+    assert rr.strict_mode() == before
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_recording_name_must_end_in_rrd(tmp_path, case3) -> None:
+    from telehaptic_mj.errors import OptionError
+
+    with pytest.raises(OptionError, match=r"\.rrd"):
+        recording.record_run(case3[0], tmp_path / "run.txt", "3")
+
+
+# ------------------------------------------------------------------ command line
+
+
+def _cli(*args: str, env: dict[str, str] | None = None) -> subprocess.CompletedProcess:
+    return subprocess.run(
+        [sys.executable, "-m", "telehaptic_mj", *args],
+        capture_output=True,
+        text=True,
+        env=env,
+        timeout=120,
+    )
+
+
+def test_run_with_rrd_writes_a_readable_recording(tmp_path) -> None:
+    # --duration 0.5 is refused by `run` (its two 0.5 s holds leave no time to trace);
+    # 1.2 s is the shortest round number it accepts.
+    path = tmp_path / "cli.rrd"
+    proc = _cli("run", "--case", "3", "--duration", "1.2", "--quiet", "--rrd", str(path))
+    assert proc.returncode == 0, proc.stderr
+    assert f"wrote {path}" in proc.stdout
+    assert recording.read_series(path, "/case3/errors/tip_mm").shape == (1200, 1)
+
+
+def _no_display_env() -> dict[str, str]:
+    return {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
+
+
+@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="displays checked on Linux")
+def test_view_without_a_display_exits_2_and_says_what_to_do(case3) -> None:
+    _, _, path = case3
+    proc = _cli("view", str(path), env=_no_display_env())
+    assert proc.returncode == 2
+    message = proc.stderr.strip()
+    assert len(message.splitlines()) == 1
+    assert "no display" in message
+    assert f"rerun {path.name}" in message and "--web" in message
+
+
+def test_view_of_a_missing_file_exits_2_with_one_line(tmp_path) -> None:
+    proc = _cli("view", str(tmp_path / "missing.rrd"), env=_no_display_env())
+    assert proc.returncode == 2
+    assert proc.stderr.strip() == f"telehaptic view: {tmp_path / 'missing.rrd'}: no such file"
+
+
+def test_viewer_command_runs_the_rerun_shipped_with_the_sdk(case3) -> None:
+    _, _, path = case3
+    cmd = recording.viewer_command(path)
+    assert Path(cmd[0]).name == "rerun" and Path(cmd[0]).exists()
+    assert cmd[-1] == str(path)
+    assert "--web-viewer" in recording.viewer_command(path, web=True)
