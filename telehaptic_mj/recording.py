@@ -64,7 +64,7 @@ import tempfile
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import mujoco
 import numpy as np
@@ -76,6 +76,11 @@ from telehaptic_mj.cases import CASES
 from telehaptic_mj.device_xml import TIP_RADIUS
 from telehaptic_mj.errors import InputError, OptionError
 from telehaptic_mj.metrics import tip_error, touching
+
+if TYPE_CHECKING:
+    from telehaptic_mj.device import DeviceParams
+    from telehaptic_mj.experiment import CaseOutcome
+    from telehaptic_mj.loop import RunResult
 
 APPLICATION_ID = "telehaptic-mj"
 DISPLAY_RATE = 60.0
@@ -111,7 +116,7 @@ def case_prefix(case_key: str) -> str:
 # --- numbers derived from a trace (no Rerun) ------------------------------------------------
 
 
-def tip_forces(params: Any, theta: np.ndarray, tau_env: np.ndarray) -> np.ndarray:
+def tip_forces(params: DeviceParams, theta: np.ndarray, tau_env: np.ndarray) -> np.ndarray:
     """Environment force on the tip F = J^-T tau_env, shape (..., 3) [N].
 
     ``theta`` (..., 3) [rad] and ``tau_env`` (..., 3) [N m] of one device
@@ -167,7 +172,9 @@ def _rgba(rgb: tuple[int, int, int], alpha: float = 1.0) -> tuple[int, int, int,
     return (*rgb, int(round(255 * alpha)))
 
 
-def _geom_archetype(model: mujoco.MjModel, geoms: np.ndarray, colors: np.ndarray) -> Any | None:
+def _geom_archetype(
+    model: mujoco.MjModel, geoms: np.ndarray, colors: np.ndarray
+) -> rr.AsComponents | None:
     """One archetype for geoms of one type (in their body's frame), or None for a type
     drawn nowhere (planes, meshes, height fields)."""
     kind = int(model.geom_type[geoms[0]])
@@ -261,7 +268,7 @@ class _Series:
     """(n_steps,) or (n_steps, k)."""
 
 
-def _series(result: Any, key: str, sim: int, case_index: int = 0) -> list[_Series]:
+def _series(result: RunResult, key: str, sim: int, case_index: int = 0) -> list[_Series]:
     """Every time series of one simulation of a run, in SI units except the tip error (mm)."""
     tr, sc = result.trace, result.scene
     n = tr.steps_done
@@ -371,7 +378,7 @@ def _series(result: Any, key: str, sim: int, case_index: int = 0) -> list[_Serie
     return out
 
 
-def _info_markdown(result: Any, key: str, summary: dict[str, Any] | None, sim: int) -> str:
+def _info_markdown(result: RunResult, key: str, summary: dict[str, Any] | None, sim: int) -> str:
     c = result.config
     curve = c.curve if c.curve is not None else c.path_curve
     title = CASES[key].title if key in CASES else key
@@ -386,7 +393,8 @@ def _info_markdown(result: Any, key: str, summary: dict[str, Any] | None, sim: i
         f"- status: {'FAILED: ' + str(result.failure) if result.failure else 'ok'}",
     ]
     if summary:
-        lines += ["", "| metric | value |", "|---|---|"]
+        over = f" (means over the batch's {len(c.seeds)} simulations)" if len(c.seeds) > 1 else ""
+        lines += ["", f"Metrics{over}:", "", "| metric | value |", "|---|---|"]
         for name, value in summary.items():
             lines.append(f"| {name} | {value} |")
     return "\n".join(lines) + "\n"
@@ -395,7 +403,7 @@ def _info_markdown(result: Any, key: str, summary: dict[str, Any] | None, sim: i
 def _log_case(
     rec: rr.RecordingStream,
     key: str,
-    result: Any,
+    result: RunResult,
     sim: int,
     summary: dict[str, Any] | None,
     case_index: int = 0,
@@ -655,7 +663,7 @@ def blueprint(cases: Sequence[tuple[str, bool]]) -> rrb.Blueprint:
 
 def _write(
     path: str | os.PathLike[str],
-    runs: Sequence[tuple[str, Any, dict[str, Any] | None]],
+    runs: Sequence[tuple[str, RunResult, dict[str, Any] | None]],
     application_id: str,
     recording_id: str | None,
     strict: bool,
@@ -709,7 +717,7 @@ def _write(
 
 
 def record_run(
-    result: Any,
+    result: RunResult,
     path: str | os.PathLike[str],
     case_key: str,
     *,
@@ -730,7 +738,7 @@ def record_run(
 
 
 def record_cases(
-    outcomes: Sequence[Any],
+    outcomes: Sequence[CaseOutcome],
     path: str | os.PathLike[str],
     *,
     application_id: str = APPLICATION_ID,

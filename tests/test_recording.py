@@ -421,3 +421,20 @@ def test_viewer_command_runs_the_rerun_shipped_with_the_sdk(case3) -> None:
     assert Path(cmd[0]).name == "rerun" and Path(cmd[0]).exists()
     assert cmd[-1] == str(path)
     assert "--web-viewer" in recording.viewer_command(path, web=True)
+
+
+def test_a_run_stopped_early_records_the_steps_it_made_and_says_it_failed(tmp_path, case3) -> None:
+    import dataclasses
+
+    from telehaptic_mj.errors import SimulationUnstable
+
+    result, _, _ = case3
+    stopped = dataclasses.replace(
+        result,
+        trace=result.trace.truncated(300),
+        failure=SimulationUnstable(300, "joint speed", "60 rad/s exceeds 50 rad/s"),
+    )
+    path = recording.record_run(stopped, tmp_path / "failed.rrd", "3", strict=True)
+    assert recording.read_series(path, "/case3/errors/tip_mm").shape == (300, 1)
+    _, (text,) = _component(path, "/case3/info", "TextDocument:text")
+    assert "FAILED: unstable at step 300: joint speed" in text[0]
