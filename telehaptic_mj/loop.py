@@ -117,15 +117,18 @@ class RunConfig:
     behaviour: TraineeBehaviour = field(default_factory=TraineeBehaviour)
     press_depth: float = 0.005
     """How far [m] the trainer's intent lies inside the surface it traces."""
-    hold: float = 0.5
-    """Rest [s] at the start and end of the trace."""
+    hold: float | None = None
+    """Rest [s] at the start and end of the trace; None: 0.5 s, or a tenth of a shorter
+    run."""
     nthread: int = 0
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.duration) or self.duration <= 0:
             raise OptionError(f"duration must be > 0 s, got {self.duration!r}")
-        if 2 * self.hold >= self.duration:
-            raise OptionError(f"duration {self.duration} s leaves no time to trace after the holds")
+        if self.hold is not None and not (0 <= self.hold and 2 * self.hold < self.duration):
+            raise OptionError(
+                f"hold {self.hold} s must be >= 0 and leave time to trace in {self.duration} s"
+            )
         if self.compensation not in COMPENSATORS:
             raise OptionError(
                 f"unknown compensation {self.compensation!r}; choose one of {sorted(COMPENSATORS)}"
@@ -213,7 +216,8 @@ class TelehapticLoop:
         path_curve = c.curve if c.curve is not None else c.path_curve
         if path_curve is None:
             raise OptionError("free space needs a path_curve for the trainer to trace")
-        plan = TrainerPlan(duration=c.duration, hold_start=c.hold, hold_end=c.hold)
+        hold = min(0.5, 0.1 * c.duration) if c.hold is None else c.hold
+        plan = TrainerPlan(duration=c.duration, hold_start=hold, hold_end=hold)
         ride = path_curve.ride_offset(TIP_RADIUS)
         press = c.press_depth if (c.curve is not None and ride > 0) else 0.0
         self.trainer = TrainerHand.along_curve(
