@@ -59,6 +59,57 @@ def ik(p: DeviceParams, pos: npt.ArrayLike) -> np.ndarray:
     return np.stack([t1, t2, t3], axis=-1)
 
 
+class IKKernel:
+    """:func:`ik` for positions of shape (n, 3), allocation-free, for the 1 kHz loop.
+
+    Same equations (3.11-3.20), with the cosine-law constants folded in; results equal
+    :func:`ik`'s to rounding (tests/test_closedform.py).
+    """
+
+    def __init__(self, p: DeviceParams, n: int) -> None:
+        l1, l2 = p.l1, p.l2
+        self.l1, self.l2 = l1, l2
+        self._k_gamma = l1 * l1 - l2 * l2
+        self._inv_2l1 = 1.0 / (2.0 * l1)
+        self._k_alpha = (l1 * l1 + l2 * l2) / (2.0 * l1 * l2)
+        self._inv_2l1l2 = 1.0 / (2.0 * l1 * l2)
+        self._zl = np.empty(n)
+        self._yl = np.empty(n)
+        self._big_r = np.empty(n)
+        self._r = np.empty(n)
+        self._c = np.empty(n)
+        self._t = np.empty(n)
+
+    def __call__(self, pos: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """Joint angles (n, 3) [rad] into ``out`` for tip positions ``pos`` (n, 3) [m]."""
+        x, y, z = pos[:, 0], pos[:, 1], pos[:, 2]
+        zl, yl, big_r, r, c, t = self._zl, self._yl, self._big_r, self._r, self._c, self._t
+        np.add(z, self.l1, out=zl)
+        np.arctan2(x, zl, out=out[:, 0])
+        np.hypot(x, zl, out=big_r)
+        np.subtract(y, self.l2, out=yl)
+        np.hypot(big_r, yl, out=r)
+        np.arctan2(yl, big_r, out=t)  # beta
+        np.multiply(r, r, out=c)  # r^2
+        # alpha first, from r^2: cos(alpha) = k_alpha - r^2 / (2 l1 l2)
+        np.multiply(c, -self._inv_2l1l2, out=zl)
+        zl += self._k_alpha
+        # gamma: cos(gamma) = (l1^2 - l2^2 + r^2) / (2 l1 r)
+        c += self._k_gamma
+        np.divide(c, r, out=c)
+        c *= self._inv_2l1
+        np.minimum(c, 1.0, out=c)  # np.clip's Python wrapper costs more than both
+        np.maximum(c, -1.0, out=c)
+        np.arccos(c, out=c)
+        np.add(c, t, out=out[:, 1])  # theta2 = gamma + beta
+        np.minimum(zl, 1.0, out=zl)
+        np.maximum(zl, -1.0, out=zl)
+        np.arccos(zl, out=zl)
+        zl -= 0.5 * np.pi
+        np.add(out[:, 1], zl, out=out[:, 2])  # theta3 = theta2 + alpha - pi/2
+        return out
+
+
 def jac_tip(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
     """Tip-position Jacobian dp/dtheta of (3.10), shape (..., 3, 3) [m/rad].
 

@@ -253,6 +253,7 @@ class SlaveController:
         self.kp = np.asarray(gains.kp, dtype=float)
         self.kd = np.asarray(gains.kd, dtype=float)
         self.limit = slave.torque_limit_array
+        self.neg_limit = -self.limit
         self.compensator = compensator
         self.c2, self.c3 = closedform.gravity_coefficients(slave)
         shape = (n_sim, 3)
@@ -260,6 +261,7 @@ class SlaveController:
         self.tau_servo = np.zeros(shape)
         self.tau_c = np.zeros(shape)
         self.error = np.zeros(shape)
+        self.gravity = np.zeros(shape)  # column 0 stays 0: no gravity on theta1
         self._tmp = np.zeros(shape)
 
     def command(
@@ -278,16 +280,20 @@ class SlaveController:
         self._tmp *= self.kd
         self.tau_servo += self._tmp
         tau_c = self.compensator.update(self.error, tau_env, self.tau_servo)
+        # Gravity compensation, N2 = c2 cos th2, N3 = c3 sin th3 (closed form, eq. 3.89-3.90).
+        g = self.gravity
+        np.cos(theta[:, 1], out=g[:, 1])
+        np.sin(theta[:, 2], out=g[:, 2])
+        g[:, 1] *= self.c2
+        g[:, 2] *= self.c3
         tau = self.tau
         np.add(self.tau_servo, tau_c, out=tau)
-        # Gravity compensation, N2 = c2 cos th2, N3 = c3 sin th3 (closed form, eq. 3.89-3.90).
-        tau[:, 1] += self.c2 * np.cos(theta[:, 1])
-        tau[:, 2] += self.c3 * np.sin(theta[:, 2])
-        np.clip(tau, -self.limit, self.limit, out=tau)
+        tau += g
+        np.minimum(tau, self.limit, out=tau)
+        np.maximum(tau, self.neg_limit, out=tau)
         # What the correction really was after saturation, for the filters' history.
         np.subtract(tau, self.tau_servo, out=self.tau_c)
-        self.tau_c[:, 1] -= self.c2 * np.cos(theta[:, 1])
-        self.tau_c[:, 2] -= self.c3 * np.sin(theta[:, 2])
+        self.tau_c -= g
         self.compensator.applied(self.tau_c)
         self.compensator.applied_servo(self.tau_servo)
         return tau

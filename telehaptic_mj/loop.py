@@ -298,53 +298,46 @@ class TelehapticLoop:
         lim_m = mdev.params.torque_limit_array
         c2m, c3m = closedform.gravity_coefficients(mdev.params)
         sp = sdev.params
+        ctl = self.controller
+        has_rls = isinstance(ctl.compensator, RLSCompensation)
 
-        # Buffers.
-        th = np.empty((n, 6))
+        # One log row per step: every quantity the loop logs is a view into ``row``, so the
+        # computations write their results in place and logging is one copy per step.
+        layout = _row_layout(m.nq, has_rls)
+        log = np.empty((steps, n, layout["width"]))
+        row = np.zeros((n, layout["width"]))
+        view = {k: row[:, a:b] for k, (a, b) in layout["slices"].items()}
+        th, th_ref, tau_env = view["theta"], view["theta_ref"], view["tau_env"]
+        tip = view["tips"].reshape(n, 2, 3)
+        f_m, f_s, tau_s_log = view["force_trainer"], view["force_trainee"], view["tau_slave"]
+        tau_c_log, qpos_log = view["tau_comp"], view["qpos"]
+        rls_log = view.get("rls")
+        # Work buffers.
         dth = np.empty((n, 6))
-        tip = np.empty((n, 2, 3))
         tip_prev = np.empty((n, 2, 3))
         vtip = np.empty((n, 2, 3))
-        tau_env = np.zeros((n, 6))
-        f_m = np.empty((n, 3))
-        f_s = np.empty((n, 3))
-        th_ref = np.empty((n, 3))
         th_ref_prev = np.empty((n, 3))
         dth_ref = np.zeros((n, 3))
-        tau_m = np.empty((n, 3))
+        tau_m = np.zeros((n, 3))
+        ik = closedform.IKKernel(sp, n)
         np.take(site_xpos, tips, axis=1, out=tip_prev)
-        th_ref_prev[:] = closedform.ik(sp, tip_prev[:, 0])
-
-        has_rls = isinstance(self.controller.compensator, RLSCompensation)
-        tr = Trace(
-            time=np.arange(steps) * h,
-            theta_master=np.empty((steps, n, 3)),
-            theta_ref=np.empty((steps, n, 3)),
-            theta_slave=np.empty((steps, n, 3)),
-            tip_master=np.empty((steps, n, 3)),
-            tip_slave=np.empty((steps, n, 3)),
-            tau_slave=np.empty((steps, n, 3)),
-            tau_comp=np.empty((steps, n, 3)),
-            tau_env_slave=np.empty((steps, n, 3)),
-            tau_env_master=np.empty((steps, n, 3)),
-            force_trainer=np.empty((steps, n, 3)),
-            force_trainee=np.empty((steps, n, 3)),
-            rls_coefficients=np.empty((steps, n, 3, 4)) if has_rls else None,
-            qpos=np.empty((steps, n, m.nq)),
-            steps_done=0,
-        )
-        ctl = self.controller
+        ik(tip_prev[:, 0], th_ref_prev)
+        # theta is a strided view into the filters' state; log it through a (n, 3, 4) view
+        # of the row (a reshape of theta itself would be a stale copy).
         rls_theta = ctl.compensator.rls.theta if has_rls else None
+        rls_log = None if rls_log is None else rls_log.reshape(n, 3, 4)
+
         failure: SimulationUnstable | None = None
         every = max(steps // 100, 1)
         watchdog = Watchdog(c.curve)
+        stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
         t0 = time.perf_counter()
         i = 0
         for i in range(steps):
             # 1. Read.
-            np.take(qpos_b, theta_q, axis=1, out=th)
-            np.take(qvel_b, theta_v, axis=1, out=dth)
-            np.take(site_xpos, tips, axis=1, out=tip)
+            qpos_b.take(theta_q, axis=1, out=th)
+            qvel_b.take(theta_v, axis=1, out=dth)
+            site_xpos.take(tips, axis=1, out=tip)
             np.subtract(tip, tip_prev, out=vtip)
             vtip /= h
             if i > 0:
@@ -352,40 +345,34 @@ class TelehapticLoop:
             # 2. Compute.
             self.trainer.force(i, tip[:, 0], vtip[:, 0], f_m)
             self.trainee.force(i, vtip[:, 1], f_s)
-            th_ref[:] = closedform.ik(sp, tip[:, 0])
+            ik(tip[:, 0], th_ref)
             if i > 0:
                 np.subtract(th_ref, th_ref_prev, out=dth_ref)
                 dth_ref /= h
             tau_s = ctl.command(th_ref, dth_ref, th[:, 3:6], dth[:, 3:6], tau_env[:, 3:6])
-            tau_m[:, 0] = 0.0
-            np.multiply(c2m, np.cos(th[:, 1]), out=tau_m[:, 1])
-            np.multiply(c3m, np.sin(th[:, 2]), out=tau_m[:, 2])
-            np.clip(tau_m, -lim_m, lim_m, out=tau_m)
+            np.cos(th[:, 1], out=tau_m[:, 1])
+            np.sin(th[:, 2], out=tau_m[:, 2])
+            tau_m[:, 1] *= c2m
+            tau_m[:, 2] *= c3m
+            np.minimum(tau_m, lim_m, out=tau_m)
+            np.maximum(tau_m, -lim_m, out=tau_m)
             # 3. Apply.
             ctrl[:, act_m] = tau_m
             ctrl[:, act_s] = tau_s
             xfrc[:, hand_m, :3] = f_m
             xfrc[:, hand_s, :3] = f_s
-            # Log (state at t, commands applied over [t, t + h]).
-            tr.theta_master[i] = th[:, 0:3]
-            tr.theta_slave[i] = th[:, 3:6]
-            tr.theta_ref[i] = th_ref
-            tr.tip_master[i] = tip[:, 0]
-            tr.tip_slave[i] = tip[:, 1]
-            tr.tau_slave[i] = tau_s
-            tr.tau_comp[i] = ctl.tau_c
-            tr.tau_env_master[i] = tau_env[:, 0:3]
-            tr.tau_env_slave[i] = tau_env[:, 3:6]
-            tr.force_trainer[i] = f_m
-            tr.force_trainee[i] = f_s
-            tr.qpos[i] = qpos_b
+            # Log: the state at t and the commands applied over [t, t + h].
+            tau_s_log[...] = tau_s
+            tau_c_log[...] = ctl.tau_c
+            qpos_log[...] = qpos_b
             if rls_theta is not None:
-                tr.rls_coefficients[i] = rls_theta
+                rls_log[...] = rls_theta
+            log[i] = row
             # 4. Step.
-            tip_prev[:] = tip
-            th_ref_prev[:] = th_ref
+            tip_prev[...] = tip
+            th_ref_prev[...] = th_ref
             try:
-                batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+                batch.step(stage=stage_vel)
             except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
                 failure = SimulationUnstable(i + 1, "MuJoCo state", str(exc))
                 break
@@ -398,13 +385,61 @@ class TelehapticLoop:
         else:
             i = steps
         wall = time.perf_counter() - t0
-        if failure is not None:
-            tr = tr.truncated(i + 1)
-        else:
-            tr.steps_done = steps
+        done = steps if failure is None else i + 1
+        tr = _trace_from_log(log[:done], layout, np.arange(done) * h, has_rls)
         if progress is not None:
             progress(steps, steps)
         return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure)
+
+
+def _row_layout(nq: int, has_rls: bool) -> dict:
+    """Column ranges of the loop's log row."""
+    widths = [
+        ("theta", 6),  # master theta1..3, slave theta1..3
+        ("theta_ref", 3),
+        ("tips", 6),  # master tip, slave tip
+        ("tau_slave", 3),
+        ("tau_comp", 3),
+        ("tau_env", 6),  # master, slave
+        ("force_trainer", 3),
+        ("force_trainee", 3),
+        ("qpos", nq),
+    ]
+    if has_rls:
+        widths.append(("rls", 12))
+    slices, a = {}, 0
+    for key, w in widths:
+        slices[key] = (a, a + w)
+        a += w
+    return {"slices": slices, "width": a}
+
+
+def _trace_from_log(log: np.ndarray, layout: dict, t: np.ndarray, has_rls: bool) -> Trace:
+    """The :class:`Trace` as views into the log (no copies)."""
+    sl = layout["slices"]
+
+    def col(key: str, a: int = 0, b: int | None = None) -> np.ndarray:
+        lo, hi = sl[key]
+        return log[:, :, lo + a : (hi if b is None else lo + b)]
+
+    n_steps, n_sim, _ = log.shape
+    return Trace(
+        time=t,
+        theta_master=col("theta", 0, 3),
+        theta_slave=col("theta", 3, 6),
+        theta_ref=col("theta_ref"),
+        tip_master=col("tips", 0, 3),
+        tip_slave=col("tips", 3, 6),
+        tau_slave=col("tau_slave"),
+        tau_comp=col("tau_comp"),
+        tau_env_master=col("tau_env", 0, 3),
+        tau_env_slave=col("tau_env", 3, 6),
+        force_trainer=col("force_trainer"),
+        force_trainee=col("force_trainee"),
+        rls_coefficients=col("rls").reshape(n_steps, n_sim, 3, 4) if has_rls else None,
+        qpos=col("qpos"),
+        steps_done=n_steps,
+    )
 
 
 def run(config: RunConfig, progress: Callable[[int, int], None] | None = None) -> RunResult:
