@@ -104,8 +104,12 @@ class BenchResult:
     loop_contact_fraction: float
     """Share of steps in which the master tip touches the curve, in the loop."""
     bare_contact_fraction: float
-    """The same, from the bare run's own contact list (``ncon > 0`` between the tip and
-    the curve, master tip only)."""
+    """The same, from the bare run's own contacts (the master tip's, with a positive
+    normal force)."""
+    contact_steps_agree: float
+    """Share of steps at which the bare run's contact state equals the loop's one step
+    later (the loop measures a step's contact torque at the next step); 1 = the same
+    contacts at every step."""
     failure: str | None
     recording_s: float | None = None
     recording_bytes: int | None = None
@@ -289,31 +293,34 @@ def time_batch(
 
 def check_replay(
     loop: TelehapticLoop, result: RunResult, ctrl: np.ndarray, hand: np.ndarray
-) -> tuple[float, float]:
-    """Untimed replay: (largest |qpos - loop qpos| [rad], share of steps in which the
-    master tip has a contact with the curve)."""
+) -> tuple[float, np.ndarray]:
+    """Untimed replay: (largest |qpos - loop qpos| [rad], whether the master tip pushes on
+    the curve at each step (n_steps,) bool: a contact with a positive normal force)."""
     sc, tr = loop.scene, result.trace
     model = sc.model
     data = _initial_data(model, tr.qpos[0, 0])
     hm, hs = _hand_ids(model)
     tip_geom = sc.master.tip_geom
-    curve_geoms = set(sc.curve_geoms.tolist())
+    force = np.zeros(6)
     worst = 0.0
-    touching_steps = 0
+    pushing = np.zeros(ctrl.shape[0], dtype=bool)
     for i in range(ctrl.shape[0]):
         worst = max(worst, float(np.abs(data.qpos - tr.qpos[i, 0]).max()))
         data.ctrl[:] = ctrl[i]
         data.xfrc_applied[hm, :3] = hand[i, 0]
         data.xfrc_applied[hs, :3] = hand[i, 1]
         mujoco.mj_step(model, data)
-        # After mj_step the contact list is the one the step used (at the state before it),
-        # the state whose qfrc_constraint the loop reads at the next step.
-        for c in data.contact[: data.ncon]:
-            g = (int(c.geom1), int(c.geom2))
-            if tip_geom in g and (g[0] in curve_geoms or g[1] in curve_geoms):
-                touching_steps += 1
-                break
-    return worst, touching_steps / max(ctrl.shape[0], 1)
+        # After mj_step the contact list and forces are those of the step just taken; the
+        # loop reads their torques at the next step. A contact in the list may carry no
+        # force (a tip leaving the surface faster than the spring pushes): not touching.
+        for k in range(data.ncon):
+            c = data.contact[k]
+            if tip_geom in (c.geom1, c.geom2):
+                mujoco.mj_contactForce(model, data, k, force)
+                if force[0] > 0.0:
+                    pushing[i] = True
+                    break
+    return worst, pushing
 
 
 def recording_available() -> bool:
@@ -356,8 +363,8 @@ def run_benchmark(
     qpos0 = result.trace.qpos[0, 0]
     bare = time_bare(loop.scene.model, qpos0, ctrl, hand)
     batch = time_batch(loop.scene.model, qpos0, ctrl, hand)
-    worst, bare_contact = check_replay(loop, result, ctrl, hand)
-    loop_contact = float(touching(result.trace.tau_env_master[:, 0:1]).mean())
+    worst, pushing = check_replay(loop, result, ctrl, hand)
+    loop_touch = touching(result.trace.tau_env_master[:, 0:1])[:, 0]
 
     bench = BenchResult(
         case=case,
@@ -371,8 +378,9 @@ def run_benchmark(
         bare_s=bare,
         batch_s=batch,
         replay_max_qpos_error=worst,
-        loop_contact_fraction=loop_contact,
-        bare_contact_fraction=bare_contact,
+        loop_contact_fraction=float(loop_touch.mean()),
+        bare_contact_fraction=float(pushing.mean()),
+        contact_steps_agree=float((pushing[:-1] == loop_touch[1:]).mean()),
         failure=None if result.failure is None else str(result.failure),
         machine=machine,
     )

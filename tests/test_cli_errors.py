@@ -7,8 +7,8 @@ interrupted run exits 130 with one line and leaves the previous output untouched
 
 The subprocess tests run ``python -m telehaptic_mj`` (all at once, they are independent);
 the fuzz tests call :func:`telehaptic_mj.cli.main` in-process, which is ~1000x cheaper per
-case. A run that is valid by accident takes 1.05 s of simulated time (the shortest a run
-may be with the 0.5 s holds at both ends) of case 1.
+case. A run that is valid by accident is 1.05 s of case 1 (valid whichever holds the loop
+puts at both ends: just over two 0.5 s holds).
 """
 
 from __future__ import annotations
@@ -29,7 +29,7 @@ from telehaptic_mj.device import asset_path
 from telehaptic_mj.hands import HandImpedance
 
 SHORT = "1.05"
-"""[s] The shortest valid run: just over the two 0.5 s holds."""
+"""[s] A short run that is valid with holds of up to 0.5 s at each end."""
 HAS_RECORDING = importlib.util.find_spec("telehaptic_mj.recording") is not None
 
 
@@ -324,8 +324,8 @@ BAD = {
         "abc",
         "",
         "1e400",
-        "0.5",
-        "1.0",
+        "-0",
+        "1e-400",
         "1800.5",
         "1e9",
         "0x10",

@@ -105,7 +105,8 @@ def format_bench(b: Any) -> str:
         "",
         f"same contacts: the bare run retraces the loop to {b.replay_max_qpos_error:.2g} rad "
         f"(max |qpos difference|); master tip in contact {100 * b.loop_contact_fraction:.1f} % "
-        f"of steps in the loop, {100 * b.bare_contact_fraction:.1f} % bare",
+        f"of steps in the loop, {100 * b.bare_contact_fraction:.1f} % bare, the same at "
+        f"{100 * b.contact_steps_agree:.1f} % of steps",
         f"not in the loop's time: setup (scene, hands, filters) {b.setup_s:.3f} s, metrics "
         f"{b.metrics_s:.3f} s",
     ]

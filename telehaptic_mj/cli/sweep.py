@@ -1,0 +1,144 @@
+"""``telehaptic sweep``: a grid of case runs in parallel processes, one CSV table."""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+from pathlib import Path
+
+from telehaptic_mj.cli.progress import Progress
+from telehaptic_mj.errors import OptionError
+
+HELP = "run a grid of cases x parameters x seeds in parallel and write one CSV of metrics"
+EPILOG = """\
+parameters (--param NAME=V1,V2,...; units as shown):
+{params}
+
+Each point is one run (one case, one seed, one value of every parameter); the table has a
+row per point: the point, status (ok / failed), error (why it failed), wall time, and the
+metrics of 'telehaptic run'. A failed point is kept as a failed row and the sweep goes on.
+
+exit codes: 0 every point ok, 2 bad input (one line says what), 3 some point failed (the
+table is still written).
+
+examples:
+  telehaptic sweep --case 3 --param contact_k=0.3,0.6,1.2 --param lam=0.95,0.98 \\
+      --seeds 0,1,2 --jobs 2 --out sweep.csv --duration 4
+  telehaptic sweep --case 2,3,4 --param kp_scale=0.5,1,2 --out gains.csv
+"""
+
+
+def _jobs(text: str) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be >= 1, got {text}")
+    return value
+
+
+def _seeds(text: str) -> tuple[int, ...]:
+    out = []
+    for item in text.split(","):
+        try:
+            value = int(item.strip())
+        except ValueError:
+            raise argparse.ArgumentTypeError(
+                f"seeds are comma-separated integers >= 0, got {item.strip()!r}"
+            ) from None
+        if value < 0:
+            raise argparse.ArgumentTypeError(f"a seed must be >= 0, got {value}")
+        out.append(value)
+    return tuple(out)
+
+
+def _cases(text: str) -> tuple[str, ...]:
+    return tuple(item.strip() for item in text.split(","))
+
+
+def default_jobs() -> int:
+    """The CPUs this process may run on."""
+    if hasattr(os, "sched_getaffinity"):
+        return max(len(os.sched_getaffinity(0)), 1)
+    return os.cpu_count() or 1
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    from telehaptic_mj.cli.run import _duration
+    from telehaptic_mj.sweep import PARAMS
+
+    params = "\n".join(f"  {p.name:<13} {p.help}, in {p.range_text()}" for p in PARAMS.values())
+    p = sub.add_parser(
+        "sweep",
+        help=HELP,
+        description=HELP[0].upper() + HELP[1:] + ".",
+        epilog=EPILOG.format(params=params),
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument(
+        "--case",
+        type=_cases,
+        default=("3",),
+        metavar="K[,K...]",
+        help="the cases (1, 2, 3, 4, 3ff; default 3)",
+    )
+    p.add_argument(
+        "--param",
+        action="append",
+        default=[],
+        metavar="NAME=V1,V2,...",
+        help="a parameter and its values; repeat for more parameters (the grid is their product)",
+    )
+    p.add_argument(
+        "--seeds", type=_seeds, default=(0,), metavar="N[,N...]", help="trainee seeds (default 0)"
+    )
+    p.add_argument(
+        "--duration",
+        type=_duration,
+        default=12.0,
+        metavar="S",
+        help="run length [s] of every point (default 12)",
+    )
+    p.add_argument(
+        "--curve", type=Path, metavar="PATH", help="a curve file (default: the thesis's cubic)"
+    )
+    p.add_argument(
+        "--jobs",
+        type=_jobs,
+        default=None,
+        metavar="N",
+        help="worker processes (default: the CPUs available)",
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="PATH", help="the CSV table")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=main)
+
+
+def main(args: argparse.Namespace) -> int:
+    from telehaptic_mj.cli.run import check_output_path
+    from telehaptic_mj.sweep import make_spec, parse_param, run_sweep, write_csv
+
+    if args.out.suffix.lower() != ".csv":
+        raise OptionError(f"--out {args.out}: the table is CSV; its name must end in .csv")
+    check_output_path("--out", args.out)
+    params = [parse_param(text) for text in args.param]
+    spec = make_spec(args.case, params, args.seeds, args.duration, args.curve)
+    n = len(spec.points())
+    jobs = min(args.jobs or default_jobs(), n)
+    bar = Progress(enabled=not args.quiet)
+    try:
+        rows = run_sweep(spec, jobs, lambda done, total: bar.update("sweep", done, total))
+    finally:
+        bar.close()
+    write_csv(rows, args.out)
+    failed = [r for r in rows if r["status"] != "ok"]
+    wall = sum(r["wall_s"] for r in rows)
+    print(
+        f"{n} points on {jobs} process{'es' if jobs > 1 else ''}: {n - len(failed)} ok, "
+        f"{len(failed)} failed ({wall:.1f} s of run time); wrote {args.out}"
+    )
+    for r in failed:
+        print(f"telehaptic sweep: point {r['index']} failed: {r['error']}", file=sys.stderr)
+    return 3 if failed else 0
