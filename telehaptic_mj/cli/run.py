@@ -142,7 +142,8 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 
 def _pct(x: float | None) -> str:
-    return "   -  " if x is None else f"{100 * x:6.2f}"
+    """A fraction as a percentage, three significant digits (errors span 1e-4 to 1e-2)."""
+    return "      -" if x is None else f"{100 * x:7.3g}"
 
 
 def _num(x: float | None, spec: str, scale: float = 1.0) -> str:
@@ -156,9 +157,9 @@ def _num(x: float | None, spec: str, scale: float = 1.0) -> str:
 def format_table(report: dict[str, Any]) -> str:
     """The printed table of a ``telehaptic run`` report."""
     head = (
-        f"{'case':<5} {'':<38} {'rel. tracking error [%]':^29} {'tip error [mm]':^15} "
+        f"{'case':<5} {'':<38} {'rel. tracking error [%]':^31} {'tip error [mm]':^15} "
         f"{'contact':>7} {'max':>6} {'speed':>7}\n"
-        f"{'':<5} {'':<38} {'th1':>6} {'th2':>6} {'th3':>6} {'mean':>7}  {'RMS':>6} {'max':>7}"
+        f"{'':<5} {'':<38} {'th1':>7} {'th2':>7} {'th3':>7} {'mean':>7}  {'RMS':>7} {'max':>7}"
         f" {'[%]':>7} {'|tau|':>6} {'[x RT]':>7}"
     )
     lines = [head, "-" * len(head.splitlines()[0])]
@@ -168,8 +169,8 @@ def format_table(report: dict[str, Any]) -> str:
         mean = None if None in rel else sum(rel) / 3
         lines.append(
             f"{key:<5} {c['title']:<38} {_pct(rel[0])} {_pct(rel[1])} {_pct(rel[2])} "
-            f"{_pct(mean):>7}  {_num(c['rms_tip_error_mm'], '6.3f')}"
-            f" {_num(c['max_tip_error_mm'], '7.3f')}"
+            f"{_pct(mean):>7}  {_num(c['rms_tip_error_mm'], '7.4f')}"
+            f" {_num(c['max_tip_error_mm'], '7.4f')}"
             f" {_num(c['contact_fraction'], '7.1f', 100.0)} {_num(c['max_torque_ratio'], '6.2f')}"
             f" {_num(c['realtime_factor'], '7.1f')}{flag}"
         )
