@@ -10,6 +10,7 @@ inertia S^T M5 S).
 from __future__ import annotations
 
 import functools
+from dataclasses import replace
 
 import mujoco
 import numpy as np
@@ -312,6 +313,7 @@ def _random_torque_run(key: str, seed: int = 0) -> dict[str, np.ndarray]:
     gap = np.empty(steps)
     branch = np.empty(steps)
     overshoot = np.zeros(m.njnt)
+    speed = 0.0
     for i in range(steps):
         if i % hold == 0:
             d.ctrl[:] = rng.uniform(lo, hi)
@@ -323,9 +325,11 @@ def _random_torque_run(key: str, seed: int = 0) -> dict[str, np.ndarray]:
         branch[i] = max(abs(q[2] - (q[3] - q[1])), abs(q[4] + q[2]))
         beyond = np.maximum(q - m.jnt_range[:, 1], m.jnt_range[:, 0] - q)
         overshoot = np.maximum(overshoot, np.where(limited, beyond, 0.0))
+        speed = max(speed, float(np.abs(d.qvel[THETA_DOFS]).max()))
     warnings = np.array([d.warning[i].number for i in range(int(mujoco.mjtWarning.mjNWARNING))])
     return {"gap": gap, "branch": branch, "overshoot": overshoot, "warnings": warnings,
-            "finite": np.array(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all())}
+            "finite": np.array(np.isfinite(d.qpos).all() and np.isfinite(d.qvel).all()),
+            "speed": np.array(speed)}
 
 
 @pytest.mark.parametrize("key", sorted(DEVICES))
@@ -416,12 +420,51 @@ def _print_readme_numbers() -> None:
         print(f"  damping K1..K3 [N m s/rad]: {p.damping}")
         print(f"  torque limits [N m]: {p.torque_limit}; peak force {p.peak_force} N, "
               f"continuous {p.continuous_force} N")
+        lever = np.array([p.l1, p.l1, p.l2])
+        print(f"  ctrlrange [N m]: {m.actuator_ctrlrange[:, 1].tolist()}; continuous force x "
+              f"lever (l1, l1, l2): {(p.continuous_force * lever).tolist()}; peak force x "
+              f"lever (reference only): {np.round(p.peak_force * lever, 6).tolist()}")
+        lim = m.jnt_limited.astype(bool)
+        print(f"  joint stops: solreflimit {np.unique(m.jnt_solref[lim], axis=0).tolist()}, "
+              f"solimplimit {np.unique(m.jnt_solimp[lim], axis=0).tolist()} on "
+              f"{[m.joint(i).name for i in np.flatnonzero(lim)]}")
         ranges = [p.theta1_range, p.theta2_range, p.theta3_range, p.elbow_range]
         print("  ranges [deg] theta1, theta2, theta3, theta3-theta2:",
               [tuple(round(float(np.rad2deg(x)), 3) for x in r) for r in ranges])
         print(f"  M(0) [1e-4 kg m^2] diag {np.diag(cf.mass_matrix(p, np.zeros(3))) * 1e4}")
+        grav = np.abs(cf.gravity_coefficients(p))
         print(f"  gravity N2 = c2 cos th2, N3 = c3 sin th3: (c2, c3) = "
-              f"{tuple(round(c, 6) for c in cf.gravity_coefficients(p))} N m")
+              f"{tuple(round(c, 6) for c in cf.gravity_coefficients(p))} N m; peak share of "
+              f"the torque limit: {np.round(grav / p.torque_limit_array[1:], 3).tolist()}")
+        acc0 = p.torque_limit_array / np.diag(cf.mass_matrix(p, np.zeros(3)))
+        print(f"  torque limit / M_ii(0) [rad/s^2]: {np.round(acc0, 1).tolist()}")
+        if key != "phantom15":
+            p15 = DEVICES["phantom15"]
+            acc15 = p15.torque_limit_array / np.diag(cf.mass_matrix(p15, np.zeros(3)))
+            m_ratio = np.diag(cf.mass_matrix(p, np.zeros(3))) / np.diag(
+                cf.mass_matrix(p15, np.zeros(3))
+            )
+            print(f"  ... {np.round(acc0 / acc15, 2).tolist()} times the 1.5's; torque limits "
+                  f"{np.round(p.torque_limit_array / p15.torque_limit_array, 3).tolist()} "
+                  f"times, M_ii(0) {np.round(m_ratio, 4).tolist()} times")
+        # Kinematics: FK against the tip site, IK round trip, and what min_radius removes.
+        tip = m.site("tip").id
+        fk_err, ik_err = 0.0, 0.0
+        for theta in p.sample_in_limits(np.random.default_rng(10), 2000):
+            _set_pose(m, d, theta)
+            fk_err = max(fk_err, float(np.abs(d.site_xpos[tip] - cf.fk(p, theta)).max()))
+            ik_err = max(ik_err, float(np.abs(cf.ik(p, cf.fk(p, theta)) - theta).max()))
+        box = np.random.default_rng(3).uniform(
+            [p.theta1_range[0], p.theta2_range[0], p.theta3_range[0]],
+            [p.theta1_range[1], p.theta2_range[1], p.theta3_range[1]], (400000, 3))
+        rel3 = box[:, 2] - box[:, 1]
+        box = box[(p.elbow_range[0] <= rel3) & (rel3 <= p.elbow_range[1])]
+        rho = p.l1 * np.cos(box[:, 1]) + p.l2 * np.sin(box[:, 2])
+        print(f"  min_radius {p.min_radius * 1e3:.4g} mm; of the poses inside the angle limits "
+              f"({len(box)} samples) {np.mean(rho < 0):.3%} put the tip behind the theta1 axis, "
+              f"{np.mean(rho < p.min_radius):.3%} closer than min_radius (excluded by in_limits)")
+        print(f"  over 2000 poses in the limits: max |tip site - fk| {fk_err:.2g} m, "
+              f"max |ik(fk(theta)) - theta| {ik_err:.2g} rad")
         rng = np.random.default_rng(16)
         lo, hi = m.actuator_ctrlrange.T
         rel, merr = [], []
@@ -439,11 +482,36 @@ def _print_readme_numbers() -> None:
         run = _random_torque_run(key)
         print(f"  1 s random torques: warnings {run['warnings'].tolist()}, max loop gap "
               f"{run['gap'].max() * 1e6:.3g} um, max branch error {run['branch'].max():.3g} rad,"
-              f" limit overshoot [rad] {np.round(run['overshoot'], 3).tolist()}")
+              f" limit overshoot [rad] {np.round(run['overshoot'], 3).tolist()}, max joint "
+              f"speed {float(run['speed']):.3g} rad/s")
+        runs = [_random_torque_run(key, seed) for seed in range(5)]
+        branch = [float(f"{r['branch'].max():.2g}") for r in runs]
+        print("  seeds 0-4: max loop gap [um] "
+              f"{[round(float(r['gap'].max()) * 1e6, 2) for r in runs]}, max overshoot [rad] "
+              f"{[round(float(r['overshoot'].max()), 3) for r in runs]}, max joint speed "
+              f"[rad/s] {[round(float(r['speed']), 1) for r in runs]}, max branch error [rad] "
+              f"{branch}, warnings "
+              f"{sum(int(r['warnings'].sum()) for r in runs)}")
         home = reachable_fraction(p, (0.0, 0.0, 0.0), DESKTOP_WORKSPACE)
         shifted = reachable_fraction(p, (0.0, 0.025, -0.025), DESKTOP_WORKSPACE)
         print(f"  160x120x120 mm box reachable: {home:.1%} centred on the home tip, "
               f"{shifted:.1%} centred 25 mm up and 25 mm back")
+        axes = [np.linspace(-s / 2, s / 2, 41) for s in DESKTOP_WORKSPACE]
+        pts = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
+        theta = cf.ik(p, pts)
+        hit = np.linalg.norm(cf.fk(p, theta) - pts, axis=-1) < 1e-9
+        missing = ~(hit & p.in_limits(theta))
+        if missing.any():
+            # Why each missing point is missing: beyond the arm's reach (IK cannot hit it),
+            # or reachable only with the elbow opened past its limit theta3 - theta2 <= 55 deg.
+            wide = replace(p, elbow_range=(p.elbow_range[0], np.pi / 2))
+            elbow_only = missing & hit & wide.in_limits(theta)
+            print(f"  missing points (centred box): {missing.sum()} of {len(pts)}, all with "
+                  f"y <= {pts[missing, 1].max() * 1e3:.4g} mm and "
+                  f"z >= {pts[missing, 2].min() * 1e3:.4g} mm; {(missing & ~hit).sum()} beyond "
+                  f"reach (|p - shoulder| > l1 + l2), {elbow_only.sum()} need only "
+                  f"theta3 - theta2 > {np.rad2deg(p.elbow_range[1]):.0f} deg, "
+                  f"{(missing & ~elbow_only & hit).sum()} other")
 
 
 if __name__ == "__main__":
