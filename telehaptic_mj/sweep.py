@@ -36,6 +36,7 @@ import itertools
 import math
 import multiprocessing
 import os
+import signal
 import time
 from collections.abc import Callable, Iterable, Sequence
 from dataclasses import dataclass
@@ -385,7 +386,9 @@ def run_sweep(
                 progress(k + 1, total)
         return rows  # type: ignore[return-value]
     context = multiprocessing.get_context("spawn")
-    pool = concurrent.futures.ProcessPoolExecutor(max_workers=jobs, mp_context=context)
+    pool = concurrent.futures.ProcessPoolExecutor(
+        max_workers=jobs, mp_context=context, initializer=_worker_init
+    )
     try:
         futures = {pool.submit(run_point, p, spec.duration, spec.curve_path): p for p in points}
         for done, future in enumerate(concurrent.futures.as_completed(futures), start=1):
@@ -402,10 +405,21 @@ def run_sweep(
             if progress is not None:
                 progress(done, total)
     except BaseException:
+        # Ctrl-C (or any error here): stop now. The workers ignore SIGINT (their points
+        # would otherwise fail one by one while the pool hands them the next), so end
+        # them; shutdown alone would wait for the points they are running.
+        workers = getattr(pool, "_processes", None) or {}  # no public API before 3.14
+        for proc in list(workers.values()):
+            proc.terminate()
         pool.shutdown(wait=False, cancel_futures=True)
         raise
     pool.shutdown(wait=True)
     return rows  # type: ignore[return-value]
+
+
+def _worker_init() -> None:
+    """In each worker: leave Ctrl-C to the parent, which ends the workers itself."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)
 
 
 def _lost(point: SweepPoint, why: str) -> dict[str, Any]:

@@ -333,3 +333,25 @@ def test_bad_sweep_options_exit_2_with_one_line(
 def test_sweep_table_must_be_csv(tmp_path: Path, capsys: pytest.CaptureFixture[str]) -> None:
     assert _call(["sweep", "--out", str(tmp_path / "s.parquet")]) == 2
     assert ".csv" in capsys.readouterr().err
+
+
+def test_interrupted_parallel_sweep_stops_its_workers_at_once() -> None:
+    import multiprocessing
+    import time
+
+    # Four 12 s points: without stopping them, the workers would run ~1 s longer each.
+    spec = make_spec(["1"], [parse_param("push_force=0.5,1,1.5,2")], [0], 12.0)
+    stopped_at: list[float] = []
+
+    def interrupt(done: int, total: int) -> None:
+        if done >= 1:
+            stopped_at.append(time.perf_counter())
+            raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_sweep(spec, jobs=2, progress=interrupt)
+    assert time.perf_counter() - stopped_at[0] < 0.5
+    deadline = time.perf_counter() + 2.0
+    while multiprocessing.active_children() and time.perf_counter() < deadline:
+        time.sleep(0.05)
+    assert multiprocessing.active_children() == []
