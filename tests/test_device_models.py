@@ -393,6 +393,46 @@ def test_desktop_reaches_its_published_workspace_box():
 # --- the numbers quoted in assets/phantom15.md and assets/phantom_desktop.md -----------
 
 
+def _print_settings_comparison(p: DeviceParams, key: str) -> None:
+    """The random-torque run (seeds 0-4) with the settings before and after commit 421f364.
+
+    Before: torque limits = peak force x lever, MuJoCo's default (soft) joint-stop solref.
+    After: continuous force x lever, stiff stops. Also the two mixed settings.
+    """
+    stiff = ' solreflimit="0.002 1" solimplimit="0.95 0.99 0.001 0.5 2"'
+    lever = np.array([p.l1, p.l1, p.l2])
+    for force_name, force in (("peak", p.peak_force), ("continuous", p.continuous_force)):
+        for stops in ("default", "stiff"):
+            xml = device_xml(replace(p, torque_limit=tuple(force * lever)), key)
+            assert stiff in xml
+            m = mujoco.MjModel.from_xml_string(xml if stops == "stiff" else xml.replace(stiff, ""))
+            a, b = m.site("loop_coupler").id, m.site("loop_forearm").id
+            lo, hi = m.actuator_ctrlrange.T
+            limited = m.jnt_limited.astype(bool)
+            rows = []
+            for seed in range(5):
+                d = mujoco.MjData(m)
+                mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
+                rng = np.random.default_rng(seed)
+                gap = branch = over = speed = 0.0
+                for i in range(round(SIM_SECONDS / m.opt.timestep)):
+                    if i % round(CTRL_PERIOD / m.opt.timestep) == 0:
+                        d.ctrl[:] = rng.uniform(lo, hi)
+                    mujoco.mj_step(m, d)
+                    q = d.qpos
+                    gap = max(gap, float(np.linalg.norm(d.site_xpos[a] - d.site_xpos[b])))
+                    branch = max(branch, abs(q[2] - (q[3] - q[1])), abs(q[4] + q[2]))
+                    beyond = np.maximum(q - m.jnt_range[:, 1], m.jnt_range[:, 0] - q)
+                    over = max(over, float(np.where(limited, beyond, 0.0).max()))
+                    speed = max(speed, float(np.abs(d.qvel[THETA_DOFS]).max()))
+                rows.append((gap, branch, over, speed))
+            r = np.array(rows)
+            print(f"  seeds 0-4, {force_name} force x lever, {stops} stops: loop gap "
+                  f"{r[:, 0].min() * 1e6:.3g}-{r[:, 0].max() * 1e6:.3g} um, branch error "
+                  f"<= {r[:, 1].max():.2g} rad, overshoot {r[:, 2].min():.3f}-{r[:, 2].max():.3f}"
+                  f" rad, joint speed {r[:, 3].min():.0f}-{r[:, 3].max():.0f} rad/s")
+
+
 def _print_readme_numbers() -> None:
     """Print every number the asset READMEs quote: `python tests/test_device_models.py`."""
     from telehaptic_mj.device_xml import LOOP_SOLIMP, LOOP_SOLREF
@@ -492,6 +532,7 @@ def _print_readme_numbers() -> None:
               f"[rad/s] {[round(float(r['speed']), 1) for r in runs]}, max branch error [rad] "
               f"{branch}, warnings "
               f"{sum(int(r['warnings'].sum()) for r in runs)}")
+        _print_settings_comparison(p, key)
         home = reachable_fraction(p, (0.0, 0.0, 0.0), DESKTOP_WORKSPACE)
         shifted = reachable_fraction(p, (0.0, 0.025, -0.025), DESKTOP_WORKSPACE)
         print(f"  160x120x120 mm box reachable: {home:.1%} centred on the home tip, "
