@@ -415,6 +415,7 @@ def _print_settings_comparison(p: DeviceParams, key: str) -> None:
                 mujoco.mj_resetDataKeyframe(m, d, m.key("home").id)
                 rng = np.random.default_rng(seed)
                 gap = branch = over = speed = 0.0
+                elbow = -np.inf
                 for i in range(round(SIM_SECONDS / m.opt.timestep)):
                     if i % round(CTRL_PERIOD / m.opt.timestep) == 0:
                         d.ctrl[:] = rng.uniform(lo, hi)
@@ -425,12 +426,14 @@ def _print_settings_comparison(p: DeviceParams, key: str) -> None:
                     beyond = np.maximum(q - m.jnt_range[:, 1], m.jnt_range[:, 0] - q)
                     over = max(over, float(np.where(limited, beyond, 0.0).max()))
                     speed = max(speed, float(np.abs(d.qvel[THETA_DOFS]).max()))
-                rows.append((gap, branch, over, speed))
+                    elbow = max(elbow, float(q[2]))
+                rows.append((gap, branch, over, speed, elbow))
             r = np.array(rows)
             print(f"  seeds 0-4, {force_name} force x lever, {stops} stops: loop gap "
                   f"{r[:, 0].min() * 1e6:.3g}-{r[:, 0].max() * 1e6:.3g} um, branch error "
                   f"<= {r[:, 1].max():.2g} rad, overshoot {r[:, 2].min():.3f}-{r[:, 2].max():.3f}"
-                  f" rad, joint speed {r[:, 3].min():.0f}-{r[:, 3].max():.0f} rad/s")
+                  f" rad, joint speed {r[:, 3].min():.0f}-{r[:, 3].max():.0f} rad/s, largest "
+                  f"elbow angle {np.rad2deg(r[:, 4].max()):.1f} deg")
 
 
 def _print_readme_numbers() -> None:
