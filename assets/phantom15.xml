@@ -74,7 +74,7 @@
   </equality>
 
   <actuator>
-    <!-- Direct-drive joint torques [N m], saturated at the device's peak torque. -->
+    <!-- Direct-drive joint torques [N m], saturated at the device's continuous torque. -->
     <motor name="theta1_motor" joint="theta1" ctrlrange="-0.301 0.301"/>
     <motor name="theta2_motor" joint="theta2" ctrlrange="-0.301 0.301"/>
     <motor name="theta3_motor" joint="theta3" ctrlrange="-0.238 0.238"/>

@@ -133,8 +133,18 @@ class DeviceParams:
 
 
 def asset_path(name: str) -> Path:
-    """Absolute path of a file shipped in the package's ``assets`` folder."""
-    return Path(str(resources.files("telehaptic_mj.assets").joinpath(name)))
+    """Absolute path of a file shipped in the package's ``assets`` folder.
+
+    Installed, the assets are the package ``telehaptic_mj.assets`` (pyproject maps the
+    repository's top-level ``assets/`` there). Imported from a source tree without an
+    install (``python -m telehaptic_mj`` in a clone), that package does not exist and the
+    repository's ``assets/`` beside the package is used.
+    """
+    try:
+        root = resources.files("telehaptic_mj.assets")
+    except ModuleNotFoundError:
+        return Path(__file__).resolve().parent.parent / "assets" / name
+    return Path(str(root.joinpath(name)))
 
 
 _DEG = math.pi / 180.0

@@ -160,7 +160,7 @@ def device_xml(p: DeviceParams, model_name: str) -> str:
   </equality>
 
   <actuator>
-    <!-- Direct-drive joint torques [N m], saturated at the device's peak torque. -->
+    <!-- Direct-drive joint torques [N m], saturated at the device's continuous torque. -->
     <motor name="theta1_motor" joint="theta1" ctrlrange="{_v(-t1, t1)}"/>
     <motor name="theta2_motor" joint="theta2" ctrlrange="{_v(-t2, t2)}"/>
     <motor name="theta3_motor" joint="theta3" ctrlrange="{_v(-t3, t3)}"/>

@@ -257,7 +257,7 @@ class TelehapticLoop:
         th0 = closedform.ik(p, self.start)
         jac = closedform.jac_tip(p, th0)
         m_total = closedform.mass_matrix(p, th0) + self.config.trainee.mass * jac.T @ jac
-        prior = joint_arx_prior(np.diag(m_total) + p.damping_array * 0.0, self.h)
+        prior = joint_arx_prior(np.diag(m_total), self.h)
         return np.broadcast_to(prior, (self.n_sim, 3, 4))
 
     def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:

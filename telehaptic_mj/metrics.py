@@ -15,6 +15,8 @@ from typing import Any
 
 import numpy as np
 
+from telehaptic_mj.device_xml import TIP_RADIUS
+
 TOUCH_THRESHOLD = 1e-6
 """A tip touches when its contact torque exceeds this [N m] (the solver's zero is exact)."""
 
@@ -86,8 +88,6 @@ def case_metrics(result: Any) -> dict[str, np.ndarray]:
     curve = result.config.curve
     tip_err = tip_error(tr.tip_master, tr.tip_slave)
     limit = scene.slave.params.torque_limit_array
-    from telehaptic_mj.device_xml import TIP_RADIUS
-
     out: dict[str, np.ndarray] = {
         "relative_tracking_error": relative_tracking_error(tr.theta_ref, tr.theta_slave),
         "rms_joint_error_rad": rms_joint_error(tr.theta_ref, tr.theta_slave),

@@ -96,8 +96,8 @@ def test_actuators_are_joint_torques_limited_to_the_device_torque_limits(device_
     np.testing.assert_array_equal(m.actuator_gear[:, 0], 1.0)
     assert m.actuator_ctrllimited.all()
     limit = p.torque_limit_array
-    # 1e-8 relative: the XML writes 9 significant digits.
-    np.testing.assert_allclose(m.actuator_ctrlrange, np.stack([-limit, limit], -1), rtol=1e-8)
+    # 1e-11 relative: the XML writes 12 significant digits.
+    np.testing.assert_allclose(m.actuator_ctrlrange, np.stack([-limit, limit], -1), rtol=1e-11)
 
 
 def test_joint_ranges_match_the_device_limits(device_model):
@@ -153,10 +153,10 @@ def test_jac_tip_matches_mj_jac_site_on_the_loop_manifold(device_model):
 
 # --- dynamics --------------------------------------------------------------------------
 
-# The XML stores 9 significant digits; the COM inertias (pivot tensor minus m d^2) lose
-# about one more to cancellation, so MuJoCo's M and N are the closed form's to ~2e-9
-# relative (1.5: 2e-10; Desktop: 2e-9; with 17 digits both are 4e-16).
-XML_RTOL = 1e-8
+# The XML stores 12 significant digits; the COM inertias (pivot tensor minus m d^2) lose
+# about one more to cancellation, so MuJoCo's M and N are the closed form's to ~1e-12
+# relative (measured 1.7e-13 for the 1.5, 1.5e-12 for the Desktop).
+XML_RTOL = 1e-11
 
 
 def test_mass_matrix_matches_mujoco_reduced_onto_the_loop(device_model):
@@ -231,8 +231,8 @@ def test_accelerations_from_rest_match_closed_form_forward_dynamics(device_model
     """MuJoCo qacc under random torques equals M^-1 (tau - N): the loop is stiff enough.
 
     The connect equality is soft (solref/solimp), so this is not exact; over 2000 poses
-    (`python tests/test_device_models.py`): median 1.3e-4 / max 1.3e-3 (1.5), median
-    7.5e-4 / max 4.6e-3 (Desktop).
+    (`python tests/test_device_models.py`): median 1.55e-4 / max 1.65e-3 (1.5), median
+    7.5e-4 / max 6.4e-3 (Desktop).
     """
     p, m = device_model
     d = mujoco.MjData(m)
@@ -343,7 +343,7 @@ def test_random_torques_for_1s_raise_no_mujoco_warning(key):
 def test_loop_gap_stays_below_20_micrometres_under_random_torques(key):
     run = _random_torque_run(key)
     # The loop's solref time constant is already MuJoCo's minimum at 1 kHz (2 ms), so the
-    # gap scales with the joint accelerations: measured 4.4 um (1.5) and 15 um (Desktop,
+    # gap scales with the joint accelerations: measured 3.3 um (1.5) and 15 um (Desktop,
     # 3-4x the 1.5's accelerations, at its joint-stop impacts). 20 um is 0.015 % of the
     # Desktop's 133 mm links.
     assert run["gap"].max() < 2e-5
