@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from telehaptic_mj.device import DeviceParams
 
@@ -59,54 +60,37 @@ def ik(p: DeviceParams, pos: npt.ArrayLike) -> np.ndarray:
     return np.stack([t1, t2, t3], axis=-1)
 
 
+@njit(cache=True)
+def _ik_kernel(l1: float, l2: float, pos: np.ndarray, out: np.ndarray) -> None:
+    """:func:`ik`'s equations (3.11-3.20) for (n, 3) positions, compiled (numba)."""
+    for a in range(pos.shape[0]):
+        x, y, z = pos[a, 0], pos[a, 1], pos[a, 2]
+        zl = z + l1
+        yl = y - l2
+        big_r = np.hypot(x, zl)
+        r = np.hypot(big_r, yl)
+        cg = min(max((l1 * l1 + r * r - l2 * l2) / (2.0 * l1 * r), -1.0), 1.0)
+        ca = min(max((l1 * l1 + l2 * l2 - r * r) / (2.0 * l1 * l2), -1.0), 1.0)
+        t2 = np.arccos(cg) + np.arctan2(yl, big_r)
+        out[a, 0] = np.arctan2(x, zl)
+        out[a, 1] = t2
+        out[a, 2] = t2 + np.arccos(ca) - 0.5 * np.pi
+
+
 class IKKernel:
     """:func:`ik` for positions of shape (n, 3), allocation-free, for the 1 kHz loop.
 
-    Same equations (3.11-3.20), with the cosine-law constants folded in; results equal
+    The same equations (3.11-3.20) compiled with numba: the numpy form is ~20 calls of
+    interpreter overhead per step (24 us at n = 1 on this machine). Results equal
     :func:`ik`'s to rounding (tests/test_closedform.py).
     """
 
     def __init__(self, p: DeviceParams, n: int) -> None:
-        l1, l2 = p.l1, p.l2
-        self.l1, self.l2 = l1, l2
-        self._k_gamma = l1 * l1 - l2 * l2
-        self._inv_2l1 = 1.0 / (2.0 * l1)
-        self._k_alpha = (l1 * l1 + l2 * l2) / (2.0 * l1 * l2)
-        self._inv_2l1l2 = 1.0 / (2.0 * l1 * l2)
-        self._zl = np.empty(n)
-        self._yl = np.empty(n)
-        self._big_r = np.empty(n)
-        self._r = np.empty(n)
-        self._c = np.empty(n)
-        self._t = np.empty(n)
+        self.l1, self.l2 = float(p.l1), float(p.l2)
 
     def __call__(self, pos: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Joint angles (n, 3) [rad] into ``out`` for tip positions ``pos`` (n, 3) [m]."""
-        x, y, z = pos[:, 0], pos[:, 1], pos[:, 2]
-        zl, yl, big_r, r, c, t = self._zl, self._yl, self._big_r, self._r, self._c, self._t
-        np.add(z, self.l1, out=zl)
-        np.arctan2(x, zl, out=out[:, 0])
-        np.hypot(x, zl, out=big_r)
-        np.subtract(y, self.l2, out=yl)
-        np.hypot(big_r, yl, out=r)
-        np.arctan2(yl, big_r, out=t)  # beta
-        np.multiply(r, r, out=c)  # r^2
-        # alpha first, from r^2: cos(alpha) = k_alpha - r^2 / (2 l1 l2)
-        np.multiply(c, -self._inv_2l1l2, out=zl)
-        zl += self._k_alpha
-        # gamma: cos(gamma) = (l1^2 - l2^2 + r^2) / (2 l1 r)
-        c += self._k_gamma
-        np.divide(c, r, out=c)
-        c *= self._inv_2l1
-        np.minimum(c, 1.0, out=c)  # np.clip's Python wrapper costs more than both
-        np.maximum(c, -1.0, out=c)
-        np.arccos(c, out=c)
-        np.add(c, t, out=out[:, 1])  # theta2 = gamma + beta
-        np.minimum(zl, 1.0, out=zl)
-        np.maximum(zl, -1.0, out=zl)
-        np.arccos(zl, out=zl)
-        zl -= 0.5 * np.pi
-        np.add(out[:, 1], zl, out=out[:, 2])  # theta3 = theta2 + alpha - pi/2
+        _ik_kernel(self.l1, self.l2, pos, out)
         return out
 
 

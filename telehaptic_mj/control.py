@@ -54,11 +54,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from telehaptic_mj import closedform
 from telehaptic_mj.device import DeviceParams
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.rls import BatchRLS
+from telehaptic_mj.rls import BatchRLS, rls_update_kernel
 
 
 @dataclass(frozen=True)
@@ -88,11 +89,9 @@ class NoCompensation:
         [rad], the environment torque of the last step and this step's servo torque [N m]."""
         return self.tau
 
-    def applied(self, tau_c: np.ndarray) -> None:
-        """The correction actually applied after saturation (for the filters' history)."""
-
-    def applied_servo(self, tau_servo: np.ndarray) -> None:
-        """This step's servo torque (for the filters' history)."""
+    def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
+        """The correction actually applied after saturation and this step's servo torque
+        (for the filters' history)."""
 
     def coefficients(self) -> np.ndarray | None:
         return None
@@ -145,6 +144,69 @@ class RLSSettings:
             raise OptionError("RLS warmup and b1_min must be >= 0")
 
 
+@njit(cache=True, error_model="numpy")
+def _rls_correction_kernel(
+    q: np.ndarray,
+    work: np.ndarray,
+    e_buf: np.ndarray,
+    phi: np.ndarray,
+    error: np.ndarray,
+    tau_env: np.ndarray,
+    tau_servo: np.ndarray,
+    hist: np.ndarray,
+    lam: float,
+    p_max: float,
+    b1_max: np.ndarray,
+    rho: float,
+    b1_min: float,
+    update: bool,
+    act: bool,
+    tau_out: np.ndarray,
+) -> None:
+    """One step of :class:`RLSCompensation` for every simulation and joint (module
+    docstring for the equations). ``hist`` (n_sim, 3, 4) holds e(t-1), e(t-2), d(t-1),
+    d(t-2); d(t-1) gets tau_env(t-1) added here, its servo and correction parts were stored
+    by :meth:`RLSCompensation.applied`. ``q`` is the filters' state (``BatchRLS.q``)."""
+    n_sim = error.shape[0]
+    n = q.shape[2] - 1
+    for a in range(n_sim):
+        for j in range(3):
+            hist[a, j, 2] += tau_env[a, j]  # d(t-1) complete
+    if update:
+        for a in range(n_sim):
+            for j in range(3):
+                phi[a, j, 0] = -hist[a, j, 0]
+                phi[a, j, 1] = -hist[a, j, 1]
+                phi[a, j, 2] = hist[a, j, 2]
+                phi[a, j, 3] = hist[a, j, 3]
+        rls_update_kernel(q, phi, error, lam, p_max, work, e_buf)
+        # Projection of b1 onto its physical sign and scale (Goodwin and Sin, Sec. 3.7).
+        for a in range(n_sim):
+            for j in range(3):
+                if q[a, j, 2, n] > b1_max[a, j]:
+                    q[a, j, 2, n] = b1_max[a, j]
+                    q[a, j, n, 2] = b1_max[a, j]
+    for a in range(n_sim):
+        for j in range(3):
+            th = q[a, j]
+            # e(t+1) predicted with tau_c(t) = 0 and tau_env(t) ~ tau_env(t-1).
+            pred = (
+                -th[0, n] * error[a, j]
+                - th[1, n] * hist[a, j, 0]
+                + th[2, n] * (tau_servo[a, j] + tau_env[a, j])
+                + th[3, n] * hist[a, j, 2]
+            )
+            b1 = th[2, n]
+            if act and b1 < -b1_min:
+                tau_out[a, j] = -b1 * pred / (b1 * b1 + rho)
+            else:
+                tau_out[a, j] = 0.0
+            # Shift: e(t-2) <- e(t-1) <- e(t); d(t-2) <- d(t-1) (d(t) set by applied()).
+            hist[a, j, 1] = hist[a, j, 0]
+            hist[a, j, 0] = error[a, j]
+            hist[a, j, 3] = hist[a, j, 2]
+
+
 class RLSCompensation(NoCompensation):
     """Per-joint RLS-identified ARX error model and one-step-ahead correction.
 
@@ -160,63 +222,33 @@ class RLSCompensation(NoCompensation):
         s = settings or RLSSettings()
         self.settings = s
         self.rls = BatchRLS(n_sim, 3, 4, lam=s.lam, p0=s.p0, p_max=s.p_max, theta0=theta0)
-        # Parameter projection (Goodwin and Sin, Sec. 3.7): b1 is kept at or below a
-        # fraction of the prior's (negative) b1, the physically known sign and scale.
-        self._b1_max = None if theta0 is None else np.asarray(theta0)[..., 2] * s.b1_floor
-        shape = (n_sim, 3)
-        self._e1 = np.zeros(shape)  # e(t-1)
-        self._e2 = np.zeros(shape)  # e(t-2)
-        self._d1 = np.zeros(shape)  # d(t-1); its tau_env(t-1) is added at step t
-        self._d2 = np.zeros(shape)  # d(t-2)
+        # Parameter projection: b1 is kept at or below a fraction of the prior's (negative)
+        # b1, the physically known sign and scale; +inf (no projection) without a prior.
+        self._b1_max = np.full((n_sim, 3), np.inf)
+        if theta0 is not None:
+            self._b1_max[...] = np.asarray(theta0)[..., 2] * s.b1_floor
+        self._p_max = -1.0 if s.p_max is None else float(s.p_max)
+        self._hist = np.zeros((n_sim, 3, 4))  # e(t-1), e(t-2), d(t-1), d(t-2)
         self._phi = np.zeros((n_sim, 3, 4))
-        self._pred = np.zeros(shape)
-        self._den = np.zeros(shape)
-        self._active = np.zeros(shape, dtype=bool)
+        self._work = np.zeros(5)
+        self._e = np.zeros((n_sim, 3))
         self._steps = 0
 
     def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
         """Update with e(t), tau_env(t-1) and tau_servo(t); return tau_c(t) [N m], (n_sim, 3)."""
-        phi, st = self._phi, self.settings
-        self._d1 += tau_env  # d(t-1) is complete once tau_env(t-1) is measured
-        if self._steps >= 2:  # the regressor needs two steps of history
-            phi[..., 0] = -self._e1
-            phi[..., 1] = -self._e2
-            phi[..., 2] = self._d1
-            phi[..., 3] = self._d2
-            self.rls.update(phi, error)
-            if self._b1_max is not None:
-                self.rls.project_max(2, self._b1_max)
+        st = self.settings
+        update = self._steps >= 2  # the regressor needs two steps of history
         self._steps += 1
-        theta = self.rls.theta
-        # e(t+1) predicted with tau_c(t) = 0 and tau_env(t) ~ tau_env(t-1).
-        phi[..., 0] = -error
-        phi[..., 1] = -self._e1
-        np.add(tau_servo, tau_env, out=phi[..., 2])
-        phi[..., 3] = self._d1
-        np.vecdot(phi, theta, out=self._pred)
-        # tau_c = -b1 e0 / (b1^2 + rho), only where b1 has the physical sign.
-        b1 = theta[..., 2]
-        np.multiply(b1, b1, out=self._den)
-        self._den += st.rho
-        np.multiply(b1, self._pred, out=self.tau)
-        np.negative(self.tau, out=self.tau)
-        np.less(b1, -st.b1_min, out=self._active)
-        if self._steps <= st.warmup:
-            self._active.fill(False)
-        np.divide(self.tau, self._den, out=self.tau, where=self._active)
-        np.logical_not(self._active, out=self._active)
-        np.copyto(self.tau, 0.0, where=self._active)
-        # Shift the histories. d(t) is filled in by applied() and applied_servo().
-        self._e2[...] = self._e1
-        self._e1[...] = error
-        self._d2[...] = self._d1
+        _rls_correction_kernel(
+            self.rls.q, self._work, self._e, self._phi, error, tau_env, tau_servo,
+            self._hist, st.lam, self._p_max, self._b1_max, st.rho, st.b1_min,
+            update, self._steps > st.warmup, self.tau,
+        )
         return self.tau
 
-    def applied(self, tau_c: np.ndarray) -> None:
-        self._d1[...] = tau_c
-
-    def applied_servo(self, tau_servo: np.ndarray) -> None:
-        self._d1 += tau_servo
+    def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
+        # d(t) = tau_servo(t) + tau_c(t); tau_env(t) is added at the next step.
+        np.add(tau_c, tau_servo, out=self._hist[:, :, 2])
 
     def coefficients(self) -> np.ndarray:
         return self.rls.coefficients()
@@ -253,7 +285,6 @@ class SlaveController:
         self.kp = np.asarray(gains.kp, dtype=float)
         self.kd = np.asarray(gains.kd, dtype=float)
         self.limit = slave.torque_limit_array
-        self.neg_limit = -self.limit
         self.compensator = compensator
         self.c2, self.c3 = closedform.gravity_coefficients(slave)
         shape = (n_sim, 3)
@@ -261,8 +292,6 @@ class SlaveController:
         self.tau_servo = np.zeros(shape)
         self.tau_c = np.zeros(shape)
         self.error = np.zeros(shape)
-        self.gravity = np.zeros(shape)  # column 0 stays 0: no gravity on theta1
-        self._tmp = np.zeros(shape)
 
     def command(
         self,
@@ -274,26 +303,56 @@ class SlaveController:
     ) -> np.ndarray:
         """Joint torques [N m] (n_sim, 3) from reference and state (n_sim, 3) [rad, rad/s]
         and the environment torque of the last step [N m]."""
-        np.subtract(theta_ref, theta, out=self.error)
-        np.multiply(self.kp, self.error, out=self.tau_servo)
-        np.subtract(dtheta_ref, dtheta, out=self._tmp)
-        self._tmp *= self.kd
-        self.tau_servo += self._tmp
+        _servo_kernel(self.kp, self.kd, theta_ref, dtheta_ref, theta, dtheta, self.error,
+                      self.tau_servo)
         tau_c = self.compensator.update(self.error, tau_env, self.tau_servo)
-        # Gravity compensation, N2 = c2 cos th2, N3 = c3 sin th3 (closed form, eq. 3.89-3.90).
-        g = self.gravity
-        np.cos(theta[:, 1], out=g[:, 1])
-        np.sin(theta[:, 2], out=g[:, 2])
-        g[:, 1] *= self.c2
-        g[:, 2] *= self.c3
-        tau = self.tau
-        np.add(self.tau_servo, tau_c, out=tau)
-        tau += g
-        np.minimum(tau, self.limit, out=tau)
-        np.maximum(tau, self.neg_limit, out=tau)
-        # What the correction really was after saturation, for the filters' history.
-        np.subtract(tau, self.tau_servo, out=self.tau_c)
-        self.tau_c -= g
-        self.compensator.applied(self.tau_c)
-        self.compensator.applied_servo(self.tau_servo)
-        return tau
+        _finish_kernel(self.c2, self.c3, self.limit, theta, self.tau_servo, tau_c, self.tau,
+                       self.tau_c)
+        self.compensator.applied(self.tau_c, self.tau_servo)
+        return self.tau
+
+
+@njit(cache=True)
+def _servo_kernel(
+    kp: np.ndarray,
+    kd: np.ndarray,
+    theta_ref: np.ndarray,
+    dtheta_ref: np.ndarray,
+    theta: np.ndarray,
+    dtheta: np.ndarray,
+    error: np.ndarray,
+    tau_servo: np.ndarray,
+) -> None:
+    """e = theta_ref - theta and tau_servo = Kp e + Kd (dtheta_ref - dtheta), (n_sim, 3)."""
+    for a in range(theta.shape[0]):
+        for j in range(3):
+            e = theta_ref[a, j] - theta[a, j]
+            error[a, j] = e
+            tau_servo[a, j] = kp[j] * e + kd[j] * (dtheta_ref[a, j] - dtheta[a, j])
+
+
+@njit(cache=True)
+def _finish_kernel(
+    c2: float,
+    c3: float,
+    limit: np.ndarray,
+    theta: np.ndarray,
+    tau_servo: np.ndarray,
+    tau_c: np.ndarray,
+    tau: np.ndarray,
+    tau_c_applied: np.ndarray,
+) -> None:
+    """tau = sat(tau_servo + tau_c + N(theta)) with N2 = c2 cos th2, N3 = c3 sin th3
+    (eq. 3.89-3.90), and the correction that saturation really let through."""
+    for a in range(theta.shape[0]):
+        g1 = c2 * np.cos(theta[a, 1])
+        g2 = c3 * np.sin(theta[a, 2])
+        for j in range(3):
+            g = 0.0 if j == 0 else (g1 if j == 1 else g2)
+            t = tau_servo[a, j] + tau_c[a, j] + g
+            if t > limit[j]:
+                t = limit[j]
+            elif t < -limit[j]:
+                t = -limit[j]
+            tau[a, j] = t
+            tau_c_applied[a, j] = t - tau_servo[a, j] - g

@@ -26,16 +26,13 @@ amplified by 1/lambda every step and overflows (36,417 steps of random data at l
 Implementation: one augmented matrix per channel,
 ``Q = [[P, theta], [theta^T, -V]]`` of shape (n_par + 1, n_par + 1). One matrix-vector
 product ``Q[:, :n_par] phi = [P phi; theta^T phi]`` yields both the gain direction and the
-prediction, and one symmetric rank-one downdate ``Q -= s s^T`` with
-``s = [P phi; -e] / sqrt(den)`` updates P, theta (the off-diagonal block gets
-``+ P phi e / den``) and the loss together; an elementwise scaling then applies 1/lambda to
-P and lambda to the loss. ``V(t) = lambda (V(t-1) + e^2 / den)`` is the minimum of the
-weighted cost above (prior term included), exposed by :meth:`BatchRLS.loss`. That is ten
-numpy calls per step whatever the batch size, none of them with a broadcast operand:
-numpy 2.4 allocates an iterator buffer (up to 8192 elements) for every broadcast operand,
-so per-pair scalars are applied with ``matmul`` against (1, 1) matrices instead, and
-allocation does not grow with the batch (measured: about 1 kB of iterator bookkeeping per
-call at any n_sim).
+prediction, and one symmetric rank-one downdate ``Q -= w w^T / den`` with
+``w = [P phi; -e]`` updates P, theta (the off-diagonal block gets ``+ P phi e / den``) and
+the loss together; a scaling then applies 1/lambda to P and lambda to the loss.
+``V(t) = lambda (V(t-1) + e^2 / den)`` is the minimum of the weighted cost above (prior
+term included), exposed by :meth:`BatchRLS.loss`. The step is one compiled (numba) kernel,
+:func:`rls_update_kernel`, looping over the pairs: as ten numpy calls it cost 7 us at
+n_sim = 1, compiled 0.7 us (``python -m telehaptic_mj.rls``); it allocates nothing.
 
 Covariance wind-up (measured, see tests/test_rls.py)
 ----------------------------------------------------
@@ -72,8 +69,61 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
+from numba import njit
 
 from telehaptic_mj.errors import OptionError
+
+
+@njit(cache=True, error_model="numpy")
+def rls_update_kernel(
+    q: np.ndarray,
+    phi: np.ndarray,
+    y: np.ndarray,
+    lam: float,
+    p_max: float,
+    w: np.ndarray,
+    e_out: np.ndarray,
+) -> None:
+    """One RLS step for every (sim, channel) pair of ``q`` (n_sim, n_ch, n+1, n+1), in place.
+
+    Q -= w w^T / den with w = [P phi; phi^T theta - y], den = lambda_t + phi^T P phi, then
+    the P block scaled by 1/lambda_t and the loss by lambda_t (module docstring).
+    lambda_t = lambda while trace(P) <= lambda p_max, else 1 (``p_max`` <= 0: no guard).
+    ``w`` (n+1,) is a work buffer; ``e_out`` (n_sim, n_ch) receives the a-priori errors.
+    Compiled (numba): the numpy form costs ~10 calls of interpreter overhead per step.
+    """
+    n_sim, n_ch, n1, _ = q.shape
+    n = n1 - 1
+    inv_lam = 1.0 / lam
+    for a in range(n_sim):
+        for c in range(n_ch):
+            qq = q[a, c]
+            forget = True
+            if p_max > 0.0:
+                trace = 0.0
+                for i in range(n):
+                    trace += qq[i, i]
+                forget = trace <= lam * p_max
+            for i in range(n1):
+                acc = 0.0
+                for j in range(n):
+                    acc += qq[i, j] * phi[a, c, j]
+                w[i] = acc
+            den = lam if forget else 1.0
+            for j in range(n):
+                den += phi[a, c, j] * w[j]
+            w[n] -= y[a, c]
+            inv_den = 1.0 / den
+            # (w_i w_j) / den is the same product both ways round: P stays exactly symmetric.
+            for i in range(n1):
+                for j in range(n1):
+                    qq[i, j] -= w[i] * w[j] * inv_den
+            if forget:
+                for i in range(n):
+                    for j in range(n):
+                        qq[i, j] *= inv_lam
+                qq[n, n] *= lam
+            e_out[a, c] = -w[n]
 
 
 def _check_positive_int(name: str, value: object) -> int:
@@ -150,44 +200,13 @@ class BatchRLS:
 
         # State: Q = [[P, theta], [theta^T, -V]] per channel (module docstring).
         self._q = np.zeros((*batch, n + 1, n + 1))
-        self._q_cols = self._q[..., :, :n]  # [P; theta^T]: its product with phi is [P phi; yhat]
         self._q_p = self._q[..., :n, :n]
         self.theta = self._q[..., :n, n].view()
         self.P = self._q_p.view()
         self.theta.flags.writeable = False
         self.P.flags.writeable = False
-        # 1/lambda on the P block, 1 on theta, lambda on the loss; stored at full size because
-        # numpy (2.4) allocates an iterator buffer for every broadcast operand.
-        scale = np.ones((n + 1, n + 1))
-        scale[:n, :n] = 1.0 / self.lam
-        scale[n, n] = self.lam
-        self._scale = np.broadcast_to(scale, (*batch, n + 1, n + 1)).copy()
-
-        # Work buffers and the views of them the hot path uses.
-        self._w = np.empty((*batch, n + 1))  # [P phi; yhat - y]
-        self._w_p = self._w[..., :n]
-        self._w_last = self._w[..., n]
-        self._w_col = self._w[..., :, None]
-        self._den = np.empty((*batch, 1, 1))  # lambda + phi^T P phi
-        self._den_flat = self._den[..., 0, 0]
-        self._rsqrt = np.empty((*batch, 1, 1))  # den^-1/2
-        self._s = np.empty((*batch, n + 1))  # w / sqrt(den)
-        self._s_col = self._s[..., :, None]
-        self._s_row = self._s[..., None, :]
-        self._outer = np.empty((*batch, n + 1, n + 1))
+        self._work = np.empty(n + 1)
         self._e = np.empty(batch)
-        if self.p_max is not None:
-            # Per pair: f = 1 forgets, f = 0 does not; D_t = 1 + f (D - 1), whose loss entry is
-            # lambda_t. Exact for lambda >= 1/2 (both differences are), so a guard that never
-            # acts changes no bit.
-            self._p_diag = self._q_p.diagonal(axis1=-2, axis2=-1)  # a view, (n_sim, n_ch, n)
-            self._headroom = np.empty(batch)
-            self._f = np.empty((*batch, 1, 1))
-            self._f_flat = self._f[..., 0, 0]
-            self._delta = (scale - 1.0).reshape(1, (n + 1) ** 2)
-            self._d_t_flat = np.empty((*batch, 1, (n + 1) ** 2))
-            self._d_t = self._d_t_flat.reshape(*batch, n + 1, n + 1)
-            self._lam_t = self._d_t[..., n, n]
 
         self.reset(theta0)
 
@@ -219,34 +238,17 @@ class BatchRLS:
             e = y - phi^T theta(t-1), shape (n_sim, n_ch), in the units of y. This is an
             internal buffer, overwritten by the next update: copy it to keep it.
         """
-        w, den, s, outer, q = self._w, self._den_flat, self._s_col, self._outer, self._q
-        np.matvec(self._q_cols, phi, out=w)  # [P phi; phi^T theta]
-        np.vecdot(phi, self._w_p, out=den)
-        if self.p_max is None:
-            np.add(den, self.lam, out=den)
-            scale = self._scale
-        else:
-            np.add(den, self._forgetting(), out=den)
-            scale = self._d_t
-        np.subtract(self._w_last, y, out=self._w_last)  # -e: the sign that adds k e to theta
-        # Q -= s s^T, s = w / sqrt(den): P - (P phi)(P phi)^T / den, theta + P phi e / den,
-        # -V - e^2 / den. s_i s_j == s_j s_i bit for bit, so P stays exactly symmetric.
-        # matmul scales by a per-pair scalar without the buffer a broadcast would allocate.
-        np.power(self._den, -0.5, out=self._rsqrt)
-        np.matmul(self._w_col, self._rsqrt, out=s)
-        np.matmul(s, self._s_row, out=outer)
-        np.subtract(q, outer, out=q)
-        np.multiply(q, scale, out=q)
-        return np.negative(self._w_last, out=self._e)
+        rls_update_kernel(
+            self._q, phi, y, self.lam, -1.0 if self.p_max is None else self.p_max,
+            self._work, self._e,
+        )
+        return self._e
 
-    def _forgetting(self) -> np.ndarray:
-        """lambda_t per pair (and D_t): lambda while trace(P) <= lambda p_max, else 1."""
-        np.add.reduce(self._p_diag, axis=-1, out=self._headroom)  # trace(P(t-1))
-        np.subtract(self.lam * self.p_max, self._headroom, out=self._headroom)
-        np.heaviside(self._headroom, 1.0, out=self._f_flat)  # a float 0/1: no cast buffer
-        np.matmul(self._f, self._delta, out=self._d_t_flat)
-        np.add(self._d_t_flat, 1.0, out=self._d_t_flat)
-        return self._lam_t
+    @property
+    def q(self) -> np.ndarray:
+        """The state Q = [[P, theta], [theta^T, -V]], (n_sim, n_ch, n_par + 1, n_par + 1),
+        for compiled callers of :func:`rls_update_kernel` (writing it changes the filter)."""
+        return self._q
 
     def project_max(self, index: int, upper: np.ndarray) -> None:
         """Clamp parameter ``index`` of every pair to at most ``upper`` (n_sim, n_ch), in place.

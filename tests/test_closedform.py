@@ -248,3 +248,14 @@ def test_closed_form_broadcasts_over_leading_axes(device_params):
             assert batched[name].shape[:2] == (2, 5), name
             np.testing.assert_allclose(batched[name][i, j], value, rtol=1e-13, atol=1e-15,
                                        err_msg=name)
+
+
+def test_compiled_ik_kernel_equals_the_closed_form_ik(device_params):
+    """The loop's compiled IK (IKKernel) and :func:`ik` are the same equations: equal to
+    rounding (1e-12 rad; observed ~1e-15) over poses inside the limits."""
+    p = device_params
+    theta = p.sample_in_limits(np.random.default_rng(40), 1000)
+    pos = cf.fk(p, theta)
+    out = np.empty_like(pos)
+    cf.IKKernel(p, len(pos))(pos, out)
+    np.testing.assert_allclose(out, cf.ik(p, pos), rtol=0, atol=1e-12)
