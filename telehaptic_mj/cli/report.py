@@ -1,0 +1,119 @@
+"""``telehaptic report``: the thesis's figures redrawn from our runs, with report.md."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+from telehaptic_mj.cli.progress import Progress
+from telehaptic_mj.cli.run import MAX_SIMULATED, _duration, _positive, _seed
+from telehaptic_mj.errors import OptionError, TelehapticError
+
+HELP = "run what the thesis's figures need and write them as PNGs with report.md"
+DESCRIPTION = """\
+Runs the Chapter 3 open-loop responses (closed form and MuJoCo), the cases 1-4 and 3ff,
+and the closed-form linear and nonlinear replays of case 3, then writes into DIR:
+
+  fig3_10.png, fig3_11.png (+ fig3_11_near_equilibrium.png)   open loop, Ch. 3
+  fig4_18.png                    RLS coefficients (closed-form nonlinear slave, case 3)
+  fig4_19..21.png, fig4_22..24.png   linear / nonlinear model: master, slave, error
+  fig5_2..4.png                  case 2: master angles, slave angles, errors
+  fig5_6-8.png                   case 3: RLS coefficients (MuJoCo)
+  fig5_9.png, fig5_10.png        case 3: slave angles, errors
+  fig5_12.png, fig5_13.png       case 4: slave angles, errors
+  fig5_14.png                    relative tracking error per joint and case
+  report.json                    the numbers
+  report.md                      the figures with captions and the tables thesis vs ours
+
+report.md is written last, once every figure it links exists. At the defaults (12 s
+cases) the whole report takes about half a minute.
+
+exit codes: 0 ok, 2 bad option, 3 a case went unstable (the report is still written,
+the case marked failed).
+"""
+MAX_OPEN_LOOP = 300.0
+"""[s] Longest open-loop run: its MuJoCo arrays hold every 1 ms step (~0.1 kB each)."""
+EPILOG = """\
+examples:
+  telehaptic report --out out/report
+  telehaptic report --out /tmp/quick --duration 2 --open-loop-duration 2 --quiet
+"""
+
+
+def _open_loop_duration(text: str) -> float:
+    value = _positive("open-loop duration")(text)
+    if value > MAX_OPEN_LOOP:
+        raise argparse.ArgumentTypeError(
+            f"open-loop duration must be at most {MAX_OPEN_LOOP:g} s, got {text}")
+    return value
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser(
+        "report",
+        help=HELP,
+        description=DESCRIPTION,
+        epilog=EPILOG,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+                   help="folder for the figures and report.md (created if missing)")
+    p.add_argument("--duration", type=_duration, default=12.0, metavar="S",
+                   help="length of each case [s] (default 12, as the thesis's figures)")
+    p.add_argument("--seed", type=_seed, default=0, metavar="N",
+                   help="the trainee's seed (default 0)")
+    p.add_argument("--open-loop-duration", type=_open_loop_duration, default=None,
+                   metavar="S",
+                   help="length of every open-loop run of Chapter 3 [s] (default: the "
+                        "thesis's 10 s, and 30 s for the run from near the equilibrium)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=main)
+
+
+def check_output_dir(option: str, folder: Path) -> None:
+    """Fail before any simulation if ``folder`` cannot hold the report: it is created if
+    missing and a temporary file is made in it and removed."""
+    if folder.exists() and not folder.is_dir():
+        raise OptionError(f"{option} {folder}: is a file, not a folder")
+    blocker = next((p for p in folder.parents if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise OptionError(f"{option} {folder}: {blocker} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(f"{option} {folder}: cannot write in it ({why})") from None
+
+
+def main(args: argparse.Namespace) -> int:
+    from telehaptic_mj.report import CASE_KEYS, ReportSettings, make_report
+
+    # Every case's trace is held until the figures are drawn.
+    if args.duration * len(CASE_KEYS) > MAX_SIMULATED:
+        raise OptionError(
+            f"--duration {args.duration:g} s x {len(CASE_KEYS)} cases: at most "
+            f"{MAX_SIMULATED:g} simulated seconds per report (the traces are held in memory)")
+    settings = ReportSettings(duration=args.duration, seed=args.seed,
+                              open_loop_duration=args.open_loop_duration)
+    check_output_dir("--out", args.out)
+    start = time.perf_counter()
+    bar = Progress(enabled=not args.quiet)
+    try:
+        data, paths = make_report(args.out, settings, progress=bar.update)
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise TelehapticError(f"--out {args.out}: cannot write ({why})") from None
+    finally:
+        bar.close()
+    n_png = sum(1 for p in paths if p.suffix == ".png")
+    print(f"wrote {args.out / 'report.md'} with {n_png} figures "
+          f"({time.perf_counter() - start:.1f} s)")
+    failed = [o for o in data.outcomes.values() if o.failed]
+    for o in failed:
+        print(f"telehaptic report: case {o.key}: {o.result.failure}", file=sys.stderr)
+    return failed[0].result.failure.exit_code if failed else 0

@@ -1,0 +1,888 @@
+"""The thesis's figures redrawn from our own runs, and ``report.md`` beside them.
+
+:func:`compute` runs what the figures need (the Chapter 3 open-loop runs in the closed form
+and MuJoCo, the cases 1-4 and 3ff, and the closed-form linear and nonlinear replays of
+case 3); :func:`write_report` draws every figure, writes it atomically, then writes
+``report.json`` (the numbers) and last ``report.md`` (figures, captions, tables), so
+report.md never links a file that is not there. :func:`make_report` does both.
+
+Which run each figure is drawn from:
+
+* 3.10, 3.11 — :func:`telehaptic_mj.analysis.run_open_loop` of the thesis's undamped
+  (3.123) and damped (3.128) runs, closed form and MuJoCo side by side; a third figure, the
+  damped run from near the stable equilibrium, shows what does converge;
+* 4.18 — the RLS coefficients of the closed-form nonlinear replay of case 3
+  (:func:`telehaptic_mj.models.replay`, Section 4.12's plant: the thesis drew 4.18 from its
+  Chapter 4 model of Figure 4.8); 5.6-5.8 — the same filters in the MuJoCo run of case 3;
+* 4.19-4.21 and 4.22-4.24 — the linear and nonlinear replays of case 3, per joint: master
+  (reference), slave and error, as the thesis's panels (a)-(c);
+* 5.2-5.4, 5.9-5.10, 5.12-5.13 — the MuJoCo runs of cases 2, 3 and 4;
+* 5.14 — relative tracking error per joint and case, RMS(e)/RMS(theta_ref)
+  (:mod:`telehaptic_mj.metrics`), beside the thesis's reductions (Section 5.3).
+
+The master is a PHANToM Desktop and the slave a PHANToM 1.5 (:mod:`telehaptic_mj.scene`),
+so their joint angles differ; errors are e = theta_ref - theta_slave, theta_ref being the
+slave's inverse kinematics of the master's tip, as everywhere in the project.
+
+Figures are drawn with matplotlib's object API on the Agg canvas (no pyplot, no global
+backend switch); nothing here prints.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import math
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import matplotlib
+import numpy as np
+from matplotlib.backends.backend_agg import FigureCanvasAgg
+from matplotlib.figure import Figure
+from matplotlib.patches import Patch
+from matplotlib.ticker import ScalarFormatter
+
+from telehaptic_mj import __version__, analysis
+from telehaptic_mj.cases import CASES, curve_pair
+from telehaptic_mj.device import PHANTOM_15
+from telehaptic_mj.errors import OptionError
+from telehaptic_mj.experiment import CaseOutcome, report_dict, run_cases
+from telehaptic_mj.io import atomic_write_bytes, atomic_write_json
+from telehaptic_mj.metrics import reduction, relative_tracking_error
+from telehaptic_mj.models import PLANTS, ReplayTrace, replay
+
+CASE_KEYS = ("1", "2", "3", "4", "3ff")
+"""The cases the report runs: the thesis's four and the non-adaptive comparison."""
+THESIS_REDUCTIONS = {"3_vs_2": 0.60, "4_vs_3": 0.20}
+"""Section 5.3: case 3 cuts the relative tracking error by "almost 60 %" against case 2,
+case 4 by "20 % more" against case 3. The thesis prints no absolute values."""
+THESIS_CASE_CLAIMS = {
+    "1": "almost zero tracking error (5.2.1)",
+    "2": "very large tracking errors (Fig. 5.4)",
+    "3": "~60 % below case 2 (5.3)",
+    "4": "~20 % below case 3 (5.3)",
+    "3ff": "not in the thesis",
+}
+THESIS_MODEL_CLAIMS = {
+    "linear": "almost zero error (4.11, 4.13)",
+    "nonlinear": "small, acceptable errors (4.12, 4.13)",
+}
+PLANT_FIGURES = {"linear": (19, 20, 21), "nonlinear": (22, 23, 24)}
+"""Figure numbers 4.x of each replay's joints 1-3."""
+
+DPI = 110
+STYLE: dict[str, Any] = {
+    "font.size": 9.0,
+    "axes.titlesize": 9.5,
+    "axes.labelsize": 9.0,
+    "figure.titlesize": 11.0,
+    "figure.titleweight": "bold",
+    "legend.fontsize": 8.0,
+    "legend.framealpha": 0.85,
+    "axes.grid": True,
+    "grid.alpha": 0.35,
+    "grid.linewidth": 0.6,
+    "lines.linewidth": 1.2,
+    "axes.spines.top": False,
+    "axes.spines.right": False,
+    "figure.dpi": DPI,
+    "savefig.dpi": DPI,
+    "axes.formatter.useoffset": False,
+    "axes.formatter.limits": (-4, 5),
+}
+"""The one style of every figure (matplotlib rcParams, applied per figure)."""
+JOINT_COLORS = ("#1f5fa8", "#c8452c", "#2e8b3a")
+"""theta1, theta2, theta3."""
+MODEL_COLORS = {"closed form": "#1f5fa8", "MuJoCo": "#c8452c"}
+REFERENCE = {"color": "0.35", "linestyle": "--", "linewidth": 1.0}
+"""Reference lines (the master's trajectory, a target pose)."""
+THESIS_BAR = {"facecolor": "white", "edgecolor": "0.3", "hatch": "///", "linewidth": 0.8}
+"""Bars that show the thesis's numbers."""
+_SUB = "\u2081\u2082\u2083"  # subscripts 1-3 for plain-text labels
+
+
+# --- settings and computation --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class ReportSettings:
+    """What :func:`compute` runs."""
+
+    duration: float = 12.0
+    """Length of each case [s] (the thesis's figures: 12 s). RunConfig holds the master at
+    rest for min(0.5, 0.1 duration) at the start and the end."""
+    seed: int = 0
+    """The trainee's seed (one simulation per case)."""
+    open_loop_duration: float | None = None
+    """Length of every open-loop run [s]; None: each run's own (10 s, the thesis's Figures
+    3.10-3.11; 30 s for the run from near the equilibrium)."""
+
+    def __post_init__(self) -> None:
+        if not (math.isfinite(self.duration) and self.duration > 0):
+            raise OptionError(f"duration must be > 0 s, got {self.duration!r}")
+        if self.seed < 0:
+            raise OptionError(f"seed must be >= 0, got {self.seed}")
+        old = self.open_loop_duration
+        if old is not None and not (math.isfinite(old) and old > 0):
+            raise OptionError(f"open-loop duration must be > 0 s, got {old!r}")
+
+
+@dataclass
+class ReportData:
+    """Everything the figures and tables are drawn from."""
+
+    settings: ReportSettings
+    open_loop: dict[str, analysis.OpenLoopResult]
+    """By case name: "undamped" (Fig. 3.10), "damped" (Fig. 3.11), "damped_near_equilibrium"."""
+    chapter3: dict[str, Any]
+    """:func:`telehaptic_mj.analysis.chapter3_json` with the summaries of ``open_loop``."""
+    outcomes: dict[str, CaseOutcome]
+    cases: dict[str, Any]
+    """:func:`telehaptic_mj.experiment.report_dict` of ``outcomes``."""
+    replays: dict[str, ReplayTrace]
+    """Case 3 replayed by the "linear" and "nonlinear" closed-form plants."""
+    timings: dict[str, float] = field(default_factory=dict)
+    """Wall seconds per stage."""
+
+
+Progress = Callable[[str, int, int], None]
+_LABEL = 12  # progress labels padded to one width: the bar redraws one line in place
+
+
+def _label(text: str) -> str:
+    return text.ljust(_LABEL)
+
+
+def compute(settings: ReportSettings | None = None, progress: Progress | None = None) -> ReportData:
+    """Run the open-loop analysis, the cases and the replays of case 3.
+
+    ``progress(label, done, total)`` is told about each stage (the cases step by step).
+    """
+    s = settings or ReportSettings()
+    tick = progress or (lambda label, done, total: None)
+    timings: dict[str, float] = {}
+    p = PHANTOM_15
+
+    start = time.perf_counter()
+    ol_cases = analysis.thesis_open_loop_cases(p)
+    if s.open_loop_duration is not None:
+        ol_cases = [dataclasses.replace(c, t_end=s.open_loop_duration) for c in ol_cases]
+    open_loop: dict[str, analysis.OpenLoopResult] = {}
+    for i, case in enumerate(ol_cases):
+        tick(_label("open loop"), i, len(ol_cases))
+        open_loop[case.name] = analysis.run_open_loop(p, case)
+    tick(_label("open loop"), len(ol_cases), len(ol_cases))
+    chapter3 = analysis.chapter3_json(p, simulate=False)
+    chapter3["open_loop"] = {name: r.summary() for name, r in open_loop.items()}
+    timings["open loop"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    outcomes = run_cases(
+        CASE_KEYS,
+        curve_pair(),
+        progress=lambda label, done, total: tick(_label(label), done, total),
+        duration=s.duration,
+        seeds=(s.seed,),
+    )
+    timings["cases"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    by_key = {o.key: o for o in outcomes}
+    replays: dict[str, ReplayTrace] = {}
+    for i, plant in enumerate(PLANTS):
+        # replay() takes no progress callback: the bar names the stage while it runs.
+        tick(_label(f"{plant} model"), i, len(PLANTS))
+        replays[plant] = replay(by_key["3"].result, plant)
+    tick(_label("models"), len(PLANTS), len(PLANTS))
+    timings["replays"] = time.perf_counter() - start
+    return ReportData(
+        settings=s,
+        open_loop=open_loop,
+        chapter3=chapter3,
+        outcomes=by_key,
+        cases=report_dict(outcomes),
+        replays=replays,
+        timings=timings,
+    )
+
+
+# --- style and units -----------------------------------------------------------------------
+
+
+def angle_unit(values: np.ndarray | Sequence[float]) -> tuple[float, str]:
+    """(scale, unit) that shows angles [rad] as numbers between ~0.5 and ~500.
+
+    rad from 0.5 rad up, mrad from 0.5 mrad, µrad below; non-finite values are ignored.
+    One call per figure, so every panel of a figure shares its unit.
+    """
+    v = np.asarray(values, dtype=float)
+    v = v[np.isfinite(v)]
+    peak = float(np.abs(v).max()) if v.size else 0.0
+    if peak >= 0.5:
+        return 1.0, "rad"
+    if peak >= 0.5e-3:
+        return 1e3, "mrad"
+    return 1e6, "\u00b5rad"
+
+
+def new_figure(width: float, height: float) -> Figure:
+    """A figure on the Agg canvas in :data:`STYLE` (call inside :func:`styled`)."""
+    fig = Figure(figsize=(width, height), layout="constrained")
+    FigureCanvasAgg(fig)
+    return fig
+
+
+def styled() -> Any:
+    """Context in which figures are created and saved with :data:`STYLE`."""
+    return matplotlib.rc_context(STYLE)
+
+
+def png_bytes(fig: Figure) -> bytes:
+    """The figure as PNG, at :data:`DPI`."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="png", dpi=DPI)
+    return buf.getvalue()
+
+
+def _theta(j: int) -> str:
+    return rf"$\theta_{j + 1}$"
+
+
+def _sim0(a: np.ndarray) -> np.ndarray:
+    """The first simulation of a (n_steps, n_sim, ...) array."""
+    return a[:, 0]
+
+
+def _case_title(key: str) -> str:
+    return f"case {key} ({CASES[key].title})"
+
+
+def _failed_note(outcome: CaseOutcome) -> str:
+    f = outcome.result.failure
+    return "" if f is None else f" — FAILED: {f}"
+
+
+# --- figure builders -----------------------------------------------------------------------
+
+
+def figure_open_loop(res: analysis.OpenLoopResult, title: str) -> Figure:
+    """theta1..3 against time, closed form (left) and MuJoCo (right), one row per joint.
+
+    Rows share their y-axis so the two models compare at a glance; a dotted line marks
+    where they part by 0.01 rad, a dashed one the pose a damped run should settle at.
+    """
+    fig = new_figure(10.0, 7.0)
+    axes = fig.subplots(3, 2, sharex=True, sharey="row", squeeze=False)
+    parted = res.divergence_time()
+    runs = (("closed form", res.t_cf, res.theta_cf), ("MuJoCo", res.t, res.theta_mj))
+    for col, (name, t, th) in enumerate(runs):
+        for j in range(3):
+            ax = axes[j, col]
+            ax.plot(t, th[:, j], color=MODEL_COLORS[name], label=name)
+            if res.target is not None and j > 0:
+                ax.axhline(res.target[j - 1], **REFERENCE, label="steady pose (computed)")
+            if parted is not None:
+                ax.axvline(parted, color="0.5", linestyle=":", linewidth=1.0,
+                           label=f"models part by 0.01 rad ({parted:.2f} s)")
+            if col == 0:
+                ax.set_ylabel(f"{_theta(j)} [rad]")
+        axes[0, col].set_title(name)
+        axes[-1, col].set_xlabel("time [s]")
+        if t[-1] < res.t[-1]:
+            axes[0, col].set_title(f"{name} (stopped at {t[-1]:.2f} s: step-size limit)")
+    for ax in axes[0]:
+        ax.legend(loc="best")
+    if res.target is not None:
+        for ax in axes[1]:
+            ax.legend(handles=ax.get_lines()[1:2], loc="best")
+    axes[0, 0].set_xlim(0.0, float(res.t[-1]))
+    fig.suptitle(title)
+    return fig
+
+
+def figure_rls(t: np.ndarray, coefficients: np.ndarray, title: str) -> Figure:
+    """The filters' coefficients [a1, a2, b1, b2] against time, ``coefficients`` (n, 3, 4).
+
+    One row per filter (joint); a1 and a2 (~-2 and ~1, dimensionless) on their own axes,
+    b1 and b2 (~1e-5 rad/(N m)) together in µrad/(N m).
+    """
+    fig = new_figure(11.0, 7.5)
+    axes = fig.subplots(3, 3, sharex=True, squeeze=False)
+    for j in range(3):
+        c = coefficients[:, j]
+        axes[j, 0].plot(t, c[:, 0], color=JOINT_COLORS[j])
+        axes[j, 0].set_ylabel(f"filter {j + 1} ({_theta(j)})\n$a_1$ [1]")
+        axes[j, 1].plot(t, c[:, 1], color=JOINT_COLORS[j])
+        axes[j, 1].set_ylabel("$a_2$ [1]")
+        axes[j, 2].plot(t, 1e6 * c[:, 2], color="#1f5fa8", label="$b_1$")
+        axes[j, 2].plot(t, 1e6 * c[:, 3], color="#c8452c", label="$b_2$")
+        axes[j, 2].set_ylabel("$b_1$, $b_2$ [\u00b5rad/(N m)]")
+        axes[j, 2].legend(loc="best")
+        for ax in axes[j, :2]:
+            fmt = ScalarFormatter(useOffset=False)
+            ax.yaxis.set_major_formatter(fmt)
+    axes[0, 0].set_title("$a_1$ (denominator)")
+    axes[0, 1].set_title("$a_2$ (denominator)")
+    axes[0, 2].set_title("$b_1$, $b_2$ (numerator)")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    axes[0, 0].set_xlim(float(t[0]), float(t[-1]))
+    fig.suptitle(title)
+    return fig
+
+
+def figure_joints(
+    t: np.ndarray,
+    theta: np.ndarray,
+    title: str,
+    symbol: str = r"\theta",
+    reference: np.ndarray | None = None,
+    reference_label: str = "",
+    label: str = "",
+) -> Figure:
+    """Three stacked panels of (n, 3) angles [rad] against time, in one unit chosen for
+    the figure; ``reference`` (n, 3) is drawn dashed beneath."""
+    scale, unit = angle_unit(theta if reference is None else np.concatenate([theta, reference]))
+    fig = new_figure(8.0, 6.5)
+    axes = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
+    for j, ax in enumerate(axes):
+        if reference is not None:
+            ax.plot(t, scale * reference[:, j], **REFERENCE, label=reference_label)
+        ax.plot(t, scale * theta[:, j], color=JOINT_COLORS[j], label=label or None)
+        ax.set_ylabel(f"${symbol}_{j + 1}$ [{unit}]")
+        if reference is not None and j == 0:
+            ax.legend(loc="best")
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_xlim(float(t[0]), float(t[-1]))
+    fig.suptitle(title)
+    return fig
+
+
+def figure_model_joint(rp: ReplayTrace, j: int, title: str) -> Figure:
+    """One joint of a replay as the thesis's panels: (a) master trajectory (the reference),
+    (b) the model slave's, (c) their difference."""
+    t = rp.time
+    ref, sl = _sim0(rp.theta_ref)[:, j], _sim0(rp.theta_slave)[:, j]
+    err = ref - sl
+    s_ang, u_ang = angle_unit(np.concatenate([ref, sl]))
+    s_err, u_err = angle_unit(err)
+    fig = new_figure(8.0, 6.5)
+    axes = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
+    axes[0].plot(t, s_ang * ref, color="0.25")
+    axes[0].set_ylabel(f"{_theta(j)} master [{u_ang}]")
+    axes[0].set_title("(a) master trajectory (reference)", loc="left")
+    axes[1].plot(t, s_ang * sl, color=JOINT_COLORS[j])
+    axes[1].set_ylabel(f"{_theta(j)} slave [{u_ang}]")
+    axes[1].set_title("(b) slave trajectory", loc="left")
+    axes[2].plot(t, s_err * err, color=JOINT_COLORS[j])
+    axes[2].set_ylabel(f"$e_{j + 1}$ [{u_err}]")
+    axes[2].set_title(f"(c) error $e_{j + 1}$ = master − slave", loc="left")
+    axes[-1].set_xlabel("time [s]")
+    axes[0].set_xlim(float(t[0]), float(t[-1]))
+    fig.suptitle(title)
+    return fig
+
+
+def _rel(summary: dict[str, Any]) -> np.ndarray:
+    return np.array([np.nan if v is None else v for v in summary["relative_tracking_error"]])
+
+
+def joint_reductions(cases: dict[str, Any], after: str, before: str) -> np.ndarray:
+    """1 - e_after / e_before of the relative tracking error per joint and their mean,
+    shape (4,) [1] (the mean's is of the joint means, as ``telehaptic run`` reports)."""
+    a, b = _rel(cases[after]), _rel(cases[before])
+    per_joint = [reduction(float(b[j]), float(a[j])) for j in range(3)]
+    return np.array([*per_joint, reduction(float(b.mean()), float(a.mean()))])
+
+
+def _bar_label(ax: Any, x: float, v: float, text: str) -> None:
+    ax.annotate(text, (x, v), ha="center", va="bottom", fontsize=7, xytext=(0, 1),
+                textcoords="offset points")
+
+
+def figure_relative_errors(cases: dict[str, Any], title: str) -> Figure:
+    """Relative tracking error per joint for cases 2-4 (log scale; ours solid in the joint's
+    colour, the thesis's reductions applied to our case 2 hatched), and the reductions."""
+    keys = ("2", "3", "4")
+    rel = {k: 100.0 * _rel(cases[k]) for k in keys}
+    implied = {"3": 1.0 - THESIS_REDUCTIONS["3_vs_2"]}
+    implied["4"] = implied["3"] * (1.0 - THESIS_REDUCTIONS["4_vs_3"])
+    fig = new_figure(14.0, 5.0)
+    axes = fig.subplots(1, 4, squeeze=False, width_ratios=(1.0, 1.0, 1.0, 1.35))[0]
+    width = 0.38
+    for j in range(3):
+        ax = axes[j]
+        shown = []
+        for i, k in enumerate(keys):
+            v = rel[k][j]
+            x = i - width / 2 if k in implied else i
+            if np.isfinite(v) and v > 0:
+                ax.bar(x, v, width, color=JOINT_COLORS[j])
+                _bar_label(ax, x, v, f"{v:.3g}")
+                shown.append(v)
+            w = rel["2"][j] * implied[k] if k in implied else np.nan
+            if np.isfinite(w) and w > 0:
+                ax.bar(i + width / 2, w, width, **THESIS_BAR)
+                _bar_label(ax, i + width / 2, w, f"{w:.3g}")
+                shown.append(w)
+        ax.set_yscale("log")
+        if shown:
+            # Room below the smallest bar (log bars start at the axis) and above for labels.
+            ax.set_ylim(min(shown) / 4.0, max(shown) * 4.0)
+        ax.set_xticks(range(len(keys)), [f"case {k}" for k in keys])
+        ax.set_ylabel(f"relative tracking error of {_theta(j)} [%]")
+        ax.set_title(f"({'abc'[j]}) {_theta(j)}")
+        ax.grid(axis="x", visible=False)
+    ax = axes[3]
+    groups = (("3", "2"), ("4", "3"))
+    w = 0.16
+    for g, (after, before) in enumerate(groups):
+        thesis = 100.0 * THESIS_REDUCTIONS[f"{after}_vs_{before}"]
+        ax.bar(g - 2 * w, thesis, w, **THESIS_BAR)
+        _bar_label(ax, g - 2 * w, thesis, f"~{thesis:.0f}")
+        ours = 100.0 * joint_reductions(cases, after, before)
+        for i, v in enumerate(ours):
+            x = g + (i - 1) * w
+            if np.isfinite(v):
+                ax.bar(x, v, w, color=JOINT_COLORS[i] if i < 3 else "0.2")
+                _bar_label(ax, x, max(v, 0.0), f"{v:.0f}")
+    ax.axhline(0.0, color="0.3", linewidth=0.8)
+    ax.set_xticks(range(len(groups)), [f"case {a} vs {b}" for a, b in groups])
+    ax.set_ylabel("reduction of the relative tracking error [%]")
+    ax.set_title("(d) reductions, 1 − after/before")
+    ax.grid(axis="x", visible=False)
+    ax.set_ylim(min(0.0, ax.get_ylim()[0]), 110.0)
+    handles = [Patch(color=JOINT_COLORS[j], label=f"ours, {_theta(j)}") for j in range(3)]
+    handles += [Patch(color="0.2", label="ours, mean over joints"),
+                Patch(**THESIS_BAR, label="thesis (Section 5.3); in (a)-(c) its reductions "
+                                          "applied to our case 2")]
+    fig.legend(handles=handles, loc="outside lower center", ncols=len(handles))
+    fig.suptitle(title)
+    return fig
+
+
+# --- the figure list -----------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class FigureSpec:
+    """One PNG of the report."""
+
+    filename: str
+    label: str
+    """What it reproduces, e.g. "Figure 5.4"."""
+    section: str
+    """The report.md section it belongs to."""
+    caption: str
+    """Markdown, what the figure shows and what we found."""
+    draw: Callable[[], Figure]
+
+
+def _fmt_time(x: float | None, never: str = "never") -> str:
+    return never if x is None else f"{x:.2f} s"
+
+
+def _vec(v: Sequence[float], digits: int = 4) -> str:
+    return "(" + ", ".join(f"{x:.{digits}g}" for x in v) + ")"
+
+
+def _open_loop_caption(name: str, s: dict[str, Any]) -> str:
+    """What analysis computed for one open-loop run, in words."""
+    t_end = s["t_end"]
+    parted = s["divergence_time_0.01rad"]
+    turns = f"{s['theta2_turns_closed_form']:.1f} / {s['theta2_turns_mujoco']:.1f}"
+    agree = "to the end" if parted is None else f"until {_fmt_time(parted)}"
+    common = (f"Constant τ = {_vec(s['tau'], 3)} N m from θ(0) = {_vec(s['theta0'], 3)} rad, "
+              f"θ̇(0) = {_vec(s['dtheta0'], 3)} rad/s, {t_end:g} s; left the closed form "
+              "(`closedform`, C32 with its sign corrected), right the MuJoCo model. "
+              f"The models agree within 0.01 rad {agree}"
+              f"; θ2 turns {turns} times (closed form / MuJoCo).")
+    if s["t_end_closed_form"] < t_end:
+        common += (f" The closed form stopped at {s['t_end_closed_form']:.2f} s (its step-size "
+                   "budget).")
+    if name == "undamped":
+        drift = s.get("energy_drift_mujoco_J")
+        return ("Thesis: the response is unbounded and unstable, not converging to the "
+                f"equilibria. Ours: the same; the run is chaotic. {common} Energy is conserved "
+                f"to {s['energy_drift_closed_form_J']:.1g} J by the closed form and to "
+                f"{drift:.2g} J by MuJoCo's 1 ms step.")
+    ts_cf, ts_mj = s["settling_time_closed_form"], s["settling_time_mujoco"]
+    target = s["target_theta23"]
+    settle = (f"(θ2, θ3) come within {analysis.SETTLE_TOL:g} rad of the steady pose "
+              f"{_vec(target) if target else 'n/a'} rad (dashed; θ1 drifts at τ1/K1, its "
+              f"centrifugal torque shifts the static equilibrium): "
+              f"{_fmt_time(ts_cf, 'never')} (closed form), {_fmt_time(ts_mj, 'never')} (MuJoCo).")
+    runaway = min(abs(s["theta2_turns_closed_form"]), abs(s["theta2_turns_mujoco"])) >= 1.0
+    if s["settled_closed_form"] and s["settled_mujoco"]:
+        verdict = "converges in both models"
+    elif runaway:
+        verdict = ("does **not** converge in either model: θ2 keeps turning, a self-sustained "
+                   f"rotation of τ2 against the weak K2 (τ2/K2 = "
+                   f"{s['tau'][1] / s['damping'][1]:g} rad/s)")
+    else:
+        verdict = f"has not settled within the {t_end:g} s run"
+    if name == "damped":
+        return (f"Thesis: the damped device converges to its equilibrium. Ours, from (3.128): "
+                f"it {verdict}. {common} {settle}")
+    return (f"Not in the thesis: the damped device from rest 0.2 rad off the stable "
+            f"equilibrium, showing that the equilibrium does attract nearby states. {common} "
+            f"{settle}")
+
+
+def figure_specs(data: ReportData) -> list[FigureSpec]:
+    """Every figure of the report, in the order report.md shows them."""
+    specs: list[FigureSpec] = []
+    ol = data.open_loop
+    th13 = r"$\theta_1..\theta_3$"
+    ol_titles = {
+        "undamped": ("fig3_10.png", "Figure 3.10",
+                     f"Figure 3.10 — open loop, undamped, initial state (3.123): {th13}"),
+        "damped": ("fig3_11.png", "Figure 3.11",
+                   f"Figure 3.11 — open loop with damping, initial state (3.128): {th13}"),
+        "damped_near_equilibrium": (
+            "fig3_11_near_equilibrium.png", "Figure 3.11 (supplement)",
+            "Supplement to Figure 3.11 — damped, from rest 0.2 rad off the stable equilibrium"),
+    }
+    for name, res in ol.items():
+        filename, label, title = ol_titles[name]
+        specs.append(FigureSpec(
+            filename, label, "chapter3", _open_loop_caption(name, data.chapter3["open_loop"][name]),
+            lambda res=res, title=title: figure_open_loop(res, title)))
+
+    o = data.outcomes
+    c3 = o["3"]
+    nl = data.replays["nonlinear"]
+    if nl.rls_coefficients is not None:
+        specs.append(FigureSpec(
+            "fig4_18.png", "Figure 4.18", "chapter4",
+            "The three second-order filters H(z) = (b1 + b2 z⁻¹)/(1 + a1 z⁻¹ + a2 z⁻²) "
+            "(inputs: torques; desired signal: the joint error) as they adapt in the "
+            "closed-form nonlinear slave replaying case 3 (Section 4.12's plant, the model "
+            "of the thesis's Figure 4.8). The filters start from the Chapter 3 model of each "
+            "joint, [a1, a2, b1, b2] = [−2, 1, −h²/2M, −h²/2M], so a1, a2 stay near −2, 1 "
+            "and b1, b2 are ~1e-5 rad/(N m).",
+            lambda: figure_rls(nl.time, _sim0(nl.rls_coefficients),
+                               "Figure 4.18 — RLS filter coefficients, closed-form nonlinear "
+                               "slave, case 3")))
+    for plant, numbers in PLANT_FIGURES.items():
+        rp = data.replays[plant]
+        rel = relative_tracking_error(rp.theta_ref, rp.theta_slave)[0]
+        word = "linearised" if plant == "linear" else "nonlinear"
+        for j, num in enumerate(numbers):
+            specs.append(FigureSpec(
+                f"fig4_{num}.png", f"Figure 4.{num}", "chapter4",
+                f"The {word} closed-form slave (Section 4.{11 if plant == 'linear' else 12}) "
+                f"with the same controller and RLS filters, replaying case 3's master path "
+                f"and environment force: θ{j + 1}. Relative tracking error "
+                f"{100 * rel[j]:.3g} % (thesis: {THESIS_MODEL_CLAIMS[plant]}).",
+                lambda rp=rp, j=j, num=num, word=word: figure_model_joint(
+                    rp, j, f"Figure 4.{num} — {word} model, case 3: master and slave "
+                           f"{_theta(j)}")))
+
+    def joints(key: str, which: str) -> Callable[[], Figure]:
+        outc = o[key]
+        tr = outc.result.trace
+        t = tr.time
+        head = _case_title(key) + _failed_note(outc)
+        if which == "master":
+            name = outc.result.scene.master.params.name
+            return lambda: figure_joints(t, _sim0(tr.theta_master), f"{num_of[key, which]} — "
+                                         f"{head}: master ({name}) joint angles")
+        if which == "slave":
+            name = outc.result.scene.slave.params.name
+            return lambda: figure_joints(
+                t, _sim0(tr.theta_slave), f"{num_of[key, which]} — {head}: slave ({name}) "
+                "joint angles", reference=_sim0(tr.theta_ref),
+                reference_label="reference (slave IK of the master tip)", label="slave")
+        return lambda: figure_joints(
+            t, _sim0(tr.theta_ref) - _sim0(tr.theta_slave),
+            f"{num_of[key, which]} — {head}: tracking errors "
+            r"$e = \theta_\mathrm{ref} - \theta_\mathrm{slave}$", symbol="e")
+
+    num_of = {("2", "master"): "Figure 5.2", ("2", "slave"): "Figure 5.3",
+              ("2", "error"): "Figure 5.4", ("3", "slave"): "Figure 5.9",
+              ("3", "error"): "Figure 5.10", ("4", "slave"): "Figure 5.12",
+              ("4", "error"): "Figure 5.13"}
+    files = {("2", "master"): "fig5_2.png", ("2", "slave"): "fig5_3.png",
+             ("2", "error"): "fig5_4.png", ("3", "slave"): "fig5_9.png",
+             ("3", "error"): "fig5_10.png", ("4", "slave"): "fig5_12.png",
+             ("4", "error"): "fig5_13.png"}
+
+    def case_caption(key: str, which: str) -> str:
+        cs = data.cases["cases"][key]
+        rel = cs["relative_tracking_error"]
+        rel_s = ", ".join("n/a" if r is None else f"{100 * r:.3g} %" for r in rel)
+        fail = "" if cs["failure"] is None else f" **The run failed: {cs['failure']}.**"
+        if which == "master":
+            return ("The trainer's device tracing the curve of 39 spheres (Figure 5.1). The "
+                    "master is a PHANToM Desktop, the slave a PHANToM 1.5, so the slave's "
+                    "reference is its own inverse kinematics of the master's tip, not these "
+                    f"angles.{fail}")
+        if which == "slave":
+            return (f"The slave's joint angles (solid) and its reference (dashed), "
+                    f"{_case_title(key)}. Relative tracking error θ1..θ3: {rel_s} "
+                    f"(thesis: {THESIS_CASE_CLAIMS[key]}).{fail}")
+        return (f"e = θ_ref − θ_slave (5.4), {_case_title(key)}. RMS tip error "
+                f"{cs['rms_tip_error_mm']:.3g} mm, maximum {cs['max_tip_error_mm']:.3g} mm; "
+                f"relative tracking error θ1..θ3: {rel_s} (thesis: {THESIS_CASE_CLAIMS[key]})."
+                f"{fail}")
+
+    for key, which in (("2", "master"), ("2", "slave"), ("2", "error")):
+        specs.append(FigureSpec(files[key, which], num_of[key, which], "case2",
+                                case_caption(key, which), joints(key, which)))
+    tr3 = c3.result.trace
+    if tr3.rls_coefficients is not None:
+        specs.append(FigureSpec(
+            "fig5_6-8.png", "Figures 5.6–5.8", "case3",
+            "The three filters' coefficients in the MuJoCo run of case 3 (the thesis gives one "
+            "figure per filter; here one row each). Compare Figure 4.18, the same filters on "
+            "the closed-form plant.",
+            lambda: figure_rls(tr3.time, _sim0(tr3.rls_coefficients),
+                               "Figures 5.6–5.8 — RLS filter coefficients, MuJoCo, "
+                               + _case_title("3") + _failed_note(c3))))
+    for key, which in (("3", "slave"), ("3", "error")):
+        specs.append(FigureSpec(files[key, which], num_of[key, which], "case3",
+                                case_caption(key, which), joints(key, which)))
+    for key, which in (("4", "slave"), ("4", "error")):
+        specs.append(FigureSpec(files[key, which], num_of[key, which], "case4",
+                                case_caption(key, which), joints(key, which)))
+    red = data.cases["reductions"]
+
+    def mean_red(name: str) -> str:
+        v = red.get(name, {}).get("mean_relative_tracking_error")
+        return "n/a" if v is None or not np.isfinite(v) else f"{100 * v:.1f} %"
+
+    specs.append(FigureSpec(
+        "fig5_14.png", "Figure 5.14", "results",
+        "Relative tracking error RMS(θ_ref − θ_slave)/RMS(θ_ref) per joint (the thesis's "
+        "pointwise (5.5) blows up where θ crosses zero) for cases 2-4, log scale. The thesis "
+        "prints no absolute values, only reductions: hatched bars apply them to our case 2 "
+        "(case 3 at 40 %, case 4 at 40 % × 80 % of it); panel (d) sets the reductions side by "
+        f"side. Ours, mean over joints: case 3 vs 2 {mean_red('3_vs_2')} (thesis ~60 %), case 4 "
+        f"vs 3 {mean_red('4_vs_3')} (thesis ~20 %).",
+        lambda: figure_relative_errors(data.cases["cases"],
+                                       "Figure 5.14 — relative tracking error per joint and "
+                                       "case")))
+    return specs
+
+
+# --- tables --------------------------------------------------------------------------------
+
+
+def _cell(text: Any) -> str:
+    """A markdown table cell: pipes escaped, no line breaks."""
+    return str(text).replace("|", "\\|").replace("\n", " ")
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
+    """A GitHub-flavoured markdown table."""
+    lines = ["| " + " | ".join(_cell(h) for h in header) + " |",
+             "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def _pct(x: float | None, digits: int = 3) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:.{digits}g}"
+
+
+def _red(x: float | None) -> str:
+    """A reduction [1] in percent with one decimal."""
+    return "n/a" if x is None or not np.isfinite(x) else f"{100 * x:.1f}"
+
+
+def _num(x: float | None, spec: str) -> str:
+    return "n/a" if x is None or not np.isfinite(x) else format(x, spec)
+
+
+def chapter3_rows(data: ReportData) -> list[tuple[str, str, str, str]]:
+    """:func:`telehaptic_mj.analysis.chapter3_table` of the report's data."""
+    return analysis.chapter3_table(PHANTOM_15, data.chapter3)
+
+
+def case_rows(data: ReportData) -> list[list[str]]:
+    """Per case: relative error per joint and mean [%], tip error [mm], contact [%],
+    largest |tau| / limit, and what the thesis says."""
+    rows = []
+    for key, c in data.cases["cases"].items():
+        rel = c["relative_tracking_error"]
+        vals = [np.nan if r is None else r for r in rel]
+        status = "" if c["status"] == "ok" else " (FAILED)"
+        rows.append([
+            key, c["title"] + status, *(_pct(r) for r in vals), _pct(float(np.mean(vals))),
+            _num(c["rms_tip_error_mm"], ".3g"), _num(c["max_tip_error_mm"], ".3g"),
+            f"{_pct(c['contact_fraction'], 3)} / {_pct(c['slave_contact_fraction'], 3)}",
+            _num(c["max_torque_ratio"], ".2f"), THESIS_CASE_CLAIMS.get(key, "-"),
+        ])
+    return rows
+
+
+CASE_HEADER = ("case", "", "rel. error θ1 [%]", "θ2 [%]", "θ3 [%]", "mean [%]",
+               "RMS tip error [mm]", "max tip error [mm]", "contact master / slave [%]",
+               "max abs(τ)/limit", "thesis")
+
+
+def reduction_rows(data: ReportData) -> list[list[str]]:
+    """Per comparison: the thesis's reduction, ours of the mean relative error, per joint,
+    and of the RMS tip error."""
+    t32, t43 = THESIS_REDUCTIONS["3_vs_2"], THESIS_REDUCTIONS["4_vs_3"]
+    thesis = {"3_vs_2": f"~{100 * t32:.0f} %", "4_vs_3": f"~{100 * t43:.0f} %",
+              "4_vs_2": f"~{100 * (1 - (1 - t32) * (1 - t43)):.0f} % (implied)"}
+    rows = []
+    cases = data.cases["cases"]
+    for name, r in data.cases["reductions"].items():
+        after, before = name.split("_vs_")
+        per = joint_reductions(cases, after, before)
+        rows.append([f"case {after} vs case {before}", thesis.get(name, "-"),
+                     _red(r["mean_relative_tracking_error"]) + " %",
+                     ", ".join(_red(v) for v in per[:3]),
+                     _red(r["rms_tip_error"]) + " %"])
+    return rows
+
+
+REDUCTION_HEADER = ("reduction 1 − after/before", "thesis (relative error)",
+                    "ours: mean rel. error", "ours: θ1, θ2, θ3 [%]", "ours: RMS tip error")
+
+
+def model_rows(data: ReportData) -> list[list[str]]:
+    """Relative tracking error of the two closed-form replays of case 3 beside MuJoCo's
+    cases 2 and 3."""
+    rows = []
+    cases = data.cases["cases"]
+    base = _rel(cases["2"])
+    for plant in PLANTS:
+        rp = data.replays[plant]
+        rel = relative_tracking_error(rp.theta_ref, rp.theta_slave)[0]
+        rows.append([f"{plant} closed-form slave, case 3", *(_pct(v) for v in rel),
+                     _pct(float(rel.mean() / base.mean()), 3) + " %",
+                     THESIS_MODEL_CLAIMS[plant]])
+    for key in ("3", "2"):
+        rel = _rel(cases[key])
+        rows.append([f"MuJoCo, {_case_title(key)}", *(_pct(v) for v in rel),
+                     _pct(float(rel.mean() / base.mean()), 3) + " %", "-"])
+    return rows
+
+
+MODEL_HEADER = ("slave", "rel. error θ1 [%]", "θ2 [%]", "θ3 [%]", "mean, of case 2's",
+                "thesis")
+
+
+def rls_rows(data: ReportData) -> list[list[str]]:
+    """Final [a1, a2, b1, b2] of each filter in cases 3 and 4 (MuJoCo)."""
+    rows = []
+    for key in ("3", "4"):
+        coef = data.cases["cases"][key].get("rls_coefficients")
+        if coef is None:
+            continue
+        for j, (a1, a2, b1, b2) in enumerate(coef["per_joint"]):
+            rows.append([f"case {key}", f"filter {j + 1} (θ{j + 1})", f"{a1:.6f}", f"{a2:.6f}",
+                         f"{1e6 * b1:.4g}", f"{1e6 * b2:.4g}"])
+    return rows
+
+
+RLS_HEADER = ("run", "filter", "a1", "a2", "b1 [µrad/(N m)]", "b2 [µrad/(N m)]")
+
+
+# --- writing -------------------------------------------------------------------------------
+
+SECTIONS = (
+    ("chapter3", "Chapter 3 — the open-loop device (Sections 3.9-3.11)"),
+    ("chapter4", "Chapter 4 — the RLS filters on the closed-form models (Sections 4.10-4.12)"),
+    ("case2", "Chapter 5, case 2 — spheres, no compensation (Section 5.2.2)"),
+    ("case3", "Chapter 5, case 3 — spheres with the RLS filters (Section 5.2.3)"),
+    ("case4", "Chapter 5, case 4 — the tube of tori with the RLS filters (Section 5.2.4)"),
+    ("results", "Chapter 5 — error minimisation results (Section 5.3)"),
+)
+
+
+def render_markdown(data: ReportData, specs: Sequence[FigureSpec]) -> str:
+    """report.md: the figures with captions, section by section, and the tables."""
+    s = data.settings
+    ol_len = ("each run's own length (10 s, the thesis's; 30 s from near the equilibrium)"
+              if s.open_loop_duration is None else f"{s.open_loop_duration:g} s")
+    out = [
+        "# The thesis's figures, from our runs",
+        "",
+        f"telehaptic-mj {__version__}. Cases {', '.join(CASE_KEYS)}: {s.duration:g} s each "
+        f"(the thesis's: 12 s), trainee seed {s.seed}, thesis's curves (39 spheres, 60 tori); "
+        f"master PHANToM Desktop, slave PHANToM 1.5; open-loop runs: {ol_len}. Errors are "
+        "e = θ_ref − θ_slave, θ_ref being the slave's inverse kinematics of the master's tip; "
+        "relative tracking errors are RMS(e)/RMS(θ_ref) per joint. The numbers are in "
+        "[report.json](report.json).",
+        "",
+    ]
+    tables = {
+        "chapter3": [("Chapter 3: thesis (as printed) vs ours",
+                      markdown_table(("quantity", "thesis (printed)", "ours", "note"),
+                                     chapter3_rows(data)))],
+        "chapter4": [("Closed-form replays of case 3 vs MuJoCo",
+                      markdown_table(MODEL_HEADER, model_rows(data)))],
+        "case3": [("Final filter coefficients (MuJoCo)",
+                   markdown_table(RLS_HEADER, rls_rows(data)))],
+        "results": [("The cases (MuJoCo; 3ff: case 3 with a non-adaptive feed-forward of the "
+                     "measured environment torque instead of RLS)",
+                     markdown_table(CASE_HEADER, case_rows(data))),
+                    ("Reductions of the relative tracking error, thesis vs ours",
+                     markdown_table(REDUCTION_HEADER, reduction_rows(data)))],
+    }
+    for key, heading in SECTIONS:
+        out += [f"## {heading}", ""]
+        for spec in (sp for sp in specs if sp.section == key):
+            out += [f"![{spec.label}]({spec.filename})", "", f"*{spec.label}.* {spec.caption}",
+                    ""]
+        for title, table in tables.get(key, []):
+            out += [f"### {title}", "", table, ""]
+    return "\n".join(out)
+
+
+def _json_data(data: ReportData) -> dict[str, Any]:
+    return {
+        "telehaptic_mj": __version__,
+        "settings": dataclasses.asdict(data.settings),
+        "chapter3": data.chapter3,
+        "cases": data.cases,
+        "models": {
+            plant: {"relative_tracking_error":
+                    relative_tracking_error(rp.theta_ref, rp.theta_slave)[0].tolist()}
+            for plant, rp in data.replays.items()
+        },
+        "timings_s": data.timings,
+    }
+
+
+def write_report(out_dir: str | Path, data: ReportData, progress: Progress | None = None
+                 ) -> list[Path]:
+    """Draw and write every figure, then report.json, then report.md; return the paths.
+
+    Each file goes through a temporary name and a rename (:mod:`telehaptic_mj.io`), and
+    report.md is written only once every figure it links is in place: if drawing fails,
+    the previous report.md (if any) is left as it was.
+    """
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    tick = progress or (lambda label, done, total: None)
+    specs = figure_specs(data)
+    start = time.perf_counter()
+    paths = []
+    with styled():
+        for i, spec in enumerate(specs):
+            tick(_label("figures"), i, len(specs))
+            fig = spec.draw()
+            paths.append(atomic_write_bytes(out / spec.filename, png_bytes(fig)))
+    tick(_label("figures"), len(specs), len(specs))
+    data.timings["figures"] = time.perf_counter() - start
+    paths.append(atomic_write_json(out / "report.json", _json_data(data)))
+    text = render_markdown(data, specs)
+    paths.append(atomic_write_bytes(out / "report.md", text.encode("utf-8")))
+    return paths
+
+
+def make_report(out_dir: str | Path, settings: ReportSettings | None = None,
+                progress: Progress | None = None) -> tuple[ReportData, list[Path]]:
+    """:func:`compute` then :func:`write_report`."""
+    data = compute(settings, progress)
+    return data, write_report(out_dir, data, progress)

@@ -1,0 +1,181 @@
+"""``telehaptic report``: every thesis figure as a valid PNG, report.md linking only files
+that exist, its tables carrying the thesis's values beside ours.
+
+One short report (1.5 s cases, 1 s open-loop runs) is made through the real command in
+process; a spy keeps the data it computed so other tests can redraw from it.
+"""
+
+from __future__ import annotations
+
+import json
+import re
+import struct
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from telehaptic_mj import report
+from telehaptic_mj.cli import main
+from telehaptic_mj.cli.progress import Progress
+
+PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
+THESIS_FIGURES = (
+    "Figure 3.10", "Figure 3.11", "Figure 4.18", "Figure 4.19", "Figure 4.20", "Figure 4.21",
+    "Figure 4.22", "Figure 4.23", "Figure 4.24", "Figure 5.2", "Figure 5.3", "Figure 5.4",
+    "Figures 5.6–5.8", "Figure 5.9", "Figure 5.10", "Figure 5.12", "Figure 5.13",
+    "Figure 5.14",
+)
+IMAGE = re.compile(r"!\[([^\]]*)\]\(([^)\s]+)\)")
+LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)")
+
+
+@pytest.fixture(scope="module")
+def made(tmp_path_factory):
+    """Run ``telehaptic report`` once; keep its folder, output, data and progress calls."""
+    out = tmp_path_factory.mktemp("report")
+    kept: dict = {}
+    calls: list[tuple[str, int, int]] = []
+    real_compute = report.compute
+
+    def spy(settings=None, progress=None):
+        kept["data"] = real_compute(settings, progress)
+        return kept["data"]
+
+    def record(self, label, done, total):
+        calls.append((label.strip(), done, total))
+
+    with pytest.MonkeyPatch.context() as mp:
+        mp.setattr(report, "compute", spy)
+        mp.setattr(Progress, "update", record)
+        rc = main(["report", "--out", str(out), "--duration", "1.5", "--seed", "1",
+                   "--open-loop-duration", "1", "--quiet"])
+    return {"rc": rc, "out": out, "data": kept["data"], "calls": calls,
+            "md": (out / "report.md").read_text(encoding="utf-8")}
+
+
+def _png_size(path: Path) -> tuple[int, int]:
+    """(width, height) from a PNG's IHDR chunk, which must come first."""
+    head = path.read_bytes()[:24]
+    assert head[:8] == PNG_SIGNATURE, f"{path.name} is not a PNG"
+    assert head[12:16] == b"IHDR", f"{path.name}: first chunk is not IHDR"
+    return struct.unpack(">II", head[16:24])
+
+
+def test_report_exits_zero_and_links_every_thesis_figure(made):
+    assert made["rc"] == 0
+    labels = {alt for alt, _ in IMAGE.findall(made["md"])}
+    missing = [f for f in THESIS_FIGURES if f not in labels]
+    assert not missing, missing
+
+
+def test_report_md_links_only_existing_files_and_every_image_is_a_png(made):
+    out = made["out"]
+    images = [target for _, target in IMAGE.findall(made["md"])]
+    links = LINK.findall(made["md"])
+    assert images and "report.json" in links
+    for target in images + links:
+        assert (out / target).is_file(), f"report.md links {target}, which does not exist"
+    for target in images:
+        width, height = _png_size(out / target)
+        # Figures are 8-14 in wide at 110 dpi: anything much smaller is a broken draw.
+        assert width >= 600 and height >= 300, (target, width, height)
+
+
+def test_every_png_in_the_folder_is_linked_and_no_temporary_file_is_left(made):
+    out = made["out"]
+    linked = {target for _, target in IMAGE.findall(made["md"])}
+    assert {p.name for p in out.glob("*.png")} == linked
+    assert not [p.name for p in out.iterdir() if p.name.startswith(".")]
+
+
+def test_figures_are_not_blank(made):
+    from matplotlib.image import imread
+
+    for path in sorted(made["out"].glob("*.png")):
+        img = imread(path)[..., :3]
+        # A drawn figure has lines on white: a good share of pixels are not background.
+        inked = np.mean(img.min(axis=-1) < 0.9)
+        assert inked > 0.01, f"{path.name}: only {inked:.2%} of pixels drawn"
+
+
+def test_tables_carry_the_thesis_printed_values_as_references(made):
+    md = made["md"]
+    for printed in ("444.1", "-187.5", "1152.5", "2.22z + 2.22", "1.925z + 1.661",
+                    "z^2 - 1.641z + 0.6415", "(2.2313, 3.2775)",
+                    "unbounded, unstable (Fig. 3.10)",
+                    "converges to the equilibrium (Fig. 3.11)", "~60 %", "~20 %"):
+        assert printed in md, printed
+
+
+def test_reduction_rows_show_our_computed_reductions_beside_the_thesis(made):
+    data = json.loads((made["out"] / "report.json").read_text())
+    cases = data["cases"]["cases"]
+    for after, before, thesis in (("3", "2", "~60 %"), ("4", "3", "~20 %")):
+        ours = 1 - np.mean(cases[after]["relative_tracking_error"]) / np.mean(
+            cases[before]["relative_tracking_error"])
+        row = f"| case {after} vs case {before} | {thesis} | {100 * ours:.1f} % |"
+        assert row in made["md"], row
+
+
+def test_case_table_has_a_row_per_case_including_the_non_adaptive_comparison(made):
+    data = json.loads((made["out"] / "report.json").read_text())
+    for key, c in data["cases"]["cases"].items():
+        rel = c["relative_tracking_error"]
+        cells = " | ".join(f"{100 * r:.3g}" for r in rel)
+        assert f"| {key} | {c['title']} | {cells} |" in made["md"], key
+    assert "3ff" in data["cases"]["cases"]
+
+
+def test_runs_use_the_requested_duration_seed_and_open_loop_length(made):
+    d = made["data"]
+    for o in d.outcomes.values():
+        assert o.result.config.seeds == (1,)
+        assert o.result.trace.steps_done == 1500
+    for res in d.open_loop.values():
+        assert res.t[-1] == pytest.approx(1.0)
+    for rp in d.replays.values():
+        assert rp.time.shape == (1500,)
+
+
+def test_every_stage_reports_progress_to_completion(made):
+    finished = {label for label, done, total in made["calls"] if done == total}
+    for stage in ("open loop", "case 1", "case 2", "case 3", "case 4", "case 3ff", "models",
+                  "figures"):
+        assert stage in finished, (stage, finished)
+
+
+def test_report_md_is_not_replaced_when_a_figure_fails(made, tmp_path, monkeypatch):
+    (tmp_path / "report.md").write_text("previous report\n")
+
+    def broken(*args, **kwargs):
+        raise RuntimeError("drawing failed")
+
+    # Figure 4.18 comes after the three open-loop figures (an early one keeps this quick).
+    monkeypatch.setattr(report, "figure_rls", broken)
+    with pytest.raises(RuntimeError, match="drawing failed"):
+        report.write_report(tmp_path, made["data"])
+    assert (tmp_path / "report.md").read_text() == "previous report\n"
+    assert (tmp_path / "fig3_10.png").is_file()  # the figures before it were written
+    assert not (tmp_path / "fig4_18.png").exists()
+    assert not (tmp_path / "report.json").exists()
+
+
+def test_out_that_is_a_file_exits_2_before_running(tmp_path, capsys):
+    target = tmp_path / "taken"
+    target.write_text("")
+    assert main(["report", "--out", str(target), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "is a file" in err[0]
+
+
+@pytest.mark.parametrize(
+    ("peak", "unit"),
+    [(3.0, "rad"), (0.5, "rad"), (0.4, "mrad"), (0.6e-3, "mrad"), (0.4e-3, "\u00b5rad"),
+     (2e-5, "\u00b5rad"), (0.0, "\u00b5rad")],
+)
+def test_angle_unit_keeps_the_largest_value_between_half_and_500_units(peak, unit):
+    scale, name = report.angle_unit([0.0, -peak, np.nan])
+    assert name == unit
+    if peak > 0:
+        assert 0.5 <= scale * peak < 500.0
