@@ -612,6 +612,9 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
              ("3", "error"): "fig5_10.png", ("4", "slave"): "fig5_12.png",
              ("4", "error"): "fig5_13.png"}
 
+    master_name = o["2"].result.scene.master.params.name
+    slave_name = o["2"].result.scene.slave.params.name
+
     def case_caption(key: str, which: str) -> str:
         cs = data.cases["cases"][key]
         rel = cs["relative_tracking_error"]
@@ -619,7 +622,7 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
         fail = "" if cs["failure"] is None else f" **The run failed: {cs['failure']}.**"
         if which == "master":
             return ("The trainer's device tracing the curve of 39 spheres (Figure 5.1). The "
-                    "master is a PHANToM Desktop, the slave a PHANToM 1.5, so the slave's "
+                    f"master is a {master_name}, the slave a {slave_name}, so the slave's "
                     "reference is its own inverse kinematics of the master's tip, not these "
                     f"angles.{fail}")
         if which == "slave":
@@ -627,7 +630,8 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
                     f"{_case_title(key)}. Relative tracking error θ1..θ3: {rel_s} "
                     f"(thesis: {THESIS_CASE_CLAIMS[key]}).{fail}")
         return (f"e = θ_ref − θ_slave (5.4), {_case_title(key)}. RMS tip error "
-                f"{cs['rms_tip_error_mm']:.3g} mm, maximum {cs['max_tip_error_mm']:.3g} mm; "
+                f"{_num(cs['rms_tip_error_mm'], '.3g')} mm, maximum "
+                f"{_num(cs['max_tip_error_mm'], '.3g')} mm; "
                 f"relative tracking error θ1..θ3: {rel_s} (thesis: {THESIS_CASE_CLAIMS[key]})."
                 f"{fail}")
 
@@ -802,6 +806,7 @@ SECTIONS = (
 def render_markdown(data: ReportData, specs: Sequence[FigureSpec]) -> str:
     """report.md: the figures with captions, section by section, and the tables."""
     s = data.settings
+    scene = data.outcomes["2"].result.scene
     ol_len = ("each run's own length (10 s, the thesis's; 30 s from near the equilibrium)"
               if s.open_loop_duration is None else f"{s.open_loop_duration:g} s")
     out = [
@@ -809,7 +814,8 @@ def render_markdown(data: ReportData, specs: Sequence[FigureSpec]) -> str:
         "",
         f"telehaptic-mj {__version__}. Cases {', '.join(CASE_KEYS)}: {s.duration:g} s each "
         f"(the thesis's: 12 s), trainee seed {s.seed}, thesis's curves (39 spheres, 60 tori); "
-        f"master PHANToM Desktop, slave PHANToM 1.5; open-loop runs: {ol_len}. Errors are "
+        f"master {scene.master.params.name}, slave {scene.slave.params.name}; open-loop runs "
+        f"({PHANTOM_15.name}): {ol_len}. Errors are "
         "e = θ_ref − θ_slave, θ_ref being the slave's inverse kinematics of the master's tip; "
         "relative tracking errors are RMS(e)/RMS(θ_ref) per joint. The numbers are in "
         "[report.json](report.json).",
