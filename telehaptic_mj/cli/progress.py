@@ -14,15 +14,17 @@ class Progress:
         # Redrawing a line only makes sense on a terminal; a log file gets nothing.
         self.enabled = enabled and getattr(self.stream, "isatty", lambda: False)()
         self._last = 0.0
+        self._label = ""
         self._drawn = False
 
     def update(self, label: str, done: int, total: int) -> None:
         if not self.enabled:
             return
         now = time.monotonic()
-        if done < total and now - self._last < 0.1:
+        if done < total and now - self._last < 0.1 and label == self._label:
             return
         self._last = now
+        self._label = label
         frac = done / total if total else 1.0
         width = 30
         fill = int(round(frac * width))
