@@ -24,8 +24,35 @@ from __future__ import annotations
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from telehaptic_mj.errors import OptionError
+
+
+@njit(cache=True)
+def _impedance_kernel(
+    k: float,
+    b: float,
+    target: np.ndarray,
+    target_vel: np.ndarray,
+    x: np.ndarray,
+    v: np.ndarray,
+    out: np.ndarray,
+) -> None:
+    """out = K (target - x) + B (target_vel - v) for (n_sim, 3) tips; target (3,)."""
+    for a in range(x.shape[0]):
+        for c in range(3):
+            out[a, c] = k * (target[c] - x[a, c]) + b * (target_vel[c] - v[a, c])
+
+
+@njit(cache=True)
+def _trainee_kernel(
+    k: float, b: float, wander: np.ndarray, push: np.ndarray, v: np.ndarray, out: np.ndarray
+) -> None:
+    """out = K w - B v + p for (n_sim, 3): the trainee's wander, damping and pushes."""
+    for a in range(v.shape[0]):
+        for c in range(3):
+            out[a, c] = k * wander[a, c] - b * v[a, c] + push[a, c]
 
 
 @dataclass(frozen=True)
@@ -129,9 +156,8 @@ class TrainerHand:
 
         ``x_tip``, ``v_tip``: (n_sim, 3) tip position [m] and velocity [m/s].
         """
-        np.subtract(self.target[step], x_tip, out=out)
-        out *= self.k
-        out += self.b * (self.target_vel[step] - v_tip)
+        _impedance_kernel(self.k, self.b, self.target[step], self.target_vel[step], x_tip, v_tip,
+                          out)
         return out
 
 
@@ -213,7 +239,5 @@ class TraineeHand:
 
     def force(self, step: int, v_tip: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Force of the hand on the slave tip [N], shape (n_sim, 3), written to ``out``."""
-        np.multiply(self.wander[step], self.k, out=out)
-        out -= self.b * v_tip
-        out += self.push[step]
+        _trainee_kernel(self.k, self.b, self.wander[step], self.push[step], v_tip, out)
         return out

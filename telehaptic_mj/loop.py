@@ -116,6 +116,45 @@ def _read_kernel(
 
 
 @njit(cache=True)
+def _rate_kernel(
+    theta_ref: np.ndarray, theta_prev: np.ndarray, h: float, valid: bool, rate: np.ndarray
+) -> None:
+    """rate = (theta_ref - theta_prev) / h (0 on the first step); theta_prev <- theta_ref."""
+    for a in range(theta_ref.shape[0]):
+        for j in range(3):
+            rate[a, j] = (theta_ref[a, j] - theta_prev[a, j]) / h if valid else 0.0
+            theta_prev[a, j] = theta_ref[a, j]
+
+
+@njit(cache=True)
+def _log_kernel(
+    row: np.ndarray,
+    out: np.ndarray,
+    tau_slave: np.ndarray,
+    tau_comp: np.ndarray,
+    qpos: np.ndarray,
+    rls: np.ndarray,
+    cols: np.ndarray,
+) -> None:
+    """Fill the row's command, qpos and RLS columns (start columns ``cols``), then copy the
+    row to ``out`` (the log's row for this step). ``rls`` is (n_sim, 3, 4) or (0, 3, 4)."""
+    n_sim = row.shape[0]
+    c_tau, c_comp, c_qpos, c_rls = cols[0], cols[1], cols[2], cols[3]
+    for a in range(n_sim):
+        for j in range(3):
+            row[a, c_tau + j] = tau_slave[a, j]
+            row[a, c_comp + j] = tau_comp[a, j]
+        for k in range(qpos.shape[1]):
+            row[a, c_qpos + k] = qpos[a, k]
+        if rls.shape[0] > 0:
+            for j in range(3):
+                for k in range(4):
+                    row[a, c_rls + 4 * j + k] = rls[a, j, k]
+        for k in range(row.shape[1]):
+            out[a, k] = row[a, k]
+
+
+@njit(cache=True)
 def _apply_kernel(
     c2: float,
     c3: float,
@@ -370,17 +409,15 @@ class TelehapticLoop:
         ctl = self.controller
         has_rls = isinstance(ctl.compensator, RLSCompensation)
 
-        # One log row per step: every quantity the loop logs is a view into ``row``, so the
-        # computations write their results in place and logging is one copy per step.
+        # One log row per step: the state and the hands' forces are views into ``row`` that
+        # the kernels write in place; _log_kernel adds the commands and copies the row.
         layout = _row_layout(m.nq, has_rls)
         log = np.empty((steps, n, layout["width"]))
         row = np.zeros((n, layout["width"]))
         view = {k: row[:, a:b] for k, (a, b) in layout["slices"].items()}
         th, th_ref, tau_env = view["theta"], view["theta_ref"], view["tau_env"]
         tip = view["tips"].reshape(n, 2, 3)
-        f_m, f_s, tau_s_log = view["force_trainer"], view["force_trainee"], view["tau_slave"]
-        tau_c_log, qpos_log = view["tau_comp"], view["qpos"]
-        rls_log = view.get("rls")
+        f_m, f_s = view["force_trainer"], view["force_trainee"]
         # Work buffers.
         dth = np.empty((n, 6))
         tip_prev = np.empty((n, 2, 3))
@@ -390,10 +427,12 @@ class TelehapticLoop:
         ik = closedform.IKKernel(sp, n)
         np.take(site_xpos, tips, axis=1, out=tip_prev)
         ik(tip_prev[:, 0], th_ref_prev)
-        # theta is a strided view into the filters' state; log it through a (n, 3, 4) view
-        # of the row (a reshape of theta itself would be a stale copy).
-        rls_theta = ctl.compensator.rls.theta if has_rls else None
-        rls_log = None if rls_log is None else rls_log.reshape(n, 3, 4)
+        # The log kernel's column starts: commands, correction, qpos, RLS coefficients.
+        sl = layout["slices"]
+        cols = np.array(
+            [sl["tau_slave"][0], sl["tau_comp"][0], sl["qpos"][0], sl.get("rls", (0, 0))[0]]
+        )
+        rls_theta = ctl.compensator.rls.theta if has_rls else np.zeros((0, 3, 4))
 
         failure: SimulationUnstable | None = None
         every = max(steps // 100, 1)
@@ -409,22 +448,14 @@ class TelehapticLoop:
             self.trainer.force(i, tip[:, 0], vtip[:, 0], f_m)
             self.trainee.force(i, vtip[:, 1], f_s)
             ik(tip[:, 0], th_ref)
-            if i > 0:
-                np.subtract(th_ref, th_ref_prev, out=dth_ref)
-                dth_ref /= h
+            _rate_kernel(th_ref, th_ref_prev, h, i > 0, dth_ref)
             tau_s = ctl.command(th_ref, dth_ref, th[:, 3:6], dth[:, 3:6], tau_env[:, 3:6])
             # 3. Apply (and the master's gravity compensation).
             _apply_kernel(c2m, c3m, lim_m, th, tau_s, f_m, f_s, act_m, act_s, hand_m, hand_s,
                           ctrl, xfrc)
             # Log: the state at t and the commands applied over [t, t + h].
-            tau_s_log[...] = tau_s
-            tau_c_log[...] = ctl.tau_c
-            qpos_log[...] = qpos_b
-            if rls_theta is not None:
-                rls_log[...] = rls_theta
-            log[i] = row
+            _log_kernel(row, log[i], tau_s, ctl.tau_c, qpos_b, rls_theta, cols)
             # 4. Step.
-            th_ref_prev[...] = th_ref
             try:
                 batch.step(stage=stage_vel)
             except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
