@@ -10,19 +10,37 @@ row: the point (index, case, seed, parameters), ``status`` ("ok" or "failed"), `
 the sweep goes on.
 
 With ``jobs > 1`` the points run in a :class:`concurrent.futures.ProcessPoolExecutor` of
-``spawn``-ed workers (each imports the package once, ~1.5 s, then runs points one after
-another; spawn rather than fork, because a parent that has already stepped MuJoCo may
-hold thread pools a fork would copy in a locked state). ``jobs = 1`` runs in the calling
+``spawn``-ed workers (each imports the package once, ~1.35 s, then runs points one after
+another; spawn rather than fork by default, because the parent already runs library
+threads that a fork would copy in whatever state they are in). ``jobs = 1`` runs in the calling
 process.
 
 The parameters (:data:`PARAMS`; units as on the command line) replace fields of each
 case's :class:`RunConfig`. Every value is checked before the first run, alone (its range)
 and in its point (the run configuration is built), so a bad grid costs no simulation.
 
-Speed-up on this machine (2 cores, Intel Xeon, other work on it at a load average of
-about 1.5), measured with ``telehaptic sweep --case 3 --param contact_k=0.3,0.6,1.2
---param lam=0.95,0.98 --duration 4 --out /tmp/s.csv --jobs J`` (6 points, 24 s
-simulated): see SPEEDUP below, filled in from the measurement.
+Speed-up on this machine (2 vCPUs, Intel Xeon under KVM, shared with other work: each
+number is one run started with the 1-minute load average below 1), ``jobs = 1`` against
+``jobs = 2`` on the same grid, case 3, contact_k = 0.3, 0.6, 1.2 x lam = 0.95, 0.98 x seeds:
+
+==========================  ==========  ==========  ========  =============================
+grid                        jobs = 1    jobs = 2    speed-up  cores the pool obtained
+==========================  ==========  ==========  ========  =============================
+24 points x 12 s (4 seeds)  16.41 s     10.56 s     1.55x     1.91 (CPU 20.2 s vs 16.4 s)
+12 points x 12 s (2 seeds)  9.03 s      7.07 s      1.28x     1.88
+24 points x 12 s, fork      15.56 s     7.54 s      2.06x     1.96 (experiment, see below)
+==========================  ==========  ==========  ========  =============================
+
+The pool does use both cores; what it loses is each spawned worker's start-up, about
+1.35 s of imports (mujoco, dm_control, scipy.interpolate, numba) and curve loading, paid
+once per worker, plus ~5 % contention between the two; the longer the sweep, the less the
+fixed start-up counts (not measured beyond 24 points). Forking the warm parent instead
+(``start_method="fork"``) skips the start-up (2.06x above) but copies a parent that already
+runs library threads (OpenBLAS and one more, 3 OS threads at that point), which Python 3.12+
+warns about; spawn stays the default. Each point also spends ~0.35 s building its loop
+(mostly the curve's arc-length inversion for the trainer's plan), in every mode. With the
+machine busy (load average ~2 from other processes) the same grids gave 0.6-1.2x: the pool
+then got ~1 core; ``cores obtained`` (CPU time / wall time) tells the two cases apart.
 """
 
 from __future__ import annotations
@@ -372,8 +390,14 @@ def run_sweep(
     spec: SweepSpec,
     jobs: int = 1,
     progress: Callable[[int, int], None] | None = None,
+    start_method: str = "spawn",
 ) -> list[dict[str, Any]]:
-    """Run every point of ``spec`` on ``jobs`` processes; rows in grid order."""
+    """Run every point of ``spec`` on ``jobs`` processes; rows in grid order.
+
+    ``progress(done, total)`` is called as points finish. With ``jobs > 1`` and the
+    ``spawn`` start method, a script calling this must guard its entry point with
+    ``if __name__ == "__main__":`` (the workers import the main module).
+    """
     points = spec.points()
     total = len(points)
     rows: list[dict[str, Any] | None] = [None] * total
@@ -385,7 +409,7 @@ def run_sweep(
             if progress is not None:
                 progress(k + 1, total)
         return rows  # type: ignore[return-value]
-    context = multiprocessing.get_context("spawn")
+    context = multiprocessing.get_context(start_method)
     pool = concurrent.futures.ProcessPoolExecutor(
         max_workers=jobs, mp_context=context, initializer=_worker_init
     )
