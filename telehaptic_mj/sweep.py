@@ -20,22 +20,20 @@ case's :class:`RunConfig`. Every value is checked before the first run, alone (i
 and in its point (the run configuration is built), so a bad grid costs no simulation.
 
 Speed-up on this machine (2 vCPUs, Intel Xeon under KVM, shared with other work: each
-number is one run started with the 1-minute load average below 1), ``jobs = 1`` against
-``jobs = 2`` on the same grid, case 3, contact_k = 0.3, 0.6, 1.2 x lam = 0.95, 0.98 x seeds:
+number is one run started with the 1-minute load average below 1.1; loop at commit 71c42f4,
+numba kernels), ``jobs = 1`` against ``jobs = 2`` on the same grid, case 3,
+contact_k = 0.3, 0.6, 1.2 x lam = 0.95, 0.98 x seeds:
 
-==========================  ==========  ==========  ========  =============================
-grid                        jobs = 1    jobs = 2    speed-up  cores the pool obtained
-==========================  ==========  ==========  ========  =============================
-24 points x 12 s (4 seeds)  16.41 s     10.56 s     1.55x     1.91 (CPU 20.2 s vs 16.4 s)
-12 points x 12 s (2 seeds)  9.03 s      7.07 s      1.28x     1.88
-24 points x 12 s, fork      15.56 s     7.54 s      2.06x     1.96 (experiment, see below)
-==========================  ==========  ==========  ========  =============================
+* 24 points x 12 s (4 seeds): 14.80 s on one process, 8.85 s on two: **1.67x**; the pool
+  obtained 1.96 cores (CPU time / wall time), CPU 17.3 s against 14.8 s;
+* the same with ``start_method="fork"``: 14.47 s, 7.83 s: 1.85x (1.97 cores);
+* 18 points x 4 s (3 seeds), the whole ``telehaptic sweep`` command: 6.48 s, 5.41 s: 1.20x.
 
 The pool does use both cores; what it loses is each spawned worker's start-up, about
 1.35 s of imports (mujoco, dm_control, scipy.interpolate, numba) and curve loading, paid
-once per worker, plus ~5 % contention between the two; the longer the sweep, the less the
-fixed start-up counts (not measured beyond 24 points). Forking the warm parent instead
-(``start_method="fork"``) skips the start-up (2.06x above) but copies a parent that already
+once per worker, plus a few % contention between the two; the longer the sweep, the less
+the fixed start-up counts (not measured beyond 24 points). Forking the warm parent instead
+(``start_method="fork"``) skips the start-up (1.85x above) but copies a parent that already
 runs library threads (OpenBLAS and one more, 3 OS threads at that point), which Python 3.12+
 warns about; spawn stays the default. Each point also spends ~0.35 s building its loop
 (mostly the curve's arc-length inversion for the trainer's plan), in every mode. With the
