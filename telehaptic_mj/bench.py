@@ -11,8 +11,8 @@ One benchmark run of a case (case 3 by default, 12 s) measures, on this machine:
   into ``ctrl`` and ``xfrc_applied``. Replaying the loop's own inputs is what makes the
   contacts "the same": MuJoCo is deterministic, so the bare run retraces the loop's
   trajectory (checked, untimed: :attr:`BenchResult.replay_max_qpos_error` is the largest
-  deviation from the loop's logged ``qpos``, 0 when bit-identical) and touches the curve
-  at the same steps (:attr:`BenchResult.bare_contact_fraction` against the loop's). Holding
+  deviation from the loop's logged ``qpos``, 0 when bit-identical) and pushes on the curve
+  at the same steps (:attr:`BenchResult.contact_steps_agree`, 1.0 measured). Holding
   the devices in contact with constant inputs instead would step a different, easier
   trajectory (resting contacts warm-start the solver); replaying the ``qpos`` trajectory
   would time state resets, not steps. The only Python in the bare loop is three array
