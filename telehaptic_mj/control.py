@@ -207,6 +207,14 @@ def _rls_correction_kernel(
             hist[a, j, 3] = hist[a, j, 2]
 
 
+@njit(cache=True)
+def _store_torque_kernel(tau_c: np.ndarray, tau_servo: np.ndarray, hist: np.ndarray) -> None:
+    """hist[..., 2] = d(t) = tau_c + tau_servo (a strided numpy add costs 2 us a step)."""
+    for a in range(tau_c.shape[0]):
+        for j in range(3):
+            hist[a, j, 2] = tau_c[a, j] + tau_servo[a, j]
+
+
 class RLSCompensation(NoCompensation):
     """Per-joint RLS-identified ARX error model and one-step-ahead correction.
 
@@ -248,7 +256,7 @@ class RLSCompensation(NoCompensation):
 
     def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
         # d(t) = tau_servo(t) + tau_c(t); tau_env(t) is added at the next step.
-        np.add(tau_c, tau_servo, out=self._hist[:, :, 2])
+        _store_torque_kernel(tau_c, tau_servo, self._hist)
 
     def coefficients(self) -> np.ndarray:
         return self.rls.coefficients()

@@ -47,7 +47,8 @@ def run_cases(
 
 def reductions(outcomes: Sequence[CaseOutcome]) -> dict[str, dict[str, float]]:
     """Relative reductions between cases (1 - after/before) of the headline errors."""
-    by_key = {o.key: o.summary for o in outcomes}
+    # A failed case's metrics describe a truncated run: no reduction is computed from it.
+    by_key = {o.key: o.summary for o in outcomes if not o.failed}
     out = {}
     for after, before in REDUCTIONS:
         if after in by_key and before in by_key:

@@ -131,6 +131,15 @@ PARAMS: dict[str, SweepParam] = {
             lambda c, v: _replace(c, rls=_replace(c.rls, lam=v)),
         ),
         SweepParam(
+            "rho",
+            "rad^2/(N m)^2",
+            "RLS control weighting (smaller: closer to deadbeat)",
+            0.0,
+            1.0,
+            False,
+            lambda c, v: _replace(c, rls=_replace(c.rls, rho=v)),
+        ),
+        SweepParam(
             "kp_scale",
             "x",
             "coupling kp, times the default",

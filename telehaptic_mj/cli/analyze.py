@@ -13,7 +13,6 @@ import tempfile
 import time
 from pathlib import Path
 
-from telehaptic_mj import analysis
 from telehaptic_mj.device import DEVICES
 from telehaptic_mj.errors import InputError, OptionError
 
@@ -45,7 +44,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     parser.add_argument("--device", choices=sorted(DEVICES), default="phantom15",
                         help="device parameter set (default: phantom15)")
     parser.add_argument("--tau", nargs=2, type=float, metavar=("TAU2", "TAU3"),
-                        default=list(analysis.THESIS_TAU),
+                        default=None,
                         help="constant torques of the equilibria and runs [N m] "
                              "(default: 0.01 0.01, the thesis's)")
     parser.add_argument("--json", type=Path, metavar="PATH",
@@ -86,8 +85,12 @@ def _write_json_atomic(path: Path, data: dict) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    # Imported here: scipy's signal and integrate cost ~1.4 s, which every other
+    # `telehaptic` command (and --help) should not pay.
+    from telehaptic_mj import analysis
+
     p = DEVICES[args.device]
-    tau = tuple(args.tau)
+    tau = tuple(analysis.THESIS_TAU if args.tau is None else args.tau)
     if any(abs(x) > lim for x, lim in zip(tau, p.torque_limit[1:], strict=True)):
         raise OptionError(f"--tau {tau[0]:g} {tau[1]:g}: beyond the motor limits "
                           f"{p.torque_limit[1]:g}, {p.torque_limit[2]:g} N m")

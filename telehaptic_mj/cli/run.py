@@ -42,30 +42,25 @@ MAX_SIMULATED = 1800.0
 trace takes about 1.6 kB per 1 ms step and simulation (measured), so ~3 GB."""
 
 
+def _number(kind: str, strict: bool):
+    """An argparse type: a finite float > 0 (``strict``) or >= 0."""
+
+    def parse(text: str) -> float:
+        try:
+            value = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
+        if not math.isfinite(value) or value < 0 or (strict and value == 0):
+            bound = "> 0" if strict else ">= 0"
+            raise argparse.ArgumentTypeError(f"{kind} must be {bound}, got {text}")
+        return value
+
+    return parse
+
+
 def _positive(kind: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
-        if not math.isfinite(value) or value <= 0:
-            raise argparse.ArgumentTypeError(f"{kind} must be > 0, got {text}")
-        return value
-
-    return parse
-
-
-def _nonneg(kind: str):
-    def parse(text: str) -> float:
-        try:
-            value = float(text)
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
-        if not math.isfinite(value) or value < 0:
-            raise argparse.ArgumentTypeError(f"{kind} must be >= 0, got {text}")
-        return value
-
-    return parse
+    """An argparse type: a finite float > 0."""
+    return _number(kind, strict=True)
 
 
 def _duration(text: str) -> float:
@@ -116,9 +111,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="run length [s] (default 12, as the thesis's figures)")
     p.add_argument("--seed", type=_seed, action="append", metavar="N",
                    help="trainee seed; repeat to run several seeds as one batch (default 0)")
-    p.add_argument("--contact-k", type=_nonneg("contact stiffness"), default=0.6, metavar="N/mm",
+    p.add_argument("--contact-k", type=_number("contact stiffness", strict=False), default=0.6,
+                   metavar="N/mm",
                    help="surface stiffness K (default 0.6 N/mm, GHOST)")
-    p.add_argument("--contact-b", type=_nonneg("contact damping"), default=0.4, metavar="N*s/mm",
+    p.add_argument("--contact-b", type=_number("contact damping", strict=False), default=0.4,
+                   metavar="N*s/mm",
                    help="surface damping B (default 0.4 N s/mm, GHOST as printed)")
     p.add_argument("--lambda", dest="lam", type=_lam, default=0.98, metavar="L",
                    help="RLS forgetting factor in (0, 1] (default 0.98)")
