@@ -20,9 +20,10 @@ which is MuJoCo's equation exactly when R = 1/(B' h), b = 1/h and k d = K/(B' h)
 
 Because R then does not depend on the body's inertia, the force is K depth + B rate
 (end-of-step values) for whatever inertia the contact sees, and the step is unconditionally
-stable. An explicit force law is not: with the thesis's B = 0.4 N s/mm a PHANToM tip of
-~30 g would need h < 2 m/B = 0.15 ms. The test ``tests/test_contact.py`` checks the force
-against a probe.
+stable. An explicit force law is only stable for h < 2 m/B: with the thesis's B = 0.4 N s/mm
+that is 3.9-4.1 ms for our tips with the 0.554 kg hands welded to them (effective masses
+0.77 and 0.81 kg), but 0.15 ms for a bare ~30 g PHANToM tip, and it shrinks with any larger
+B a sweep asks for. The test ``tests/test_contact.py`` checks the force against a probe.
 
 Only the tip geoms carry these parameters (``priority`` 1); curve geoms keep defaults.
 """

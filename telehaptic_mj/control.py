@@ -25,7 +25,11 @@ identified by exponentially weighted RLS (lambda = 0.98, P(0) = 1e4 I). Every st
 the update, the filter predicts the next error with tau_c = 0 and the environment torque
 held at its last value,
 
-    e0(t+1) = -a1 e(t) - a2 e(t-1) + b1 (tau_servo(t) + tau_env(t-1)) + b2 d(t-1),
+    e0(t+1) = -a1 e(t) - a2 e(t-1) + b1 (tau_servo(t) + tau_env(t-1)) + b2 d(t-1) + eps(t),
+
+eps(t) being the filter's last a-priori prediction error (what the model did not explain:
+the trainee's unmeasured force, mostly), assumed to persist one more step -- a
+disturbance estimate that gives the correction integral action,
 
 and the correction is the weighted one-step-ahead (minimum-variance) choice
 
@@ -36,8 +40,8 @@ Filtering, Prediction and Control", 1984, weighted one-step-ahead control). Thre
 keep it coherent and stable (each measured; see the README):
 
 * the filters start from the Chapter 3 model of each joint, with the trainee's hand at
-  the tip (:func:`joint_arx_prior`), not from zero: a joint that sees no contact never
-  learns the sign of b1 from closed-loop data alone;
+  the tip, as the simulation steps it (:func:`joint_arx_prior`), not from zero: a joint
+  that sees no contact never learns the sign of b1 from closed-loop data alone;
 * b1 is projected onto its physical sign (a torque reduces the error), at most 0.1 of the
   prior's b1: without it an early or saturated estimate turns the correction into
   positive feedback;
@@ -196,6 +200,8 @@ def _rls_correction_kernel(
                 + th[2, n] * (tau_servo[a, j] + tau_env[a, j])
                 + th[3, n] * hist[a, j, 2]
             )
+            if update:
+                pred += e_buf[a, j]
             b1 = th[2, n]
             if act and b1 < -b1_min:
                 tau_out[a, j] = -b1 * pred / (b1 * b1 + rho)
@@ -264,15 +270,18 @@ class RLSCompensation(NoCompensation):
 
 def joint_arx_prior(inertia: np.ndarray, timestep: float) -> np.ndarray:
     """ARX(2, 2, 1) coefficients of e = theta_ref - theta for torque d on a joint of
-    inertia ``inertia`` [kg m^2], shape (..., 3) -> (..., 3, 4): the zero-order hold of
-    -1/(M s^2), h^2/(2M) (z + 1)/(z - 1)^2, i.e. [a1, a2, b1, b2] = [-2, 1, -h^2/2M, -h^2/2M].
+    inertia ``inertia`` [kg m^2], shape (..., 3) -> (..., 3, 4): the double integrator
+    -1/(M s^2) as the simulation steps it (semi-implicit Euler: q+ = q + h dq+,
+    dq+ = dq + h tau/M), e(t) = 2 e(t-1) - e(t-2) - h^2/M d(t-1), i.e.
+    [a1, a2, b1, b2] = [-2, 1, -h^2/M, 0]. (The zero-order hold's b1 = b2 = -h^2/2M has a
+    zero at z = -1 that a one-step-ahead correction would cancel and ring on.)
     """
     inertia = np.asarray(inertia, dtype=float)
     out = np.empty(inertia.shape + (4,))
     out[..., 0] = -2.0
     out[..., 1] = 1.0
-    out[..., 2] = -(timestep**2) / (2.0 * inertia)
-    out[..., 3] = out[..., 2]
+    out[..., 2] = -(timestep**2) / inertia
+    out[..., 3] = 0.0
     return out
 
 

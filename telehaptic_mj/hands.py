@@ -166,9 +166,10 @@ class TraineeBehaviour:
     """How the trainee wanders and pushes (seeded).
 
     ``wander_std`` [m] and ``wander_time`` [s]: stationary std and correlation time of the
-    intent's offset from the stylus. Pushes arrive as a Poisson process of ``push_rate``
-    [1/s]; each is a raised-cosine force pulse of peak ``push_force`` [N] (scaled by a
-    uniform factor in [0.5, 1]) and length ``push_time`` [s], across the path.
+    intent's offset from the stylus. A run holds round(``push_rate`` x duration) pushes
+    ([1/s]; a fixed count, so every run meets them) at seeded uniform start times; each is
+    a raised-cosine force pulse of peak ``push_force`` [N] (scaled by a uniform factor in
+    [0.75, 1]) and length ``push_time`` [s], across the path with a random sign.
     """
 
     wander_std: float = 0.001

@@ -4,7 +4,7 @@ The order of CHAI3D's haptic loop (updateFromDevice, computeInteractionForces,
 applyToDevice). One loop drives ``n_sim`` simulations of one scene through
 ``mujoco.batch`` (one run is ``n_sim = 1``); every array has a leading axis of
 simulations, every buffer is allocated before the first step and no name is looked up
-inside the loop.
+inside the loop (the watchdog, every 10 steps, allocates a few small arrays).
 
 Each step ``i`` (time t = i h, h = 1 ms):
 
@@ -254,6 +254,9 @@ class Trace:
     """Everything the loop logged, per step and simulation (SI units).
 
     Arrays have shape (n_steps, n_sim, ...); ``qpos`` is (n_steps, n_sim, nq) for replay.
+    Row i holds the state at t = i h and the commands applied over [t, t + h]; the
+    environment torques ``tau_env_*`` of row i are those of the step that ended at t (the
+    loop reads them then; row 0 is zero).
     """
 
     time: np.ndarray
@@ -322,6 +325,11 @@ class TelehapticLoop:
         m = self.scene.model
         self.h = float(m.opt.timestep)
         self.n_steps = int(round(c.duration / self.h))
+        if self.n_steps < 3:
+            raise OptionError(
+                f"duration {c.duration:g} s is under 3 steps of {1e3 * self.h:g} ms: the filters "
+                "need two steps of history"
+            )
         self.n_sim = len(c.seeds)
         path_curve = c.curve if c.curve is not None else c.path_curve
         if path_curve is None:
@@ -351,12 +359,17 @@ class TelehapticLoop:
             c.trainee,
         )
         self.start = path_curve.start_point(TIP_RADIUS)
+        self.controller = self._make_controller()
+
+    def _make_controller(self) -> SlaveController:
+        """A fresh controller and compensator (filters at their prior, empty histories)."""
+        c = self.config
         comp_cls = COMPENSATORS[c.compensation]
         if comp_cls is RLSCompensation:
             comp: NoCompensation = RLSCompensation(self.n_sim, c.rls, self._rls_prior())
         else:
             comp = comp_cls(self.n_sim)
-        self.controller = SlaveController(self.scene.slave.params, c.gains, comp, self.n_sim)
+        return SlaveController(self.scene.slave.params, c.gains, comp, self.n_sim)
 
     def _rls_prior(self) -> np.ndarray | None:
         """The filters' start: the Chapter 3 model of each slave joint at the start pose,
@@ -406,7 +419,8 @@ class TelehapticLoop:
         lim_m = mdev.params.torque_limit_array
         c2m, c3m = closedform.gravity_coefficients(mdev.params)
         sp = sdev.params
-        ctl = self.controller
+        # Every run starts from fresh filters: a second run() must not inherit the first's.
+        self.controller = ctl = self._make_controller()
         has_rls = isinstance(ctl.compensator, RLSCompensation)
 
         # One log row per step: the state and the hands' forces are views into ``row`` that

@@ -15,8 +15,6 @@ from typing import Any
 
 import numpy as np
 
-from telehaptic_mj.device_xml import TIP_RADIUS
-
 TOUCH_THRESHOLD = 1e-6
 """A tip touches when its contact torque exceeds this [N m] (the solver's zero is exact)."""
 
@@ -60,9 +58,11 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     return out
 
 
-def tube_escape(curve: Any, tips: np.ndarray, tip_radius: float) -> np.ndarray:
-    """For a tube: the largest distance of the tip centre beyond the bore's wall, (n_sim,)
-    [m]; <= 0 means the tip never left the tube. ``nan`` for other curves."""
+def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
+    """For a tube: the largest distance of the tip *centre* beyond the bore (the rings'
+    inner circle), (n_sim,) [m]; <= 0 means the tip never left the tube (to leave between
+    two rings its centre must cross that circle). How far the tip's surface sinks into the
+    wall is :func:`penetration`'s. ``nan`` for other curves."""
     if curve is None or curve.primitive != "torus":
         return np.full(tips.shape[1], np.nan)
     bore = curve.major_radius - curve.minor_radius
@@ -98,7 +98,7 @@ def case_metrics(result: Any) -> dict[str, np.ndarray]:
         "max_torque_ratio": (np.abs(tr.tau_slave) / limit).max(axis=(0, 2)),
         "max_penetration_mm": 1e3
         * np.maximum(penetration(curve, tr.tip_master), penetration(curve, tr.tip_slave)),
-        "tube_escape_mm": 1e3 * tube_escape(curve, tr.tip_slave, TIP_RADIUS),
+        "max_tube_escape_mm": 1e3 * tube_escape(curve, tr.tip_slave),
         "realtime_factor": np.full(tr.tip_slave.shape[1], result.realtime_factor),
     }
     if tr.rls_coefficients is not None:

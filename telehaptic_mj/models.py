@@ -9,8 +9,10 @@ disturbance the slave does not change. The trainee's hand is the same model as i
 loop, on the plant's own tip velocity.
 
 Both plants carry the trainee's hand mass at the tip (M + m J^T J; its weight is carried
-by the trainee, as in the scene) and the joint damping K. Integration matches MuJoCo's
-semi-implicit Euler at h = 1 ms:
+by the trainee, as in the scene) and the joint damping K. Integration is semi-implicit
+Euler at h = 1 ms, MuJoCo's step but for the joint damping, which the scene's
+``implicitfast`` integrator treats implicitly (K h / M < 1e-2 here: replaying case 2, the
+nonlinear plant stays within ~1 urad of MuJoCo's slave angles):
 
     nonlinear: M(q) ddq = tau - (C(q, dq) + K) dq - N(q) - m J^T (dJ dq),
                dq+ = dq + h ddq,  q+ = q + h dq+;
@@ -21,8 +23,8 @@ semi-implicit Euler at h = 1 ms:
 Both plants use MuJoCo's integrator, so the three plants differ in their dynamics only,
 not in their discretisation. (An exact zero-order hold of the linear model has the
 sampled double integrator's zero at z = -1, which a one-step-ahead regulator cancels:
-the correction then rings at the Nyquist rate, ~2 % of case 2's error where the
-semi-implicit step leaves ~0.3 %; measured with ``replay`` of case 3.)
+the correction then rings at the Nyquist rate; measured at commit 96835c6 with ``replay``
+of case 3, ~2 % of case 2's error against ~0.3 % with the semi-implicit step.)
 """
 
 from __future__ import annotations
@@ -122,9 +124,13 @@ def replay(result: object, plant: str) -> ReplayTrace:
     p = result.scene.slave.params
     h, n = loop.h, tr.steps_done
     n_sim = tr.theta_slave.shape[1]
-    # Environment force on the slave tip, F = J^-T tau_env, from the MuJoCo run.
+    # Environment force on the slave tip, F = J^-T tau_env, from the MuJoCo run. Row i of
+    # tau_env_slave is the force of the step that *ended* at i (the loop reads it then), so
+    # the force over the step i -> i+1 is row i+1, with the Jacobian at step i (the last
+    # row is held).
+    tau_next = np.concatenate([tr.tau_env_slave[1:n], tr.tau_env_slave[n - 1 : n]])
     jac = closedform.jac_tip(p, tr.theta_slave[:n])
-    f_env = np.linalg.solve(np.swapaxes(jac, -1, -2), tr.tau_env_slave[:n][..., None])[..., 0]
+    f_env = np.linalg.solve(np.swapaxes(jac, -1, -2), tau_next[..., None])[..., 0]
     theta0 = tr.theta_slave[0]
     cls = LinearPlant if plant == "linear" else NonlinearPlant
     model = cls(p, theta0, result.config.trainee.mass, h)

@@ -79,7 +79,7 @@ def test_case4_cuts_case3_relative_tracking_error_by_a_further_20_percent(thesis
 def test_slave_tip_never_leaves_the_tube(thesis):
     _, m = thesis["4"]
     # tube_escape: largest distance of the tip centre beyond the bore (<= 0: inside).
-    assert (m["tube_escape_mm"] <= 0.0).all(), m["tube_escape_mm"]
+    assert (m["max_tube_escape_mm"] <= 0.0).all(), m["max_tube_escape_mm"]
 
 
 def test_rls_beats_the_non_adaptive_feedforward(thesis):
@@ -127,7 +127,7 @@ def test_reductions_hold_with_half_the_margin_on_other_curves(other_curve):
     assert (t32 >= 0.3).all(), t32
     assert (r43 >= 0.1).all(), r43
     assert (m2["contact_fraction"] >= 0.8).all() and (m3["contact_fraction"] >= 0.8).all()
-    assert (m4["tube_escape_mm"] <= 0.0).all()
+    assert (m4["max_tube_escape_mm"] <= 0.0).all()
     for m in (m2, m3, m4):
         assert (m["max_penetration_mm"] < 2.0).all()
 
