@@ -373,7 +373,9 @@ def run_benchmark(
         steps=result.trace.steps_done,
         timestep_s=loop.h,
         setup_s=setup,
-        loop_s=result.wall_time,
+        # wall_time leaves out the loop's first step (numba compiles the kernels there the
+        # first time a process runs); scaled to all steps to compare with the bare runs.
+        loop_s=result.wall_time * result.trace.steps_done / max(result.trace.steps_done - 1, 1),
         metrics_s=metrics_s,
         bare_s=bare,
         batch_s=batch,

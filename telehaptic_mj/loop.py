@@ -291,13 +291,14 @@ class RunResult:
     scene: Scene
     trace: Trace
     wall_time: float
-    """Seconds spent in the loop."""
+    """Seconds spent in the loop after its first step (the first includes numba's
+    compilation the first time a process runs a loop)."""
     failure: SimulationUnstable | None = None
 
     @property
     def realtime_factor(self) -> float:
-        """Simulated seconds per wall second, per simulation."""
-        n = self.trace.steps_done
+        """Simulated seconds per wall second, per simulation (first step excluded)."""
+        n = max(self.trace.steps_done - 1, 1)
         return n * self.scene.model.opt.timestep / max(self.wall_time, 1e-12)
 
 
@@ -481,6 +482,8 @@ class TelehapticLoop:
                     break
             if progress is not None and i % every == 0:
                 progress(i, steps)
+            if i == 0:
+                t0 = time.perf_counter()  # the clock starts after the kernels are compiled
         else:
             i = steps
         wall = time.perf_counter() - t0
