@@ -130,7 +130,7 @@ def format_profile(total_us: float, rows: list[Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.bench import profile_loop, run_benchmark
-    from telehaptic_mj.cli.run import check_output_path
+    from telehaptic_mj.cli.paths import check_output_path
     from telehaptic_mj.io import atomic_write_json
 
     if args.json is not None:

@@ -4,10 +4,10 @@ from __future__ import annotations
 
 import argparse
 import sys
-import tempfile
 import time
 from pathlib import Path
 
+from telehaptic_mj.cli.paths import check_output_dir
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.cli.run import MAX_SIMULATED, _duration, _positive, _seed
 from telehaptic_mj.errors import OptionError, TelehapticError
@@ -71,23 +71,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "thesis's 10 s, and 30 s for the run from near the equilibrium)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
-
-
-def check_output_dir(option: str, folder: Path) -> None:
-    """Fail before any simulation if ``folder`` cannot hold the report: it is created if
-    missing and a temporary file is made in it and removed."""
-    if folder.exists() and not folder.is_dir():
-        raise OptionError(f"{option} {folder}: is a file, not a folder")
-    blocker = next((p for p in folder.parents if p.exists()), None)
-    if blocker is not None and not blocker.is_dir():
-        raise OptionError(f"{option} {folder}: {blocker} is a file, not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as exc:
-        why = exc.strerror or type(exc).__name__
-        raise OptionError(f"{option} {folder}: cannot write in it ({why})") from None
 
 
 def main(args: argparse.Namespace) -> int:

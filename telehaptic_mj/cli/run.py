@@ -7,10 +7,10 @@ import dataclasses
 import importlib.util
 import math
 import sys
-import tempfile
 from pathlib import Path
 from typing import Any
 
+from telehaptic_mj.cli.paths import check_output_path
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError, TelehapticError
 
@@ -182,24 +182,6 @@ def format_table(report: dict[str, Any]) -> str:
                 f"        {_pct(r['rms_tip_error'])} %"
             )
     return "\n".join(lines)
-
-
-def check_output_path(option: str, path: Path) -> None:
-    """Fail before any simulation if ``path`` cannot be written: its folder is created
-    (as the atomic write would) and a temporary file is made in it and removed."""
-    if path.is_dir():
-        raise OptionError(f"{option} {path}: is a folder; give a file name")
-    folder = path.parent
-    blocker = next((p for p in (folder, *folder.parents) if p.exists()), None)
-    if blocker is not None and not blocker.is_dir():
-        raise OptionError(f"{option} {path}: {blocker} is a file, not a folder")
-    try:
-        folder.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryFile(dir=folder):
-            pass
-    except OSError as exc:
-        why = exc.strerror or type(exc).__name__
-        raise OptionError(f"{option} {path}: cannot write in the folder {folder} ({why})") from None
 
 
 def main(args: argparse.Namespace) -> int:

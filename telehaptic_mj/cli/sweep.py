@@ -117,7 +117,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def main(args: argparse.Namespace) -> int:
-    from telehaptic_mj.cli.run import check_output_path
+    from telehaptic_mj.cli.paths import check_output_path
     from telehaptic_mj.sweep import make_spec, parse_param, run_sweep, write_csv
 
     if args.out.suffix.lower() != ".csv":

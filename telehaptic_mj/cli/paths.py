@@ -1,0 +1,39 @@
+"""Checks that an output can be written, made before any simulation starts."""
+
+from __future__ import annotations
+
+import tempfile
+from pathlib import Path
+
+from telehaptic_mj.errors import OptionError
+
+
+def _check_folder(option: str, shown: Path, folder: Path) -> None:
+    """Create ``folder`` if missing (as the atomic write would) and make and remove a
+    temporary file in it; ``shown`` is the path the message names."""
+    blocker = next((p for p in (folder, *folder.parents) if p.exists()), None)
+    if blocker is not None and not blocker.is_dir():
+        raise OptionError(f"{option} {shown}: {blocker} is a file, not a folder")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryFile(dir=folder):
+            pass
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(
+            f"{option} {shown}: cannot write in the folder {folder} ({why})"
+        ) from None
+
+
+def check_output_path(option: str, path: Path) -> None:
+    """Fail (exit 2) if the file ``path`` cannot be written."""
+    if path.is_dir():
+        raise OptionError(f"{option} {path}: is a folder; give a file name")
+    _check_folder(option, path, path.parent)
+
+
+def check_output_dir(option: str, folder: Path) -> None:
+    """Fail (exit 2) if the folder ``folder`` cannot hold output files."""
+    if folder.exists() and not folder.is_dir():
+        raise OptionError(f"{option} {folder}: is a file, not a folder")
+    _check_folder(option, folder, folder)
