@@ -60,7 +60,7 @@ from telehaptic_mj.hands import (
     TrainerPlan,
     min_jerk,
 )
-from telehaptic_mj.scene import HandMass, Scene, build_scene, set_pose
+from telehaptic_mj.scene import HandMass, Scene, build_scene, last_mujoco_warning, set_pose
 
 WATCH_EVERY = 10
 """Steps between the watchdog's checks (10 ms: far shorter than any divergence we saw)."""
@@ -182,6 +182,12 @@ def _apply_kernel(
             xfrc[a, hand_slave, j] = force_trainee[a, j]
 
 
+def _mujoco_says() -> str:
+    """MuJoCo's last warning, quoted for an instability message (or nothing)."""
+    msg = last_mujoco_warning()
+    return f" (MuJoCo: {msg.strip()})" if msg else ""
+
+
 class Watchdog:
     """Stops a run that goes unstable, naming the step and the quantity."""
 
@@ -191,11 +197,13 @@ class Watchdog:
     def check(self, step: int, qvel: np.ndarray, tips: np.ndarray) -> SimulationUnstable | None:
         """``qvel`` (n_sim, nv) [rad/s], ``tips`` (n_sim, 2, 3) [m] at ``step``."""
         if not np.isfinite(qvel).all() or not np.isfinite(tips).all():
-            return SimulationUnstable(step, "state", "is not finite (NaN or inf)")
+            return SimulationUnstable(step, "state", "is not finite (NaN or inf)" + _mujoco_says())
         speed = float(np.abs(qvel).max())
         if speed > MAX_JOINT_SPEED:
             return SimulationUnstable(
-                step, "joint speed", f"{speed:.3g} rad/s exceeds {MAX_JOINT_SPEED:g} rad/s"
+                step,
+                "joint speed",
+                f"{speed:.3g} rad/s exceeds {MAX_JOINT_SPEED:g} rad/s" + _mujoco_says(),
             )
         if self.curve is not None:
             depth = float(self.curve.penetration(tips.reshape(-1, 3)).max())
@@ -452,6 +460,7 @@ class TelehapticLoop:
         failure: SimulationUnstable | None = None
         every = max(steps // 100, 1)
         watchdog = Watchdog(c.curve)
+        last_mujoco_warning()  # forget warnings from before this run
         stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
         t0 = time.perf_counter()
         i = 0

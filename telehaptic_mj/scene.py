@@ -26,6 +26,28 @@ from telehaptic_mj.contact import ContactParams, configure_tip_contacts  # noqa:
 from telehaptic_mj.device import PHANTOM_15, PHANTOM_DESKTOP, DeviceParams  # noqa: E402
 
 ROLES = ("master", "slave")
+
+_last_warning: list[str] = []
+
+
+def _record_mujoco_warning(message: str) -> None:
+    """MuJoCo's warning handler: keep the text, print nothing.
+
+    dm_control installs a handler that logs every warning through absl (an extra line on
+    stderr); MuJoCo's own appends to MUJOCO_LOG.TXT in the working folder. An unstable run
+    is reported once, in one line, by the loop's watchdog, which quotes this text."""
+    _last_warning[:] = [message]
+
+
+def last_mujoco_warning(clear: bool = True) -> str | None:
+    """The last MuJoCo warning since the previous call (None if there was none)."""
+    msg = _last_warning[0] if _last_warning else None
+    if clear:
+        _last_warning.clear()
+    return msg
+
+
+mujoco.set_mju_user_warning(_record_mujoco_warning)
 _JOINTS = ("theta1", "theta2", "elbow", "theta3", "coupler")
 
 
