@@ -211,6 +211,14 @@ class Curve:
         d = self._eval(t, i, 1)
         return (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(s.shape + (3,))
 
+    def point_and_tangent_at(self, s: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+        """:meth:`point_at` and :meth:`tangent_at` with one arc-length inversion."""
+        s = np.asarray(s, dtype=float)
+        t, i = self._t_of_s(s.ravel())
+        d = self._eval(t, i, 1)
+        tangent = (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(s.shape + (3,))
+        return self._eval(t, i, 0).reshape(s.shape + (3,)), tangent
+
     def sample(self, n: int) -> np.ndarray:
         """``n`` path points at equal arc length from start to end, shape (n, 3) [m]."""
         if n < 1:

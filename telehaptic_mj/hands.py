@@ -108,6 +108,8 @@ class TrainerHand:
         self.target_vel = np.ascontiguousarray(path_vel, dtype=float)
         self.k = impedance.stiffness
         self.b = impedance.damping
+        self.tangent: np.ndarray | None = None
+        """Unit path tangent at the intent point per step (n_steps, 3), for a curve."""
 
     @classmethod
     def along_curve(
@@ -133,13 +135,15 @@ class TrainerHand:
         if curve is not None:
             length = curve.length
             s = prog * length
-            pts = curve.point_at(s)
-            tan = curve.tangent_at(s)
+            pts, tan = curve.point_and_tangent_at(s)
             offset = curve.ride_offset(tip_radius)
             normal = np.asarray(curve.touch_normal, dtype=float)
             if offset > 0.0:
                 pts = pts + (offset - press_depth) * normal
             vel = tan * (prog_rate * length)[:, None]
+            hand = cls(pts, vel, impedance)
+            hand.tangent = tan
+            return hand
         else:
             if free_path is None:
                 raise OptionError("a free-space run needs a path for the trainer to follow")

@@ -58,7 +58,6 @@ from telehaptic_mj.hands import (
     TraineeHand,
     TrainerHand,
     TrainerPlan,
-    min_jerk,
 )
 from telehaptic_mj.scene import HandMass, Scene, build_scene, last_mujoco_warning, set_pose
 
@@ -310,10 +309,10 @@ class RunResult:
         return n * self.scene.model.opt.timestep / max(self.wall_time, 1e-12)
 
 
-def _across(curve: object, plan_s: np.ndarray) -> np.ndarray:
-    """Unit vectors across the path (perpendicular to the tangent, in the plane the tip
-    is free to move in): for a raised line, within its plane; for a tube, any normal."""
-    tan = curve.tangent_at(plan_s)
+def _across(curve: object, tan: np.ndarray) -> np.ndarray:
+    """Unit vectors across the path of tangents ``tan`` (k, 3) (perpendicular to the
+    tangent, in the plane the tip is free to move in): for a raised line, within its
+    plane; for a tube, any normal."""
     normal = np.asarray(getattr(curve, "touch_normal", (0.0, 0.0, 1.0)), dtype=float)
     across = np.cross(normal, tan)
     norm = np.linalg.norm(across, axis=1, keepdims=True)
@@ -350,10 +349,8 @@ class TelehapticLoop:
         self.trainer = TrainerHand.along_curve(
             path_curve, plan, self.n_steps, self.h, TIP_RADIUS, press, c.trainer
         )
-        # Progress along the path per step, for the direction of the trainee's pushes.
-        t = np.arange(self.n_steps) * self.h
-        s = min_jerk((t - plan.hold_start) / (plan.duration - plan.hold_start - plan.hold_end))
-        across = _across(path_curve, s * path_curve.length)
+        # The directions of the trainee's pushes: across the path where the intent is.
+        across = _across(path_curve, self.trainer.tangent)
         # Each simulation draws its trainee from its own seed, so a row's numbers do not
         # depend on which other seeds share the batch.
         rows = [
