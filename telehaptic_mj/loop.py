@@ -320,7 +320,11 @@ def _across(curve: object, tan: np.ndarray) -> np.ndarray:
 
 
 class TelehapticLoop:
-    """Builds the scene, the people and the controllers for a :class:`RunConfig`."""
+    """Builds the scene, the people and the controllers for a :class:`RunConfig`.
+
+    ``scene`` reuses a compiled scene instead of building one; it must have been built for
+    the same curve, contact and hand masses (``models.replay`` passes the run's own).
+    """
 
     def __init__(self, config: RunConfig, scene: Scene | None = None) -> None:
         self.config = c = config
