@@ -48,9 +48,11 @@ keep it coherent and stable (each measured; see the README):
 * ``p_max`` (4e4, the trace of P(0)) stops the forgetting while the covariance is large
   (covariance wind-up under poor excitation, :mod:`telehaptic_mj.rls`).
 
-``rho`` [rad^2/(N m)^2] = 1e-9 is small against b1^2 (~3e-10): the correction is close to
-deadbeat, bounded by the torque limits. The simulation senses exactly and without delay;
-a real device would need a larger rho.
+``rho`` [rad^2/(N m)^2] = 1e-9 is larger than the identified b1^2 (b1 ~ -0.8e-5 to
+-1.5e-5 rad/(N m) in case 3, the prior's -3e-5 to -6e-5): the correction is about
+-b1 e0 / rho, ~1e4 N m per rad of predicted error, a fifth to a tenth of deadbeat, bounded
+by the torque limits. The simulation senses exactly and without delay; a real device
+would need a larger rho.
 """
 
 from __future__ import annotations
