@@ -50,9 +50,9 @@ keep it coherent and stable (each measured; see the README):
 
 ``rho`` [rad^2/(N m)^2] = 1e-9 is larger than the identified b1^2 (b1 ~ -0.8e-5 to
 -1.5e-5 rad/(N m) in case 3, the prior's -3e-5 to -6e-5): the correction is about
--b1 e0 / rho, ~1e4 N m per rad of predicted error, 5-20 % of the deadbeat correction, b1^2/(b1^2 + rho), bounded
-by the torque limits. The simulation senses exactly and without delay; a real device
-would need a larger rho.
+-b1 e0 / rho, ~1e4 N m per rad of predicted error, 5-20 % of the deadbeat correction
+(b1^2 / (b1^2 + rho)), bounded by the torque limits. The simulation senses exactly and
+without delay; a real device would need a larger rho.
 """
 
 from __future__ import annotations
