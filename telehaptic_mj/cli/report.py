@@ -25,6 +25,7 @@ and the closed-form linear and nonlinear replays of case 3, then writes into DIR
   fig5_9.png, fig5_10.png        case 3: slave angles, errors
   fig5_12.png, fig5_13.png       case 4: slave angles, errors
   fig5_14.png                    relative tracking error per joint and case
+  zwidth.png                     the Z-width atlas of both devices (coarse grid)
   report.json                    the numbers
   report.md                      the figures with captions and the tables thesis vs ours
 

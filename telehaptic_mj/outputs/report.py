@@ -31,6 +31,7 @@ from telehaptic_mj.devices import analysis, openloop
 from telehaptic_mj.devices.params import PHANTOM_15
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.io import atomic_write_bytes, atomic_write_json
+from telehaptic_mj.outputs import atlas
 from telehaptic_mj.outputs.figures import (
     THESIS_REDUCTIONS,
     case_title,
@@ -112,6 +113,8 @@ class ReportData:
     """Case 3 replayed by the "linear" and "nonlinear" closed-form plants."""
     timings: dict[str, float] = field(default_factory=dict)
     """Wall seconds per stage."""
+    zwidth: list = field(default_factory=list)
+    """The Z-width atlas of both devices (:func:`telehaptic_mj.outputs.atlas.report_results`)."""
 
 
 Progress = Callable[[str, int, int], None]
@@ -168,6 +171,10 @@ def compute(settings: ReportSettings | None = None, progress: Progress | None = 
         replays[plant] = replay(by_key["3"].result, plant)
     tick(_label("models"), len(PLANTS), len(PLANTS))
     timings["replays"] = time.perf_counter() - start
+
+    start = time.perf_counter()
+    zwidth = atlas.report_results(lambda done, total: tick(_label("Z-width"), done, total))
+    timings["zwidth"] = time.perf_counter() - start
     return ReportData(
         settings=s,
         open_loop=open_loop,
@@ -176,6 +183,7 @@ def compute(settings: ReportSettings | None = None, progress: Progress | None = 
         cases=report_dict(outcomes),
         replays=replays,
         timings=timings,
+        zwidth=zwidth,
     )
 
 
@@ -404,6 +412,12 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
         lambda: figure_relative_errors(data.cases["cases"],
                                        "Figure 5.14 — relative tracking error per joint and "
                                        "case")))
+    if data.zwidth:
+        specs.append(FigureSpec(
+            "zwidth.png", "Z-width atlas", "zwidth",
+            "Which virtual walls each device renders passively, stably or not (a coarse grid; "
+            "`telehaptic zwidth` draws the full one). " + atlas.caption(data.zwidth),
+            lambda: atlas.atlas_figure(data.zwidth)))
     return specs
 
 
@@ -520,6 +534,7 @@ SECTIONS = (
     ("case3", "Chapter 5, case 3 — spheres with the RLS filters (Section 5.2.3)"),
     ("case4", "Chapter 5, case 4 — the tube of tori with the RLS filters (Section 5.2.4)"),
     ("results", "Chapter 5 — error minimisation results (Section 5.3)"),
+    ("zwidth", "Beyond the thesis — the Z-width atlas (Colgate & Schenkel 1997)"),
 )
 
 
@@ -578,6 +593,7 @@ def _json_data(data: ReportData) -> dict[str, Any]:
             for plant, rp in data.replays.items()
         },
         "timings_s": data.timings,
+        **({"zwidth": atlas.atlas_json(data.zwidth)} if data.zwidth else {}),
     }
 
 

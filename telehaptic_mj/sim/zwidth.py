@@ -1,0 +1,663 @@
+"""The Z-width of a PHANToM: which virtual walls (K, B) it renders passively, stably or not.
+
+* :class:`ZWidthSettings` — one device's grid of walls and how they are rendered;
+* :func:`run_zwidth` — every grid point as one row of one ``mujoco.batch`` (a
+  :class:`ZWidthResult`);
+* :func:`tip_damping`, :func:`colgate_stiffness` — the device's physical damping at the tip
+  and Colgate & Schenkel's passivity bound;
+* :func:`boundary` — the measured passive / non-passive boundary along K, per B;
+* :data:`PASSIVE`, :data:`STABLE`, :data:`UNSTABLE`, :data:`CLASSES` — the classes.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import mujoco
+import mujoco.batch
+import numpy as np
+import numpy.typing as npt
+from numba import njit
+
+from telehaptic_mj.control.coupling import saturate_quantise
+from telehaptic_mj.control.sensing import (
+    SensorChain,
+    SensorProfile,
+    ideal_profile,
+    joint_friction,
+    realistic_profile,
+    torque_quantum,
+)
+from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.mjcf import hinge_angles
+from telehaptic_mj.devices.params import DEVICES, DeviceParams
+from telehaptic_mj.errors import OptionError
+from telehaptic_mj.world.hands import HandImpedance
+
+PASSIVE, STABLE, UNSTABLE = 0, 1, 2
+CLASSES = ("passive", "stable", "unstable")
+"""Class names by code."""
+
+PUSHES: dict[str, tuple[float, float, float]] = {
+    "+x": (1.0, 0.0, 0.0), "-x": (-1.0, 0.0, 0.0),
+    "+y": (0.0, 1.0, 0.0), "-y": (0.0, -1.0, 0.0),
+    "+z": (0.0, 0.0, 1.0), "-z": (0.0, 0.0, -1.0),
+}
+"""Directions the hand may push the tip into the wall, world frame (y up, z toward the
+user): "-z" presses away from the user into a wall in front of the tip."""
+
+PUSH_FORCE = 0.5
+"""[N] The hand's constant push into the wall: about a third of the continuous force of
+both devices (1.4 N, 1.75 N), so the overshoot of the first contact (up to twice the push)
+stays below the motors' saturation and the wall is rendered linearly."""
+
+ENERGY_TOLERANCE = 0.05
+"""The passivity tolerance as a fraction of what the device's own damping dissipated: the
+generated energy may reach 5 % of it. A wall with K T / 2 = b (1 + x) generates x times
+the damping's dissipation along the same motion (the energy balance in
+:func:`run_zwidth`), so at exact sensing the measured boundary lies at most 5 % above
+Colgate & Schenkel's. The 5 % covers the encoders' and the DAC's rounding, which do
+bounded work of either sign: up to 1 % of the damping's dissipation at the realistic
+walls inside the bound, while a wall 13 % past it generates 12 %."""
+ENERGY_FLOOR = 1e-9
+"""[J] Generated energy below which an exactly sensed row counts as passive whatever its
+damping did: headroom for rounding in sums of ~1e-4 J over thousands of steps."""
+
+
+def quantum_energy(s: ZWidthSettings, k_wall: np.ndarray) -> np.ndarray:
+    """[J] per wall stiffness (n,): the rounding's own energy, which a quantised wall may
+    add and take back at any moment without being active: the work of the largest force
+    error the encoders and the DAC make, K q / 2 + f_q / 2, across one encoder count q
+    (q the tip resolution, f_q the DAC's quantum at the tip); :data:`ENERGY_FLOOR` at least.
+    Early in a transient the damping has dissipated almost nothing, while the rounding's
+    work is already of this size: without it the tolerance would judge the rounding, not
+    the wall."""
+    prof = s.profile()
+    q = prof.position_resolution
+    f_q = 2.0 * s.params.peak_force / 2.0**prof.dac_bits if prof.dac_bits else 0.0
+    return np.maximum((0.5 * np.asarray(k_wall, float) * q + 0.5 * f_q) * q, ENERGY_FLOOR)
+
+
+EARLY = 0.5
+"""[s] The first window after the push starts (the contact's transient)."""
+LATE = 0.5
+"""[s] The last window of the run."""
+SUSTAINED_RATIO = 0.05
+"""Largest RMS normal tip speed in the last window, relative to the first, of a motion that
+decays: a transient that falls to 5 % over the run (at the 1.5 s default, an e-fold per
+0.33 s or faster) counts as decaying; slower, or growing, counts as a sustained
+oscillation. The buzz of an encoder-count limit cycle (tens of um at tens of Hz) is below
+this at every grid point that is otherwise at rest."""
+MAX_INSIDE = 0.010
+"""[m] A tip 10 mm inside the wall has gone through it (the walls here hold it to
+0.5 N / K + the overshoot: 4 mm at 135 N/m of hand and no wall)."""
+MAX_OUTSIDE = 0.002
+"""[m] A tip 2 mm outside the wall it is pushed into has been thrown off it."""
+MAX_JOINT_SPEED = 50.0
+"""[rad/s] A joint this fast moves the tip at ~10 m/s: nothing a hand holds gets there."""
+MIN_DURATION = EARLY + LATE
+MAX_POINTS = 20000
+"""Most grid points per device and run (each row of the batch holds one MjData)."""
+
+_FLAG_NAMES = ("", "not finite", "joint speed", "through the wall", "off the wall", "MuJoCo")
+
+
+@dataclass(frozen=True)
+class ZWidthSettings:
+    """One device's grid of virtual walls and how they are rendered (SI units).
+
+    The tip starts at rest at the probe pose ``theta0`` (0: the nominal pose, tip at the
+    origin), on the wall's surface; the hand pushes it along ``push`` into the wall.
+    """
+
+    device: str = "phantom15"
+    """A key of :data:`telehaptic_mj.devices.params.DEVICES`."""
+    stiffness: tuple[float, ...] = (500.0,)
+    """Wall stiffnesses K [N/m]."""
+    damping: tuple[float, ...] = (0.0,)
+    """Wall dampings B [N s/m] (negative allowed: Colgate & Schenkel's bound uses |B|)."""
+    rate: float = 1000.0
+    """The servo rate 1/T [Hz]: 1000 / rate whole physics steps of 1 ms per sample below
+    1 kHz, one physics step of T at 1 kHz and above."""
+    delay: float = 0.0
+    """[s] Extra measurement delay on top of the one sample of computation (realistic
+    sensing only); a whole number of samples."""
+    duration: float = 1.5
+    """[s] Length of each run."""
+    sensing: str = "realistic"
+    """"realistic" (the device's encoders, 20 Hz filtered-difference velocity, one sample
+    of delay, 12-bit DAC, back-drive friction) or "ideal" (exact angles, no delay, exact
+    torques, no friction; the velocity the backward difference of the exact angles)."""
+    push_direction: str = "-z"
+    """A key of :data:`PUSHES`."""
+    push: float = PUSH_FORCE
+    """[N] The hand's constant push into the wall."""
+    hand: HandImpedance = field(default_factory=HandImpedance)
+    """The hand's mass (welded to the stylus), stiffness and damping (to its intent)."""
+    theta0: tuple[float, float, float] = (0.0, 0.0, 0.0)
+    """[rad] The probe pose."""
+
+    def __post_init__(self) -> None:
+        if self.device not in DEVICES:
+            raise OptionError(f"unknown device {self.device!r}; choose from {', '.join(DEVICES)}")
+        if self.sensing not in ("realistic", "ideal"):
+            raise OptionError(f"unknown sensing {self.sensing!r}; choose realistic or ideal")
+        if self.push_direction not in PUSHES:
+            raise OptionError(f"unknown push direction {self.push_direction!r}; choose from "
+                              f"{', '.join(PUSHES)}")
+        k, b = np.asarray(self.stiffness, float), np.asarray(self.damping, float)
+        if k.size == 0 or b.size == 0 or k.size * b.size > MAX_POINTS:
+            raise OptionError(f"the grid needs 1 to {MAX_POINTS} points, got {k.size} x {b.size}")
+        if not (np.isfinite(k).all() and (k >= 0).all() and np.isfinite(b).all()):
+            raise OptionError("wall stiffnesses must be finite and >= 0, dampings finite")
+        if not (math.isfinite(self.rate) and 0 < self.rate <= 20000):
+            raise OptionError(f"rate must be in (0, 20000] Hz, got {self.rate!r}")
+        if self.rate < 1000 and abs(1000 / self.rate - round(1000 / self.rate)) > 1e-9:
+            raise OptionError(f"a rate below 1000 Hz must divide 1000 Hz (a whole number of "
+                              f"1 ms physics steps per sample), got {self.rate:g}")
+        if not (math.isfinite(self.delay) and self.delay >= 0):
+            raise OptionError(f"delay must be >= 0 s, got {self.delay!r}")
+        samples = self.delay * self.rate
+        if abs(samples - round(samples)) > 1e-6:
+            raise OptionError(f"delay {1e3 * self.delay:g} ms is not a whole number of "
+                              f"samples of {1e3 / self.rate:g} ms")
+        if self.delay > 0 and self.sensing == "ideal":
+            raise OptionError("ideal sensing has no delay; use realistic")
+        if not (math.isfinite(self.duration) and MIN_DURATION <= self.duration <= 60.0):
+            raise OptionError(f"duration must be in [{MIN_DURATION:g}, 60] s, got "
+                              f"{self.duration!r}")
+        if not (math.isfinite(self.push) and self.push > 0):
+            raise OptionError(f"push must be > 0 N, got {self.push!r}")
+
+    @property
+    def params(self) -> DeviceParams:
+        return DEVICES[self.device]
+
+    @property
+    def period(self) -> float:
+        """The sample period T [s]."""
+        return 1.0 / self.rate
+
+    @property
+    def physics_step(self) -> float:
+        """[s] 1 ms below 1 kHz, T above."""
+        return min(0.001, self.period)
+
+    @property
+    def hold_steps(self) -> int:
+        """Physics steps per sample (the zero-order hold)."""
+        return max(int(round(self.period / self.physics_step)), 1)
+
+    @property
+    def delay_samples(self) -> int:
+        """The readings' total age [samples]: 1 + the extra delay (realistic), 0 (ideal)."""
+        if self.sensing == "ideal":
+            return 0
+        return 1 + int(round(self.delay * self.rate))
+
+    def profile(self) -> SensorProfile:
+        if self.sensing == "ideal":
+            return ideal_profile()
+        return realistic_profile(self.params, self.delay_samples - 1)
+
+    @property
+    def normal(self) -> np.ndarray:
+        """Unit vector into the wall (the push's direction), (3,)."""
+        return np.asarray(PUSHES[self.push_direction], dtype=float)
+
+
+def tip_damping(p: DeviceParams, theta: np.ndarray, direction: np.ndarray) -> float:
+    """The device's physical damping at the tip along ``direction`` (3,) [N s/m].
+
+    The joints' viscous damping C = diag(K1, K2, K3) seen at the tip is
+    B_tip = J^-T C J^-1 (J = dp/dtheta at ``theta`` (3,)): a tip velocity v costs
+    v^T B_tip v of power. ``b = n^T B_tip n`` for the unit direction n.
+    """
+    jinv = np.linalg.inv(closedform.jac_tip(p, np.asarray(theta, float)))
+    b_tip = jinv.T @ np.diag(p.damping_array) @ jinv
+    n = np.asarray(direction, float) / np.linalg.norm(direction)
+    return float(n @ b_tip @ n)
+
+
+def colgate_stiffness(b: float, period: float, damping: npt.ArrayLike = 0.0,
+                      delay: float = 0.0) -> np.ndarray:
+    """The largest passive wall stiffness [N/m] of Colgate & Schenkel's condition
+    b > K T / 2 + |B| (``b``, ``damping`` B [N s/m], ``period`` T [s]):
+    K* = 2 (b - |B|) / T, 0 where |B| >= b.
+
+    ``delay`` t_d [s] (readings older than the sample): the held force then lags the
+    position by T / 2 + t_d on average, which at low frequency is a negative damping
+    K (T / 2 + t_d): K* = (b - |B|) / (T / 2 + t_d). This extension is first order in
+    omega t_d; it is the bound this project compares with at realistic sensing, beside the
+    plain one.
+    """
+    excess = np.maximum(float(b) - np.abs(np.asarray(damping, float)), 0.0)
+    return excess / (0.5 * period + delay)
+
+
+@njit(cache=True)
+def _wall_kernel(
+    l1: float, l2: float, c2: float, c3: float,
+    normal: np.ndarray, origin: np.ndarray,
+    k_wall: np.ndarray, b_wall: np.ndarray, off: np.ndarray,
+    limit: np.ndarray, quantum: np.ndarray,
+    theta: np.ndarray, dtheta: np.ndarray,
+    act: np.ndarray, ctrl: np.ndarray, tau_wall: np.ndarray,
+) -> None:
+    """One servo sample for (n_sim,) rows: the wall's force from the sensed angles
+    ``theta`` and estimated rates ``dtheta`` (n_sim, 3).
+
+    Penetration d = n . (fk(theta) - origin), normal rate v = n . J(theta) dtheta; inside
+    (d > 0) the force is F = -(K d + B v) n, outside 0; the motors get
+    tau = sat_dac(N(theta) + J^T F) (gravity compensation at the sensed angles, as the
+    loop's), held as ``ctrl`` over the sample; ``tau_wall`` = tau - N(theta) is the
+    wall's share, whose work the accounting sums. Rows with ``off`` render no wall."""
+    for a in range(theta.shape[0]):
+        t1, t2, t3 = theta[a, 0], theta[a, 1], theta[a, 2]
+        s1, c1, s2, cc2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
+        s3, cc3 = np.sin(t3), np.cos(t3)
+        rho = l1 * cc2 + l2 * s3
+        # J rows (dp/dtheta), as closedform.jac_tip.
+        j00, j01, j02 = c1 * rho, -l1 * s1 * s2, l2 * s1 * cc3
+        j10, j11, j12 = 0.0, l1 * cc2, l2 * s3
+        j20, j21, j22 = -s1 * rho, -l1 * c1 * s2, l2 * c1 * cc3
+        px = s1 * rho
+        py = l2 - l2 * cc3 + l1 * s2
+        pz = -l1 + c1 * rho
+        d = (normal[0] * (px - origin[0]) + normal[1] * (py - origin[1])
+             + normal[2] * (pz - origin[2]))
+        w0, w1, w2 = dtheta[a, 0], dtheta[a, 1], dtheta[a, 2]
+        v = (normal[0] * (j00 * w0 + j01 * w1 + j02 * w2)
+             + normal[1] * (j10 * w0 + j11 * w1 + j12 * w2)
+             + normal[2] * (j20 * w0 + j21 * w1 + j22 * w2))
+        f = 0.0
+        if d > 0.0 and not off[a]:
+            f = -(k_wall[a] * d + b_wall[a] * v)
+        fx, fy, fz = f * normal[0], f * normal[1], f * normal[2]
+        g = (0.0, c2 * cc2, c3 * s3)
+        tw = (j00 * fx + j10 * fy + j20 * fz,
+              j01 * fx + j11 * fy + j21 * fz,
+              j02 * fx + j12 * fy + j22 * fz)
+        for j in range(3):
+            t = saturate_quantise(g[j] + tw[j], limit[j], quantum[j])
+            ctrl[a, act[j]] = t
+            tau_wall[a, j] = t - g[j]
+
+
+@njit(cache=True)
+def _physics_kernel(
+    step: int, h: float, early_steps: int, late_from: int,
+    qpos: np.ndarray, qvel: np.ndarray, site_xpos: np.ndarray,
+    theta_q: np.ndarray, theta_v: np.ndarray, tip: int, hand: int,
+    damping: np.ndarray, normal: np.ndarray, origin: np.ndarray,
+    k_wall: np.ndarray, eta: float,
+    push: float, k_hand: float, b_hand: float,
+    theta_prev: np.ndarray, tip_prev: np.ndarray, tau_wall: np.ndarray,
+    acc: np.ndarray, flag: np.ndarray, off: np.ndarray, xfrc: np.ndarray,
+) -> None:
+    """After physics step ``step``: the energy accounting, the watch, and the hand's force
+    for the next step, for (n_sim,) rows.
+
+    ``acc`` (n_sim, 9) accumulates: 0 W, the wall's work on the device,
+    sum tau_wall . (theta+ - theta) [J] (the held torque and the true motion); 1 D, the
+    joints' viscous dissipation sum h sum_j c_j dq_j+^2 [J] (implicit damping acts with the
+    end-of-step rate, and dq = h dq+, so this is exact); 2 the largest
+    G - eta D seen, G = W + K max(d, 0)^2 / 2 - D the energy the wall generated beyond what
+    it stores and the damping dissipated [J]; 3 the most energy the wall held, max(-W) [J];
+    4, 5 the sums of the true normal tip speed squared over the first and last windows;
+    6, 7 the least and largest true penetration d [m]; 8 the largest |dq| [rad/s].
+    ``flag`` (n_sim,) int: why a row left the test (0: it did not); a flagged row's wall
+    is switched off (``off``) so that it cannot disturb the batch.
+
+    The hand: F = push n + K_h (origin - x) - B_h v on the tip (its mass is the scene's,
+    welded there), v the backward difference of the tip positions; applied as
+    ``xfrc_applied`` on the hand body, whose centre of mass is the tip."""
+    for a in range(qpos.shape[0]):
+        w = 0.0
+        dis = 0.0
+        top = 0.0
+        for j in range(3):
+            q = qpos[a, theta_q[j]]
+            w += tau_wall[a, j] * (q - theta_prev[a, j])
+            theta_prev[a, j] = q
+        for k in range(qvel.shape[1]):
+            dq = qvel[a, k]
+            dis += damping[k] * dq * dq
+            if abs(dq) > top:
+                top = abs(dq)
+        acc[a, 0] += w
+        acc[a, 1] += h * dis
+        d = 0.0
+        vn = 0.0
+        for c in range(3):
+            x = site_xpos[a, tip, c]
+            v = (x - tip_prev[a, c]) / h
+            tip_prev[a, c] = x
+            d += normal[c] * (x - origin[c])
+            vn += normal[c] * v
+            # The hand's force for the next step, written now: nothing below reads xfrc.
+            xfrc[a, hand, c] = push * normal[c] + k_hand * (origin[c] - x) - b_hand * v
+        dd = d if d > 0.0 else 0.0
+        g = acc[a, 0] + 0.5 * k_wall[a] * dd * dd - acc[a, 1]
+        excess = g - eta * acc[a, 1]
+        if excess > acc[a, 2]:
+            acc[a, 2] = excess
+        if -acc[a, 0] > acc[a, 3]:
+            acc[a, 3] = -acc[a, 0]
+        if step < early_steps:
+            acc[a, 4] += vn * vn
+        if step >= late_from:
+            acc[a, 5] += vn * vn
+        if d < acc[a, 6]:
+            acc[a, 6] = d
+        if d > acc[a, 7]:
+            acc[a, 7] = d
+        if top > acc[a, 8]:
+            acc[a, 8] = top
+        if flag[a] == 0:
+            if not (np.isfinite(d) and np.isfinite(top)):
+                flag[a] = 1
+            elif top > 50.0:
+                flag[a] = 2
+            elif d > 0.010:
+                flag[a] = 3
+            elif d < -0.002:
+                flag[a] = 4
+            if flag[a] != 0:
+                off[a] = True
+
+
+@dataclass
+class ZWidthResult:
+    """Every grid point of one device, rows in the order (B outer, K inner)."""
+
+    settings: ZWidthSettings
+    stiffness: np.ndarray
+    """K [N/m] per row (n,)."""
+    damping: np.ndarray
+    """B [N s/m] per row (n,)."""
+    classes: np.ndarray
+    """(n,) int: :data:`PASSIVE`, :data:`STABLE`, :data:`UNSTABLE`."""
+    generated: np.ndarray
+    """(n,) [J] the largest energy the wall generated beyond its storage and the damping's
+    dissipation, less :data:`ENERGY_TOLERANCE` x that dissipation (passive: <= the floor)."""
+    dissipated: np.ndarray
+    """(n,) [J] what the device's viscous damping dissipated over the run."""
+    absorbed: np.ndarray
+    """(n,) [J] the most energy the wall held at once."""
+    speed_ratio: np.ndarray
+    """(n,) RMS normal tip speed, last window over first."""
+    penetration: np.ndarray
+    """(n, 2) [m] the least and largest true penetration."""
+    flags: np.ndarray
+    """(n,) int: why a row was stopped (0 none; :attr:`flag_names`)."""
+    tip_damping: float
+    """b [N s/m] along the push at the probe pose (:func:`tip_damping`)."""
+    wall_time: float
+    """[s] The batch's stepping, from the first step."""
+    steps: int
+    """Physics steps per row."""
+    trace: np.ndarray | None = None
+    """(steps, n) true penetration [m] per physics step, when asked for."""
+
+    flag_names = _FLAG_NAMES
+
+    @property
+    def n(self) -> int:
+        return int(self.stiffness.size)
+
+    def colgate(self, delayed: bool = False) -> np.ndarray:
+        """Colgate & Schenkel's K* [N/m] per row's B (``delayed``: with the sensing's
+        delay, :func:`colgate_stiffness`)."""
+        s = self.settings
+        t_d = s.delay_samples * s.period if delayed else 0.0
+        return colgate_stiffness(self.tip_damping, s.period, self.damping, t_d)
+
+    def grid(self, values: np.ndarray) -> np.ndarray:
+        """Per-row ``values`` as (n_B, n_K)."""
+        s = self.settings
+        return np.asarray(values).reshape(len(s.damping), len(s.stiffness))
+
+
+def _build_model(s: ZWidthSettings) -> tuple[mujoco.MjModel, int, int]:
+    """The device alone with the hand's mass welded at the tip (carried by the arm,
+    ``gravcomp``, as the scene's), at the physics step; returns (model, tip site, hand
+    body)."""
+    p = s.params
+    spec = mujoco.MjSpec.from_file(str(p.mjcf_path()))
+    spec.option.timestep = s.physics_step
+    forearm = spec.body("forearm_link")
+    forearm.add_body(name="hand", pos=[0.0, -p.l2, 0.0], gravcomp=1.0, mass=s.hand.mass,
+                     inertia=[1e-5] * 3, explicitinertial=True)
+    model = spec.compile()
+    dofs = np.array([model.joint(f"theta{i}").dofadr[0] for i in (1, 2, 3)])
+    model.dof_frictionloss[dofs] = joint_friction(p, s.profile())
+    return model, model.site("tip").id, model.body("hand").id
+
+
+def run_zwidth(
+    s: ZWidthSettings,
+    nthread: int = 0,
+    progress: Callable[[int, int], None] | None = None,
+    record: bool = False,
+) -> ZWidthResult:
+    """Render every wall of the grid on the device, one row of one ``mujoco.batch`` each.
+
+    Per servo sample (period T): the sensor chain
+    (:class:`telehaptic_mj.control.sensing.SensorChain`) reads the true angles and rates,
+    the wall's force comes from the sensed position and estimated rate and goes to the
+    motors as tau = J^T F with the gravity compensation, saturated and rounded by the DAC
+    (:func:`_wall_kernel`), held for the sample; the physics steps under it with the hand
+    pushing (:func:`_physics_kernel`). No MuJoCo contact is involved: the implicit contact
+    solve would be stable for any K and B.
+
+    Energy balance of the wall's port, over the run: with F_k held over each step and the
+    true normal motion d, W = sum F_k . dx, and for a spring inside the wall
+    W + K d_n^2 / 2 = K/2 sum (d_{k+1} - d_k)^2 exactly (the zero-order hold's energy,
+    ~ (K T / 2) sum v^2 T), while the damping dissipates D ~ b sum v^2 T along the same
+    motion: G = W + K d^2/2 - D <= 0 is Colgate & Schenkel's b >= K T / 2 on the motion
+    the run makes. A row is
+
+    * **unstable** if it was stopped (not finite, a joint over
+      :data:`MAX_JOINT_SPEED`, the tip :data:`MAX_INSIDE` through or :data:`MAX_OUTSIDE`
+      off the wall) or its motion does not decay (RMS normal speed of the last
+      :data:`LATE` over the first :data:`EARLY` >= :data:`SUSTAINED_RATIO`);
+    * else **passive** if G never exceeded :data:`ENERGY_TOLERANCE` x D +
+      :func:`quantum_energy` at any step;
+    * else **stable**.
+
+    ``record``: keep the true penetration per physics step (tests).
+    """
+    p = s.params
+    prof = s.profile()
+    kk, bb = np.meshgrid(np.asarray(s.stiffness, float), np.asarray(s.damping, float))
+    k_wall = np.ascontiguousarray(kk.ravel())
+    b_wall = np.ascontiguousarray(bb.ravel())
+    n = k_wall.size
+    model, tip, hand = _build_model(s)
+    h = s.physics_step
+    hold = s.hold_steps
+    samples = int(round(s.duration * s.rate))
+    steps = samples * hold
+
+    batch = mujoco.batch.Batch(model, n, nthread, persistent=True)
+    qpos = batch.bind("qpos")
+    qvel = batch.bind("qvel")
+    ctrl = batch.bind("ctrl")
+    xfrc = batch.bind("xfrc_applied")
+    site_xpos = batch.bind("site_xpos")
+    qpos[:] = hinge_angles(np.asarray(s.theta0, float))
+    qvel[:] = 0.0
+    stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
+    batch.forward(stage=stage_vel)
+
+    joints = [model.joint(f"theta{i}") for i in (1, 2, 3)]
+    theta_q = np.array([j.qposadr[0] for j in joints])
+    theta_v = np.array([j.dofadr[0] for j in joints])
+    act = np.array([model.actuator(f"theta{i}_motor").id for i in (1, 2, 3)])
+    damping = np.ascontiguousarray(model.dof_damping, dtype=float)
+    normal = s.normal
+    origin = np.ascontiguousarray(site_xpos[0, tip], dtype=float).copy()
+    limit = p.torque_limit_array
+    quantum = torque_quantum(p, prof)
+    c2, c3 = closedform.gravity_coefficients(p)
+
+    chain = SensorChain(p, prof, n, s.period)
+    if s.sensing == "ideal":
+        # Colgate & Schenkel's wall: exact angles, no delay, the velocity the backward
+        # difference (1 - z^-1) / T of the exact angles (alpha = 1 passes it unfiltered).
+        chain.alpha = 1.0
+    theta = np.empty((n, 3))
+    dtheta = np.empty((n, 3))
+    zeros = np.zeros((n, 3))
+    theta_prev = np.ascontiguousarray(qpos[:, theta_q])
+    tip_prev = np.ascontiguousarray(site_xpos[:, tip]).copy()
+    tau_wall = np.zeros((n, 3))
+    acc = np.zeros((n, 9))
+    flag = np.zeros(n, dtype=np.int64)
+    off = np.zeros(n, dtype=np.bool_)
+    trace = np.empty((steps, n)) if record else None
+    early_steps = int(round(EARLY / h))
+    late_from = steps - int(round(LATE / h))
+    hand_k, hand_b = s.hand.stiffness, s.hand.damping
+    # The hand's force on the first step: the push alone (the tip starts at rest on the
+    # surface).
+    xfrc[:, hand, :3] = s.push * normal
+
+    every = max(samples // 100, 1)
+    t0 = time.perf_counter()
+    step = 0
+    for k in range(samples):
+        theta[:] = qpos[:, theta_q]
+        dtheta[:] = qvel[:, theta_v]
+        chain.read(k, theta, dtheta, zeros)
+        _wall_kernel(p.l1, p.l2, c2, c3, normal, origin, k_wall, b_wall, off, limit, quantum,
+                     chain.theta, chain.dtheta, act, ctrl, tau_wall)
+        for _ in range(hold):
+            try:
+                batch.step(stage=stage_vel)
+            except mujoco.batch.SimulationError:
+                _stop_failed_rows(batch, n, flag, off, qpos, qvel, s)
+            _physics_kernel(step, h, early_steps, late_from, qpos, qvel, site_xpos, theta_q,
+                            theta_v, tip, hand, damping, normal, origin, k_wall,
+                            ENERGY_TOLERANCE, s.push, hand_k, hand_b, theta_prev, tip_prev,
+                            tau_wall, acc, flag, off, xfrc)
+            if trace is not None:
+                trace[step] = (site_xpos[:, tip] - origin) @ normal
+            step += 1
+        if k == 0:
+            t0 = time.perf_counter()  # after numba's first calls (compilation or cache load)
+        if progress is not None and k % every == 0:
+            progress(k, samples)
+    wall = time.perf_counter() - t0
+    if progress is not None:
+        progress(samples, samples)
+
+    early = np.sqrt(acc[:, 4] / max(early_steps, 1))
+    late = np.sqrt(acc[:, 5] / max(steps - late_from, 1))
+    ratio = np.divide(late, early, out=np.where(late > 0, np.inf, 0.0), where=early > 0)
+    unstable = (flag != 0) | (ratio >= SUSTAINED_RATIO)
+    passive = acc[:, 2] <= quantum_energy(s, k_wall)
+    classes = np.where(unstable, UNSTABLE, np.where(passive, PASSIVE, STABLE))
+    return ZWidthResult(
+        settings=s, stiffness=k_wall, damping=b_wall, classes=classes,
+        generated=acc[:, 2].copy(), dissipated=acc[:, 1].copy(), absorbed=acc[:, 3].copy(),
+        speed_ratio=ratio, penetration=acc[:, 6:8].copy(), flags=flag,
+        tip_damping=tip_damping(p, np.asarray(s.theta0, float), normal),
+        wall_time=wall, steps=steps, trace=trace,
+    )
+
+
+def _stop_failed_rows(batch: mujoco.batch.Batch, n: int, flag: np.ndarray, off: np.ndarray,
+                      qpos: np.ndarray, qvel: np.ndarray, s: ZWidthSettings) -> None:
+    """Rows MuJoCo refused to step (a warning): flagged, their wall off, put back at the
+    probe pose at rest so that the batch goes on."""
+    bad = [a for a in range(n) if batch.error(a)]
+    for a in bad:
+        if flag[a] == 0:
+            flag[a] = 5
+        off[a] = True
+        qpos[a] = hinge_angles(np.asarray(s.theta0, float))
+        qvel[a] = 0.0
+
+
+def boundary(result: ZWidthResult) -> np.ndarray:
+    """The measured passive / non-passive boundary stiffness [N/m] per B row, (n_B,).
+
+    Along each row of B (K ascending), the midpoint between the last passive K before the
+    first non-passive one and that one (geometric for a grid spaced evenly in log K,
+    detected from the grid); NaN where the row's first K is already not passive, +inf
+    where every K is passive."""
+    s = result.settings
+    ks = np.asarray(s.stiffness, float)
+    order = np.argsort(ks)
+    ks = ks[order]
+    cls = result.grid(result.classes)[:, order]
+    logspaced = ks.size > 2 and ks[0] > 0 and np.allclose(np.diff(np.log(ks)),
+                                                            np.log(ks[1] / ks[0]))
+    out = np.empty(cls.shape[0])
+    for r, row in enumerate(cls):
+        bad = np.flatnonzero(row != PASSIVE)
+        if bad.size == 0:
+            out[r] = np.inf
+        elif bad[0] == 0:
+            out[r] = np.nan
+        else:
+            lo, hi = ks[bad[0] - 1], ks[bad[0]]
+            out[r] = math.sqrt(lo * hi) if logspaced else 0.5 * (lo + hi)
+    return out
+
+
+def summary(result: ZWidthResult) -> dict:
+    """The numbers a person reads: counts per class, b, Colgate's K* and the measured
+    boundary at the B row nearest 0, and the boundary along B."""
+    s = result.settings
+    bs = np.asarray(s.damping, float)
+    meas = boundary(result)
+    t_d = s.delay_samples * s.period
+    k_plain = colgate_stiffness(result.tip_damping, s.period, bs)
+    k_delay = colgate_stiffness(result.tip_damping, s.period, bs, t_d)
+    i0 = int(np.argmin(np.abs(bs)))
+    counts = {name: int((result.classes == c).sum()) for c, name in enumerate(CLASSES)}
+
+    def ratio(a: float, b: float) -> float | None:
+        return float(a / b) if b > 0 and math.isfinite(a) else None
+
+    return {
+        "device": s.params.name,
+        "sensing": s.sensing,
+        "rate_hz": s.rate,
+        "delay_samples": s.delay_samples,
+        "push_direction": s.push_direction,
+        "push_n": s.push,
+        "hand": {"mass_kg": s.hand.mass, "stiffness_n_per_m": s.hand.stiffness,
+                 "damping_n_s_per_m": s.hand.damping},
+        "points": result.n,
+        "counts": counts,
+        "tip_damping_n_s_per_m": result.tip_damping,
+        "b_row_n_s_per_m": float(bs[i0]),
+        "colgate_k_n_per_m": float(k_plain[i0]),
+        "colgate_delayed_k_n_per_m": float(k_delay[i0]),
+        "measured_k_n_per_m": float(meas[i0]),
+        "ratio_to_colgate": ratio(meas[i0], k_plain[i0]),
+        "ratio_to_colgate_delayed": ratio(meas[i0], k_delay[i0]),
+        "along_b": [
+            {"b": float(b), "measured_k": float(m), "colgate_k": float(c),
+             "colgate_delayed_k": float(cd)}
+            for b, m, c, cd in zip(bs, meas, k_plain, k_delay, strict=True)
+        ],
+        "wall_time_s": result.wall_time,
+        "physics_steps_per_point": result.steps,
+    }
+
+
+def axis_values(lo: float, hi: float, n: int, log: bool) -> tuple[float, ...]:
+    """``n`` grid values from ``lo`` to ``hi``, evenly spaced (in log if ``log``)."""
+    if n == 1:
+        return (float(lo),)
+    vals = np.geomspace(lo, hi, n) if log else np.linspace(lo, hi, n)
+    return tuple(float(v) for v in vals)
+
