@@ -99,8 +99,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--delay", type=options.number("delay", strict=False), default=0.0,
                    metavar="MS", help="extra measurement delay [ms], a whole number of "
                    "samples, on top of the one sample of computation (default 0)")
-    p.add_argument("--duration", type=options.positive("duration"), default=1.5, metavar="S",
-                   help="length of each wall's run [s], 1 to 60 (default 1.5)")
+    p.add_argument("--duration", type=options.positive("duration"), default=2.0, metavar="S",
+                   help="length of each wall's run [s], 2 to 60 (default 2)")
     p.add_argument("--sensing", choices=("realistic", "ideal"), default="realistic",
                    help="realistic (the default: encoders, filtered velocity, one sample of "
                         "delay, DAC, friction) or ideal (exact angles, no delay: Colgate & "

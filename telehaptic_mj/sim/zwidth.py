@@ -87,8 +87,8 @@ LATE = 0.5
 """[s] The last window of the run."""
 SUSTAINED_RATIO = 0.05
 """Largest RMS normal tip speed in the last window, relative to the first, of a motion that
-decays: a transient that falls to 5 % over the run (at the 1.5 s default, an e-fold per
-0.33 s or faster) counts as decaying; slower, or growing, counts as a sustained
+decays: a transient that falls to 5 % over the run (at the 2 s default, an e-fold per
+0.5 s or faster) counts as decaying; slower, or growing, counts as a sustained
 oscillation. The buzz of an encoder-count limit cycle (tens of um at tens of Hz) is below
 this at every grid point that is otherwise at rest."""
 MAX_INSIDE = 0.010
@@ -98,7 +98,11 @@ MAX_OUTSIDE = 0.002
 """[m] A tip 2 mm outside the wall it is pushed into has been thrown off it."""
 MAX_JOINT_SPEED = 50.0
 """[rad/s] A joint this fast moves the tip at ~10 m/s: nothing a hand holds gets there."""
-MIN_DURATION = EARLY + LATE
+MIN_DURATION = 2.0
+"""[s] The shortest run: the two windows 1 s apart, so that a stable wall's transient, which
+decays at the rate of the hand's and the device's damping over their mass (~3 /s for the
+PHANToM 1.5 along z without friction), falls below :data:`SUSTAINED_RATIO` between them
+(to ~1 %)."""
 MAX_POINTS = 20000
 """Most grid points per device and run (each row of the batch holds one MjData)."""
 
@@ -125,7 +129,7 @@ class ZWidthSettings:
     delay: float = 0.0
     """[s] Extra measurement delay on top of the one sample of computation (realistic
     sensing only); a whole number of samples."""
-    duration: float = 1.5
+    duration: float = 2.0
     """[s] Length of each run."""
     sensing: str = "realistic"
     """"realistic" (the device's encoders, 20 Hz filtered-difference velocity, one sample
@@ -384,6 +388,8 @@ class ZWidthResult:
     generated: np.ndarray
     """(n,) [J] the largest energy the wall generated beyond its storage and the damping's
     dissipation, less :data:`ENERGY_TOLERANCE` x that dissipation (passive: <= the floor)."""
+    work: np.ndarray
+    """(n,) [J] the wall's work on the device over the run, sum tau_wall . dtheta."""
     dissipated: np.ndarray
     """(n,) [J] what the device's viscous damping dissipated over the run."""
     absorbed: np.ndarray
@@ -564,7 +570,8 @@ def run_zwidth(
     classes = np.where(unstable, UNSTABLE, np.where(passive, PASSIVE, STABLE))
     return ZWidthResult(
         settings=s, stiffness=k_wall, damping=b_wall, classes=classes,
-        generated=acc[:, 2].copy(), dissipated=acc[:, 1].copy(), absorbed=acc[:, 3].copy(),
+        generated=acc[:, 2].copy(), work=acc[:, 0].copy(), dissipated=acc[:, 1].copy(),
+        absorbed=acc[:, 3].copy(),
         speed_ratio=ratio, penetration=acc[:, 6:8].copy(), flags=flag,
         tip_damping=tip_damping(p, np.asarray(s.theta0, float), normal),
         wall_time=wall, steps=steps, trace=trace,
