@@ -67,18 +67,25 @@ ENERGY_FLOOR = 1e-9
 damping did: headroom for rounding in sums of ~1e-4 J over thousands of steps."""
 
 
-def quantum_energy(s: ZWidthSettings, k_wall: np.ndarray) -> np.ndarray:
-    """[J] per wall stiffness (n,): the rounding's own energy, which a quantised wall may
-    add and take back at any moment without being active: the work of the largest force
-    error the encoders and the DAC make, K q / 2 + f_q / 2, across one encoder count q
-    (q the tip resolution, f_q the DAC's quantum at the tip); :data:`ENERGY_FLOOR` at least.
-    Early in a transient the damping has dissipated almost nothing, while the rounding's
-    work is already of this size: without it the tolerance would judge the rounding, not
-    the wall."""
+def quantum_energy(s: ZWidthSettings, k_wall: np.ndarray, travel: np.ndarray) -> np.ndarray:
+    """[J] per wall (n,): the rounding's own energy, which a quantised wall may add and take
+    back at any moment without being active; :data:`ENERGY_FLOOR` at least.
+
+    Each rounding errs by at most half its quantum and its error repeats with the quantum,
+    so its work has the scale of that error over one quantum's distance: the encoders'
+    K q / 2 over one count q (q the tip resolution), the DAC's f_q / 2 over the distance
+    f_q / K the wall's force takes to cross one of its steps (f_q the DAC's quantum at the
+    tip), or over the whole ``travel`` [m] (n,) of the tip if that is shorter:
+    K q^2 / 2 + f_q min(f_q / K, travel) / 2. Early in a transient the damping has
+    dissipated almost nothing while the rounding's work is already of this size: without
+    it the tolerance would judge the rounding, not the wall."""
     prof = s.profile()
     q = prof.position_resolution
+    k = np.asarray(k_wall, float)
     f_q = 2.0 * s.params.peak_force / 2.0**prof.dac_bits if prof.dac_bits else 0.0
-    return np.maximum((0.5 * np.asarray(k_wall, float) * q + 0.5 * f_q) * q, ENERGY_FLOOR)
+    span = np.minimum(np.divide(f_q, k, out=np.full(k.shape, np.inf), where=k > 0),
+                      np.asarray(travel, float))
+    return np.maximum(0.5 * k * q * q + 0.5 * f_q * span, ENERGY_FLOOR)
 
 
 EARLY = 0.5
@@ -566,7 +573,7 @@ def run_zwidth(
     late = np.sqrt(acc[:, 5] / max(steps - late_from, 1))
     ratio = np.divide(late, early, out=np.where(late > 0, np.inf, 0.0), where=early > 0)
     unstable = (flag != 0) | (ratio >= SUSTAINED_RATIO)
-    passive = acc[:, 2] <= quantum_energy(s, k_wall)
+    passive = acc[:, 2] <= quantum_energy(s, k_wall, acc[:, 7] - acc[:, 6])
     classes = np.where(unstable, UNSTABLE, np.where(passive, PASSIVE, STABLE))
     return ZWidthResult(
         settings=s, stiffness=k_wall, damping=b_wall, classes=classes,
