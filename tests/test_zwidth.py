@@ -73,15 +73,17 @@ def test_exact_sensing_reproduces_colgate_and_schenkels_bound_at_zero_damping(de
     assert PASSIVE not in classes[2:]
 
 
-def test_realistic_sensing_follows_the_delay_corrected_bound():
+@pytest.mark.parametrize("device", ["phantom15", "desktop"])
+@pytest.mark.parametrize("sensing", ["realistic", "unquantised"])
+def test_delayed_sensing_follows_the_delay_corrected_bound(device, sensing):
     # One sample of computation delay lags the held force by T/2 + T: the bound becomes
     # K* = b / (3T/2), first order in omega t_d (omega ~ 40 rad/s here: ~4 %); the encoders'
-    # and DAC's rounding move it by their quantum energy. So within 20 %.
-    s = ZWidthSettings()
+    # and DAC's rounding move it within their quantum energy. So within 20 %.
+    s = ZWidthSettings(device=device)
     b = tip_damping(s.params, np.zeros(3), s.normal)
     k_d = float(colgate_stiffness(b, s.period, delay=s.period))
-    classes = _at("phantom15", "realistic", (0.8, 1.25), k_d)
-    assert list(classes) != [PASSIVE, PASSIVE] and classes[0] == PASSIVE
+    classes = _at(device, sensing, (0.8, 1.25), k_d)
+    assert classes[0] == PASSIVE
     assert classes[1] != PASSIVE
 
 
@@ -158,6 +160,7 @@ def test_the_command_writes_the_map_the_table_and_the_numbers(tmp_path, capsys):
     ["--rate", "300"],
     ["--delay", "0.5"],
     ["--duration", "1.5"],
+    ["--sensing", "exact"],
     ["--sensing", "ideal", "--delay", "2"],
     ["--k", "10:100:200", "--b", "0:1:200"],
 ])

@@ -101,10 +101,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    "samples, on top of the one sample of computation (default 0)")
     p.add_argument("--duration", type=options.positive("duration"), default=2.0, metavar="S",
                    help="length of each wall's run [s], 2 to 60 (default 2)")
-    p.add_argument("--sensing", choices=("realistic", "ideal"), default="realistic",
+    p.add_argument("--sensing", choices=("realistic", "unquantised", "ideal"),
+                   default="realistic",
                    help="realistic (the default: encoders, filtered velocity, one sample of "
-                        "delay, DAC, friction) or ideal (exact angles, no delay: Colgate & "
-                        "Schenkel's wall)")
+                        "delay, DAC, friction), unquantised (the same without the encoders' "
+                        "and the DAC's rounding) or ideal (exact angles, no delay, no "
+                        "friction: Colgate & Schenkel's wall)")
     p.add_argument("--push", type=options.positive("push"), default=None, metavar="N",
                    help="the hand's constant push into the wall [N] (default 0.5)")
     p.add_argument("--push-direction", default="-z", choices=("+x", "-x", "+y", "-y", "+z", "-z"),

@@ -11,6 +11,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import time
 from collections.abc import Callable
@@ -37,6 +38,8 @@ from telehaptic_mj.devices.params import DEVICES, DeviceParams
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.hands import HandImpedance
 
+SENSINGS = ("realistic", "unquantised", "ideal")
+"""How the wall sees the device (:attr:`ZWidthSettings.sensing`)."""
 PASSIVE, STABLE, UNSTABLE = 0, 1, 2
 CLASSES = ("passive", "stable", "unstable")
 """Class names by code."""
@@ -140,8 +143,10 @@ class ZWidthSettings:
     """[s] Length of each run."""
     sensing: str = "realistic"
     """"realistic" (the device's encoders, 20 Hz filtered-difference velocity, one sample
-    of delay, 12-bit DAC, back-drive friction) or "ideal" (exact angles, no delay, exact
-    torques, no friction; the velocity the backward difference of the exact angles)."""
+    of delay, 12-bit DAC, back-drive friction), "unquantised" (realistic without the
+    encoders' and the DAC's rounding: exact angles and torques, the rest kept) or "ideal"
+    (exact angles, no delay, exact torques, no friction; the velocity the backward
+    difference of the exact angles)."""
     push_direction: str = "-z"
     """A key of :data:`PUSHES`."""
     push: float = PUSH_FORCE
@@ -154,8 +159,9 @@ class ZWidthSettings:
     def __post_init__(self) -> None:
         if self.device not in DEVICES:
             raise OptionError(f"unknown device {self.device!r}; choose from {', '.join(DEVICES)}")
-        if self.sensing not in ("realistic", "ideal"):
-            raise OptionError(f"unknown sensing {self.sensing!r}; choose realistic or ideal")
+        if self.sensing not in SENSINGS:
+            raise OptionError(f"unknown sensing {self.sensing!r}; choose from "
+                              f"{', '.join(SENSINGS)}")
         if self.push_direction not in PUSHES:
             raise OptionError(f"unknown push direction {self.push_direction!r}; choose from "
                               f"{', '.join(PUSHES)}")
@@ -212,7 +218,11 @@ class ZWidthSettings:
     def profile(self) -> SensorProfile:
         if self.sensing == "ideal":
             return ideal_profile()
-        return realistic_profile(self.params, self.delay_samples - 1)
+        prof = realistic_profile(self.params, self.delay_samples - 1)
+        if self.sensing == "unquantised":
+            return dataclasses.replace(prof, name="unquantised", position_resolution=0.0,
+                                       dac_bits=0)
+        return prof
 
     @property
     def normal(self) -> np.ndarray:
