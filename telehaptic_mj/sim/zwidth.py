@@ -6,6 +6,9 @@
 * :func:`tip_damping`, :func:`colgate_stiffness` — the device's physical damping at the tip
   and Colgate & Schenkel's passivity bound;
 * :func:`boundary` — the measured passive / non-passive boundary along K, per B;
+  :func:`summary` — the numbers a person reads; :func:`quantum_energy` — the rounding's
+  own energy, the tolerance of a quantised wall;
+* :data:`SENSINGS` — realistic, unquantised, ideal;
 * :data:`PASSIVE`, :data:`STABLE`, :data:`UNSTABLE`, :data:`CLASSES` — the classes.
 """
 
@@ -62,9 +65,9 @@ ENERGY_TOLERANCE = 0.05
 generated energy may reach 5 % of it. A wall with K T / 2 = b (1 + x) generates x times
 the damping's dissipation along the same motion (the energy balance in
 :func:`run_zwidth`), so at exact sensing the measured boundary lies at most 5 % above
-Colgate & Schenkel's. The 5 % covers the encoders' and the DAC's rounding, which do
-bounded work of either sign: up to 1 % of the damping's dissipation at the realistic
-walls inside the bound, while a wall 13 % past it generates 12 %."""
+Colgate & Schenkel's. The margin leaves room for the encoders' and the DAC's rounding,
+which do bounded work of either sign (:func:`quantum_energy`), while the generation of a
+wall past the bound grows with its distance from it."""
 ENERGY_FLOOR = 1e-9
 """[J] Generated energy below which an exactly sensed row counts as passive whatever its
 damping did: headroom for rounding in sums of ~1e-4 J over thousands of steps."""
@@ -99,8 +102,7 @@ SUSTAINED_RATIO = 0.05
 """Largest RMS normal tip speed in the last window, relative to the first, of a motion that
 decays: a transient that falls to 5 % over the run (at the 2 s default, an e-fold per
 0.5 s or faster) counts as decaying; slower, or growing, counts as a sustained
-oscillation. The buzz of an encoder-count limit cycle (tens of um at tens of Hz) is below
-this at every grid point that is otherwise at rest."""
+oscillation."""
 MAX_INSIDE = 0.010
 """[m] A tip 10 mm inside the wall has gone through it (the walls here hold it to
 0.5 N / K + the overshoot: 4 mm at 135 N/m of hand and no wall)."""
@@ -554,8 +556,8 @@ def run_zwidth(
     t0 = time.perf_counter()
     step = 0
     for k in range(samples):
-        theta[:] = qpos[:, theta_q]
-        dtheta[:] = qvel[:, theta_v]
+        np.take(qpos, theta_q, axis=1, out=theta)
+        np.take(qvel, theta_v, axis=1, out=dtheta)
         chain.read(k, theta, dtheta, zeros)
         _wall_kernel(p.l1, p.l2, c2, c3, normal, origin, k_wall, b_wall, off, limit, quantum,
                      chain.theta, chain.dtheta, act, ctrl, tau_wall)
