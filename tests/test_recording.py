@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import collections
 import os
+import socket
 import subprocess
 import sys
 from pathlib import Path
@@ -83,6 +84,7 @@ def test_recording_has_the_documented_entities_a_footer_and_a_blueprint(case3) -
         f"{scene}/contact_force_10mm_per_N",
         "/case3/errors/tip_mm",
         "/case3/joints/master_rad",
+        "/case3/joints/master_sensed_rad",
         "/case3/torques/slave_command_Nm",
         "/case3/torques/compensation_Nm",
         "/case3/hands/trainer_force_N",
@@ -104,6 +106,7 @@ def test_recording_has_the_documented_entities_a_footer_and_a_blueprint(case3) -
             f"/case3/joints/theta{j}/reference_rad",
             f"/case3/joints/theta{j}/slave_rad",
             f"/case3/joints/theta{j}/slave_sensed_rad",
+            f"/case3/joints/theta{j}/sensing_error_rad",
             f"/case3/errors/theta{j}_rad",
             f"/case3/rls/theta{j}/a",
             f"/case3/rls/theta{j}/b_rad_per_Nm",
@@ -137,7 +140,9 @@ def test_every_time_series_has_one_row_per_step_on_the_sim_clock(case3) -> None:
         # sim_time is a duration in ns; the step index sits on the same clock.
         sim_time = batch.column("sim_time").cast("int64").to_numpy()
         np.testing.assert_array_equal(sim_time, np.rint(result.trace.time[step] * 1e9))
-    assert len(rows) == 28  # 9 angles + master + 4 errors + 2 torques + 4 env + 6 RLS + 2 hands
+    # 3 joints x (reference, slave, sensed, sensed - true) + master true and sensed + 4 errors
+    # + 2 torques + 4 environment + 6 RLS + 2 hands
+    assert len(rows) == 32
     assert set(rows.values()) == {n}
 
 
@@ -177,6 +182,75 @@ def test_sensed_slave_angles_sit_beside_the_true_ones(case3) -> None:
     for j in (1, 2, 3):
         one_view = {f"/case3/joints/theta{j}/slave_rad", f"/case3/joints/theta{j}/slave_sensed_rad"}
         assert any(one_view <= q for q in queries), j
+
+
+def _blueprint_column(path: Path, component: str) -> list:
+    reader = RrdReader(path)
+    out = []
+    for chunk in reader.stream(store=reader.blueprints()[0]).to_chunks():
+        batch = chunk.to_record_batch()
+        if component in batch.schema.names:
+            out += [v for v in batch.column(component).to_pylist() if v]
+    return out
+
+
+def test_angles_tab_shows_each_difference_beneath_its_angle(case3) -> None:
+    result, _, path = case3
+    tr = result.trace
+    queries = [set(q) for q in _blueprint_column(path, "ViewContents:query")]
+    for j in range(3):
+        diff = recording.read_series(path, f"/case3/joints/theta{j + 1}/sensing_error_rad")
+        np.testing.assert_array_equal(
+            diff[:, 0], tr.theta_slave_sensed[:, 0, j] - tr.theta_slave[:, 0, j]
+        )
+        pair = {f"/case3/errors/theta{j + 1}_rad", f"/case3/joints/theta{j + 1}/sensing_error_rad"}
+        assert any(pair <= q for q in queries), j
+    # The reference is drawn wider than the slave's default line, so it shows beside it.
+    _, widths = _component(path, "/case3/joints/theta1/reference_rad", "SeriesLines:widths")
+    assert widths and widths[0][0] > 2.0
+
+
+def _surface_points(model: mujoco.MjModel, data: mujoco.MjData, g: int) -> np.ndarray:
+    """Points on geom ``g``'s surface in the world (capsule: its two end caps' extremes;
+    other types: the bounding sphere's six extremes)."""
+    r, half = model.geom_size[g, 0], model.geom_size[g, 1]
+    rot = data.geom_xmat[g].reshape(3, 3)
+    if model.geom_type[g] == mujoco.mjtGeom.mjGEOM_CAPSULE:
+        # Each end cap's extremes along the world axes (a sphere's do not depend on its
+        # orientation).
+        world = [data.geom_xpos[g] + rot @ [0, 0, z] + r * d for z in (-half, half)
+                 for d in np.vstack([np.eye(3), -np.eye(3)])]
+        return np.array(world)
+    rb = model.geom_rbound[g]
+    return data.geom_xpos[g] + rb * np.vstack([np.eye(3), -np.eye(3)])
+
+
+def test_each_3d_view_opens_with_an_eye_that_sees_both_devices_and_the_curve(case3) -> None:
+    result, _, path = case3
+    positions = _blueprint_column(path, "EyeControls3D:position")
+    targets = _blueprint_column(path, "EyeControls3D:look_target")
+    assert len(positions) == len(targets) == 1  # one 3D view: the case tab's
+    eye, target = np.array(positions[0]).ravel(), np.array(targets[0]).ravel()
+    model, tr = result.scene.model, result.trace
+    data = mujoco.MjData(model)
+    geoms = [g for role in ("master", "slave") for g in np.flatnonzero(
+        [model.body(int(b)).name.startswith(f"{role}/") for b in model.geom_bodyid])]
+    view = (target - eye) / np.linalg.norm(target - eye)
+    frames = recording.display_frames(tr.steps_done, model.opt.timestep)
+    for f in frames[:: max(1, len(frames) // 10)]:
+        data.qpos[:] = tr.qpos[f, 0]
+        mujoco.mj_kinematics(model, data)
+        pts = np.vstack([_surface_points(model, data, int(g))
+                         for g in [*geoms, *result.scene.curve_geoms]])
+        rays = pts - eye
+        angle = np.arccos(rays @ view / np.linalg.norm(rays, axis=1))
+        # Everything within the cone the eye is placed for (which the viewer's narrower
+        # field of view, horizontal in a half-width pane, still contains).
+        assert angle.max() <= recording.EYE_HALF_ANGLE + 1e-9, np.degrees(angle.max())
+        # The eye is outside every link: nothing lies behind or beside it.
+        assert (rays @ view > 0).all()
+    # And the devices fill a fair part of it: the farthest point is beyond half the cone.
+    assert angle.max() > 0.5 * recording.EYE_HALF_ANGLE
 
 
 def test_final_logged_rls_coefficients_equal_the_json_metrics(case3) -> None:
@@ -258,7 +332,7 @@ def test_contact_arrows_push_the_slave_tip_out_of_the_spheres(case3) -> None:
     steps, vectors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:vectors")
     _, colors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:colors")
     _, origins = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:origins")
-    slave_rgba = int.from_bytes(bytes(recording._rgba(recording._ROLE_RGB["slave"])), "big")
+    slave_rgba = int.from_bytes(bytes(recording._rgba(recording.ROLE_RGB["slave"])), "big")
     cosines, arrows_seen = [], 0
     for step, vec, col, org in zip(steps, vectors, colors, origins, strict=True):
         touching_now = touching(tr.tau_env_slave[step : step + 1, 0])[0]
@@ -432,6 +506,44 @@ def test_view_of_a_missing_file_exits_2_with_one_line(tmp_path) -> None:
     proc = _cli("view", str(tmp_path / "missing.rrd"), env=_no_display_env())
     assert proc.returncode == 2
     assert proc.stderr.strip() == f"telehaptic view: {tmp_path / 'missing.rrd'}: no such file"
+
+
+@pytest.mark.parametrize(
+    ("ports", "says"),
+    [
+        (("--port", "0"), "port must be >= 1"),
+        (("--grpc-port", "70000"), "port must be at most 65535"),
+        (("--port", "8123", "--grpc-port", "8123"), "--port and --grpc-port must differ"),
+    ],
+)
+def test_view_web_refuses_bad_ports_with_one_line(case3, ports, says) -> None:
+    proc = _cli("view", str(case3[2]), "--web", *ports)
+    assert proc.returncode == 2
+    assert len(proc.stderr.strip().splitlines()) == 1 and says in proc.stderr
+
+
+def test_view_web_refuses_a_port_in_use_before_starting_the_viewer(case3) -> None:
+    with socket.socket() as busy:
+        busy.bind(("127.0.0.1", 0))
+        busy.listen()
+        taken = busy.getsockname()[1]
+        proc = _cli("view", str(case3[2]), "--web", "--grpc-port", str(taken))
+    assert proc.returncode == 2
+    assert proc.stderr.strip().splitlines() == [
+        f"telehaptic view: --grpc-port {taken}: the port is in use on 127.0.0.1; choose "
+        "another with --grpc-port"
+    ]
+    assert proc.stdout == ""
+
+
+def test_web_viewer_binds_localhost_on_the_given_ports(case3) -> None:
+    cmd = viewer.viewer_command(case3[2], web=True, port=8001, grpc_port=8002)
+    assert cmd[cmd.index("--bind") + 1] == "127.0.0.1"
+    assert cmd[cmd.index("--web-viewer-port") + 1] == "8001"
+    assert cmd[cmd.index("--port") + 1] == "8002"
+    assert viewer.web_viewer_url(8001, 8002) == (
+        "http://127.0.0.1:8001/?url=rerun%2Bhttp%3A%2F%2F127.0.0.1%3A8002%2Fproxy"
+    )
 
 
 def test_viewer_command_runs_the_rerun_shipped_with_the_sdk(case3) -> None:

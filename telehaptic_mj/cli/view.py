@@ -7,12 +7,15 @@ the viewer is started as a program (:mod:`telehaptic_mj.outputs.viewer`).
 from __future__ import annotations
 
 import argparse
+import errno
 import os
+import socket
 import sys
 from pathlib import Path
 
+from telehaptic_mj.cli.options import integer
 from telehaptic_mj.errors import InputError
-from telehaptic_mj.outputs.viewer import open_viewer
+from telehaptic_mj.outputs.viewer import BIND, GRPC_PORT, WEB_PORT, open_viewer, web_viewer_url
 
 HELP = "open a recording (telehaptic run --rrd) in the Rerun viewer"
 DESCRIPTION = """\
@@ -23,16 +26,40 @@ joint errors of all cases) and one tab per case (3D scene beside the thesis-styl
 
 Without a display (Linux with neither DISPLAY nor WAYLAND_DISPLAY set) no window can open:
 the command says what to do instead and exits with code 2. --web serves the web viewer
-instead (on port 9090, the data from a server on port 9876), which needs no display: open
-the address it prints in a browser on this machine, or forward both ports.
+instead, which needs no display: the page on --port (default 9090), the recording from a
+gRPC server on --grpc-port (default 9876), both listening on 127.0.0.1 only. Open the
+address it prints in a browser on this machine, or forward both ports from another one
+(ssh -L 9090:localhost:9090 -L 9876:localhost:9876). Ctrl-C stops the servers.
 
-exit codes: 0 viewer closed, 2 no such file / not a recording / no display.
+exit codes: 0 viewer closed, 2 no such file / not a recording / no display / a port in use.
 """
 EPILOG = """\
 examples:
   telehaptic run --all --rrd out/cases.rrd && telehaptic view out/cases.rrd
   telehaptic view out/cases.rrd --web    # on a machine without a display
+  telehaptic view out/cases.rrd --web --port 8080 --grpc-port 8081
 """
+
+
+def port(text: str) -> int:
+    """A TCP port: an integer in 1..65535."""
+    value = integer("port", 1)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"port must be at most 65535, got {text}")
+    return value
+
+
+def check_port_free(number: int, option: str) -> None:
+    """Raise :class:`InputError` (one line) if ``number`` cannot be listened on at BIND."""
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as s:
+        try:
+            s.bind((BIND, number))
+        except OSError as exc:
+            why = "is in use" if exc.errno == errno.EADDRINUSE else f"cannot be used ({exc})"
+            raise InputError(
+                f"{option} {number}: the port {why} on {BIND}; choose another with {option}"
+            ) from None
+
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -47,7 +74,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--web",
         action="store_true",
-        help="serve the web viewer on http://localhost:9090 instead of a window",
+        help="serve the web viewer to a browser instead of opening a window (on 127.0.0.1 "
+        "only: see --port, --grpc-port)",
+    )
+    p.add_argument(
+        "--port",
+        type=port,
+        default=WEB_PORT,
+        metavar="N",
+        help=f"with --web: the web viewer's HTTP port (default {WEB_PORT})",
+    )
+    p.add_argument(
+        "--grpc-port",
+        type=port,
+        default=GRPC_PORT,
+        metavar="N",
+        help=f"with --web: the port that streams the recording to the page (default {GRPC_PORT})",
     )
     p.set_defaults(func=main)
 
@@ -83,4 +125,15 @@ def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.outputs import recording
 
     recording.check_recording(path)
-    return open_viewer(path, web=args.web)
+    if not args.web:
+        return open_viewer(path)
+    if args.port == args.grpc_port:
+        raise InputError(f"--port and --grpc-port must differ, both are {args.port}")
+    check_port_free(args.port, "--port")
+    check_port_free(args.grpc_port, "--grpc-port")
+    print(
+        f"telehaptic view: serving {path} at {web_viewer_url(args.port, args.grpc_port)} "
+        "(Ctrl-C stops)",
+        flush=True,
+    )
+    return open_viewer(path, web=True, port=args.port, grpc_port=args.grpc_port)

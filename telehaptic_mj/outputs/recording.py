@@ -40,12 +40,19 @@ DISPLAY_RATE = 60.0
 FORCE_ARROW_SCALE = 0.01
 """Length of a contact-force arrow per newton [m/N] (10 mm per N)."""
 
-_ROLE_RGB = {"master": (70, 130, 220), "slave": (240, 140, 40)}
+ROLE_RGB = {"master": (70, 130, 220), "slave": (240, 140, 40)}
+"""Each device's colour in the 3D scene and its plots: master blue, slave orange."""
+CURVE_RGB = (40, 165, 75)
+"""The curve's colour in the 3D scene (green: apart from both devices' colours; the
+geoms' own alpha is kept, so a tube of tori stays see-through)."""
 _JOINT_RGB = ((228, 26, 28), (55, 126, 184), (77, 175, 74))
 _XYZ_RGB = ((228, 26, 28), (77, 175, 74), (55, 126, 184))
-_REFERENCE_RGB = (90, 90, 90)
 _SENSED_RGB = (150, 70, 0)
 """The slave's sensed angles: a darker shade of its true angles' orange."""
+_REFERENCE_WIDTH = 5.0
+"""[UI points] The reference is drawn as a wide light band, so the slave's line, which lies
+within micro- to milliradians of it, shows on top of it instead of hiding it."""
+_REFERENCE_BAND_RGB = (175, 175, 175)
 _CASE_RGB = {
     "1": (120, 120, 120),
     "2": (228, 26, 28),
@@ -92,6 +99,69 @@ def body_poses(model: mujoco.MjModel, qpos: np.ndarray, bodies: np.ndarray) -> n
         out[f, :, 3:6] = data.xquat[bodies, 1:4]
         out[f, :, 6] = data.xquat[bodies, 0]
     return out
+
+
+def scene_bounds(
+    model: mujoco.MjModel,
+    qpos: np.ndarray,
+    geoms: np.ndarray,
+    static_geoms: np.ndarray,
+    points: np.ndarray,
+) -> tuple[np.ndarray, np.ndarray]:
+    """Axis-aligned box [m] around what a 3D view shows: ``geoms`` (k,) at every row of
+    ``qpos`` (n, nq), the fixed ``static_geoms`` (the curve) and ``points`` (m, 3) (the tips'
+    paths). A capsule counts as its segment padded by its radius (the links are long and
+    thin: their bounding spheres would double the box), any other geom as its bounding
+    sphere (``geom_rbound``). Returns (lo, hi), (3,) each."""
+    data = mujoco.MjData(model)
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    moving = np.asarray(geoms, dtype=int)
+    fixed = np.asarray(static_geoms, dtype=int)
+    rows = qpos if moving.size else qpos[:1]
+    for k, q in enumerate(rows):
+        data.qpos[:] = q
+        mujoco.mj_kinematics(model, data)
+        ids = moving if k or not fixed.size else np.concatenate([moving, fixed])
+        if not ids.size:
+            continue
+        half = np.repeat(model.geom_rbound[ids][:, None], 3, axis=1)
+        capsule = model.geom_type[ids] == mujoco.mjtGeom.mjGEOM_CAPSULE
+        if capsule.any():
+            c = ids[capsule]
+            axis = data.geom_xmat[c].reshape(-1, 3, 3)[:, :, 2]  # world z of each geom
+            half[capsule] = np.abs(axis) * model.geom_size[c, 1:2] + model.geom_size[c, 0:1]
+        lo = np.minimum(lo, (data.geom_xpos[ids] - half).min(axis=0))
+        hi = np.maximum(hi, (data.geom_xpos[ids] + half).max(axis=0))
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)
+    pts = pts[np.isfinite(pts).all(axis=1)]
+    if pts.size:
+        lo = np.minimum(lo, pts.min(axis=0))
+        hi = np.maximum(hi, pts.max(axis=0))
+    if not np.isfinite(lo).all():
+        lo, hi = np.full(3, -0.1), np.full(3, 0.1)
+    return lo, hi
+
+
+EYE_DIRECTION = np.array([0.45, 0.35, 1.0]) / np.linalg.norm([0.45, 0.35, 1.0])
+"""From the look-at point toward the eye (world frame, y up): in front (+z, where the
+user of the devices stands), a little to the right and above, so the links do not hide the
+curve behind them."""
+EYE_HALF_ANGLE = np.radians(20.0)
+"""[rad] Half the narrower field of view the eye is placed for. The viewer's 3D views open
+with a vertical field of view of about 55 degrees; a half-width pane in a landscape window
+is narrower than it is tall, so the box is fitted into the smaller, horizontal angle."""
+
+
+def eye_for_bounds(lo: np.ndarray, hi: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(eye position, look-at point) [m], (3,) each, that show the whole box ``lo``..``hi``:
+    the eye looks at the box's centre along :data:`EYE_DIRECTION` from a distance at which
+    the box's bounding sphere fits in a cone of half-angle :data:`EYE_HALF_ANGLE`."""
+    lo, hi = np.asarray(lo, dtype=float), np.asarray(hi, dtype=float)
+    centre = 0.5 * (lo + hi)
+    radius = max(0.5 * float(np.linalg.norm(hi - lo)), 1e-3)
+    distance = radius / np.sin(EYE_HALF_ANGLE)
+    return centre + distance * EYE_DIRECTION, centre
 
 
 # --- geometry ------------------------------------------------------------------------------
@@ -200,6 +270,8 @@ class _Series:
     colors: tuple[tuple[int, int, int], ...]
     values: np.ndarray
     """(n_steps,) or (n_steps, k)."""
+    widths: tuple[float, ...] | None = None
+    """Line widths [UI points]; None: the viewer's default."""
 
 
 def _series(result: RunResult, key: str, sim: int, case_index: int = 0) -> list[_Series]:
@@ -215,13 +287,14 @@ def _series(result: RunResult, key: str, sim: int, case_index: int = 0) -> list[
             _Series(
                 f"joints/theta{j + 1}/reference_rad",
                 (f"{th} reference [rad]",),
-                (_REFERENCE_RGB,),
+                (_REFERENCE_BAND_RGB,),
                 ref[:, j],
+                (_REFERENCE_WIDTH,),
             ),
             _Series(
                 f"joints/theta{j + 1}/slave_rad",
                 (f"{th} slave [rad]",),
-                (_ROLE_RGB["slave"],),
+                (ROLE_RGB["slave"],),
                 slave[:, j],
             ),
             _Series(
@@ -230,6 +303,12 @@ def _series(result: RunResult, key: str, sim: int, case_index: int = 0) -> list[
                 (_SENSED_RGB,),
                 sensed[:, j],
             ),
+            _Series(
+                f"joints/theta{j + 1}/sensing_error_rad",
+                (f"{th} sensed − true [rad]",),
+                (_SENSED_RGB,),
+                sensed[:, j] - slave[:, j],
+            ),
         ]
     out.append(
         _Series(
@@ -237,6 +316,14 @@ def _series(result: RunResult, key: str, sim: int, case_index: int = 0) -> list[
             tuple(f"θ{j} master [rad]" for j in (1, 2, 3)),
             _JOINT_RGB,
             tr.theta_master[:n, sim],
+        )
+    )
+    out.append(
+        _Series(
+            "joints/master_sensed_rad",
+            tuple(f"θ{j} master sensed [rad]" for j in (1, 2, 3)),
+            tuple(tuple(c // 2 for c in rgb) for rgb in _JOINT_RGB),
+            tr.theta_master_sensed[:n, sim],
         )
     )
     rgb = _case_rgb(key, case_index)
@@ -371,7 +458,12 @@ def _log_case(
     # Time series: one column send per entity, every step.
     for s in _series(result, key, sim, case_index):
         path = f"{base}/{s.path}"
-        rec.log(path, rr.SeriesLines(names=list(s.names), colors=list(s.colors)), static=True)
+        style = rr.SeriesLines(
+            names=list(s.names),
+            colors=list(s.colors),
+            widths=None if s.widths is None else list(s.widths),
+        )
+        rec.log(path, style, static=True)
         rec.send_columns(path, indexes=index, columns=rr.Scalars.columns(scalars=s.values))
 
     # Static scene: frame, geometry in body frames, curve, whole paths.
@@ -383,7 +475,7 @@ def _log_case(
         for body in role_bodies:
             for leaf, g in body.geoms:
                 is_tip = model.geom_type[g] == mujoco.mjtGeom.mjGEOM_SPHERE
-                rgba = np.array([_rgba(_ROLE_RGB[role], 0.6 if is_tip else 1.0)])
+                rgba = np.array([_rgba(ROLE_RGB[role], 0.6 if is_tip else 1.0)])
                 arch = _geom_archetype(model, np.array([g]), rgba)
                 if arch is not None:
                     rec.log(f"{scene}/{body.entity}/{leaf}", arch, static=True)
@@ -392,17 +484,18 @@ def _log_case(
         for kind in np.unique(model.geom_type[geoms]):
             ids = geoms[model.geom_type[geoms] == kind]
             rgba = np.rint(255 * model.geom_rgba[ids]).astype(np.uint8)
+            rgba[:, :3] = CURVE_RGB
             arch = _geom_archetype(model, ids, rgba)
             if arch is not None:
                 suffix = "" if np.unique(model.geom_type[geoms]).size == 1 else f"_{int(kind)}"
                 rec.log(f"{scene}/curve{suffix}", arch, static=True)
     tips = np.stack([tr.tip_master[:n, sim], tr.tip_slave[:n, sim]], axis=1)  # (n, 2, 3)
-    roles_rgba = [_rgba(_ROLE_RGB["master"]), _rgba(_ROLE_RGB["slave"])]
+    roles_rgba = [_rgba(ROLE_RGB["master"]), _rgba(ROLE_RGB["slave"])]
     rec.log(
         f"{scene}/paths",
         rr.LineStrips3D(
             [tips[:, 0], tips[:, 1]],
-            colors=[_rgba(_ROLE_RGB["master"], 0.35), _rgba(_ROLE_RGB["slave"], 0.35)],
+            colors=[_rgba(ROLE_RGB["master"], 0.35), _rgba(ROLE_RGB["slave"], 0.35)],
             radii=0.0003,
             labels=["master tip path", "slave tip path"],
         ),
@@ -482,12 +575,44 @@ def _log_case(
 # --- blueprint ---------------------------------------------------------------------------------
 
 
-def _scene_view(key: str, name: str) -> rrb.Spatial3DView:
+Eye = tuple[np.ndarray, np.ndarray]
+"""(eye position, look-at point) of a 3D view [m], world frame (:func:`eye_for_bounds`)."""
+
+
+def case_eye(result: RunResult, sim: int = 0) -> Eye:
+    """The eye that frames one simulation of a run: both devices at every 3D frame, the
+    curve and the tips' paths (:func:`scene_bounds`, :func:`eye_for_bounds`)."""
+    tr, sc = result.trace, result.scene
+    model = sc.model
+    n = tr.steps_done
+    drawn = [
+        g
+        for role in ("master", "slave")
+        for body in _device_bodies(model, role)
+        for _, g in body.geoms
+        if _geom_archetype(model, np.array([g]), np.zeros((1, 4), dtype=np.uint8)) is not None
+    ]
+    frames = display_frames(n, float(model.opt.timestep))
+    qpos = tr.qpos[frames, sim] if frames.size else tr.qpos[:1, sim]
+    tips = np.concatenate([tr.tip_master[:n, sim], tr.tip_slave[:n, sim]])
+    lo, hi = scene_bounds(model, qpos, np.array(drawn, dtype=int), sc.curve_geoms, tips)
+    return eye_for_bounds(lo, hi)
+
+
+def _scene_view(key: str, name: str, eye: Eye | None = None) -> rrb.Spatial3DView:
     trail = f"{case_prefix(key)}/scene/trail"
+    controls = (
+        None
+        if eye is None
+        else rrb.EyeControls3D(
+            position=eye[0].tolist(), look_target=eye[1].tolist(), eye_up=[0.0, 1.0, 0.0]
+        )
+    )
     return rrb.Spatial3DView(
         origin=f"{case_prefix(key)}/scene",
         name=name,
         line_grid=rrb.LineGrid3D(visible=True, spacing=0.01),
+        eye_controls=controls,
         # The trail accumulates every segment logged up to the cursor.
         overrides={
             trail: [
@@ -506,18 +631,28 @@ def _plot(name: str, *paths: str) -> rrb.TimeSeriesView:
     return rrb.TimeSeriesView(name=name, origin="/", contents=list(paths))
 
 
-def _case_tab(key: str, has_rls: bool) -> rrb.Horizontal:
+def _case_tab(key: str, has_rls: bool, eye: Eye | None = None) -> rrb.Horizontal:
     b = case_prefix(key)
     groups = [
+        # Each angle above its differences: the reference and the slave lie within micro- to
+        # milliradians of each other, which only a panel of their difference can show.
         rrb.Vertical(
             *[
-                _plot(
-                    f"θ{j} reference vs slave, true and sensed [rad]",
-                    f"{b}/joints/theta{j}/reference_rad",
-                    f"{b}/joints/theta{j}/slave_rad",
-                    f"{b}/joints/theta{j}/slave_sensed_rad",
-                )
+                v
                 for j in (1, 2, 3)
+                for v in (
+                    _plot(
+                        f"θ{j} reference (grey band) vs slave, true and sensed [rad]",
+                        f"{b}/joints/theta{j}/reference_rad",
+                        f"{b}/joints/theta{j}/slave_rad",
+                        f"{b}/joints/theta{j}/slave_sensed_rad",
+                    ),
+                    _plot(
+                        f"θ{j} reference − slave, sensed − true [rad]",
+                        f"{b}/errors/theta{j}_rad",
+                        f"{b}/joints/theta{j}/sensing_error_rad",
+                    ),
+                )
             ],
             name="angles",
         ),
@@ -558,22 +693,26 @@ def _case_tab(key: str, has_rls: bool) -> rrb.Horizontal:
         rrb.Vertical(
             _plot("trainer's hand force on the master [N]", f"{b}/hands/trainer_force_N"),
             _plot("trainee's hand force on the slave [N]", f"{b}/hands/trainee_force_N"),
-            _plot("master angles [rad]", f"{b}/joints/master_rad"),
+            _plot(
+                "master angles, true and sensed (darker) [rad]",
+                f"{b}/joints/master_rad",
+                f"{b}/joints/master_sensed_rad",
+            ),
             name="hands",
         ),
         rrb.TextDocumentView(origin=f"{b}/info", name="summary"),
     ]
     title = CASES[key].title if key in CASES else key
     return rrb.Horizontal(
-        _scene_view(key, f"case {key}: {title}"),
+        _scene_view(key, f"case {key}: {title}", eye),
         rrb.Tabs(*groups),
         column_shares=[1, 1],
         name=f"case {key}",
     )
 
 
-def _compare_tab(keys: Sequence[str]) -> rrb.Horizontal:
-    scenes = [_scene_view(k, f"case {k}") for k in keys]
+def _compare_tab(keys: Sequence[str], eyes: dict[str, Eye]) -> rrb.Horizontal:
+    scenes = [_scene_view(k, f"case {k}", eyes.get(k)) for k in keys]
     plots = [_plot("tip error, all cases [mm]", *[f"{case_prefix(k)}/errors/tip_mm" for k in keys])]
     plots += [
         _plot(
@@ -589,12 +728,16 @@ def _compare_tab(keys: Sequence[str]) -> rrb.Horizontal:
     )
 
 
-def blueprint(cases: Sequence[tuple[str, bool]]) -> rrb.Blueprint:
+def blueprint(
+    cases: Sequence[tuple[str, bool]], eyes: dict[str, Eye] | None = None
+) -> rrb.Blueprint:
     """The default layout for ``cases`` [(case key, has RLS coefficients)]: a compare tab
-    (when there are several), then a tab per case."""
-    tabs = [_case_tab(k, rls) for k, rls in cases]
+    (when there are several), then a tab per case. ``eyes`` (by case key, :func:`case_eye`)
+    places each case's 3D views' eye; a case without one opens on the viewer's default."""
+    eyes = eyes or {}
+    tabs = [_case_tab(k, rls, eyes.get(k)) for k, rls in cases]
     if len(cases) > 1:
-        tabs.insert(0, _compare_tab([k for k, _ in cases]))
+        tabs.insert(0, _compare_tab([k for k, _ in cases], eyes))
     return rrb.Blueprint(
         rrb.Tabs(*tabs),
         rrb.TimePanel(timeline="sim_time"),
@@ -635,7 +778,10 @@ def _write(
         rec = rr.RecordingStream(application_id, recording_id=recording_id)
         if not rec.is_enabled():
             raise OptionError("Rerun logging is disabled (RERUN=off?); cannot write a recording")
-        layout = blueprint([(k, r.trace.rls_coefficients is not None) for k, r, _ in runs])
+        layout = blueprint(
+            [(k, r.trace.rls_coefficients is not None) for k, r, _ in runs],
+            {k: case_eye(r, sim) for k, r, _ in runs if 0 <= sim < r.trace.qpos.shape[1]},
+        )
         rec.save(tmp, default_blueprint=layout)
         for i, (key, result, summary) in enumerate(runs):
             _log_case(rec, key, result, sim, summary, i)

@@ -1,0 +1,352 @@
+"""``telehaptic view --web`` opened in a real browser: Debian's Chromium driven by Playwright.
+
+A 2 s case 3 recording is served by ``telehaptic view --web`` on free ports; the page is
+opened in headless Chromium (the system browser, ``/usr/bin/chromium``: Playwright never
+downloads one) with its default graphics, which on a machine without a GPU is software
+WebGL. The tests check what a user would see: that the viewer did not panic, that the
+recording it shows is ours (its application id), and that the 3D view of the case frames
+the scene: not blank, both devices and the whole curve in the picture, no link filling it.
+The servers are stopped at the end and no process of theirs is left running.
+
+Skipped, with one line saying why, where there is no Chromium or no Playwright
+(``.ci/run`` installs Chromium from Debian's packages where it can). With
+``TELEHAPTIC_SCREENSHOT_DIR`` set, the screenshots are kept there
+(``scripts/make_readme_images.py`` uses this for the README's picture).
+"""
+
+from __future__ import annotations
+
+import base64
+import colorsys
+import io
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import matplotlib.image as mpimg
+import numpy as np
+import pytest
+from rerun.chunk import RrdReader
+
+from telehaptic_mj.outputs import recording, viewer
+from telehaptic_mj.sim.cases import case_config
+from telehaptic_mj.sim.loop import simulate
+
+CHROMIUM = "/usr/bin/chromium"
+playwright_api = pytest.importorskip(
+    "playwright.sync_api", reason="Playwright is not installed (pip install '.[test]')"
+)
+if not os.access(CHROMIUM, os.X_OK):
+    pytest.skip(
+        f"no browser test: {CHROMIUM} is missing (apt-get install chromium)",
+        allow_module_level=True,
+    )
+
+# Chromium's own background connections (updates, sync, safe browsing, QUIC probes) are
+# refused by a closed network and slow its start; the page itself is on 127.0.0.1. As root
+# (CI) Chromium refuses to start without --no-sandbox. No graphics flag: the browser's
+# defaults give Rerun software WebGL; forcing WebGPU on the software adapter crashes it.
+CHROMIUM_ARGS = [
+    "--no-sandbox",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+    "--no-first-run",
+    "--disable-quic",
+]
+VIEWPORT = {"width": 1400, "height": 800}
+LOAD_TIMEOUT = 40.0
+"""[s] Longest wait for the page and the recording (seen: about 5 s on 2 loaded cores)."""
+DURATION = 2.0
+"""[s] Length of the recorded run: the trainer in contact with the curve, about 150 mm of
+path traced."""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _group_members(pgid: int) -> list[int]:
+    """Processes of process group ``pgid`` that still run (zombies excluded: they hold no
+    resources, and this machine's init may not reap the ones it inherits), from /proc."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            stat = (entry / "stat").read_text()
+        except OSError:
+            continue
+        # Fields after the command name (which may hold spaces): state, ppid, pgrp, ...
+        fields = stat.rsplit(")", 1)[1].split()
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            out.append(int(entry.name))
+    return out
+
+
+def _chromium_with(profile: Path) -> list[int]:
+    """Running processes whose command line names the browser profile ``profile``."""
+    out = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit():
+            continue
+        try:
+            cmd = (entry / "cmdline").read_bytes()
+            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
+        except OSError:
+            continue
+        if str(profile).encode() in cmd and state != "Z":
+            out.append(int(entry.name))
+    return out
+
+
+def _listening_addresses(port: int) -> set[str]:
+    """Local addresses of the sockets listening on TCP ``port`` (IPv4 dotted, IPv6 in the
+    kernel's hex), from /proc/net/tcp and tcp6."""
+    out = set()
+    for table in ("/proc/net/tcp", "/proc/net/tcp6"):
+        try:
+            lines = Path(table).read_text().splitlines()[1:]
+        except OSError:
+            continue
+        for line in lines:
+            local, state = line.split()[1], line.split()[3]
+            addr, hex_port = local.rsplit(":", 1)
+            if state != "0A" or int(hex_port, 16) != port:  # 0A: LISTEN
+                continue
+            if len(addr) == 8:  # IPv4, little-endian
+                out.add(socket.inet_ntoa(bytes.fromhex(addr)[::-1]))
+            else:
+                out.add(addr)
+    return out
+
+
+def _wait_listening(port: int, proc: subprocess.Popen, timeout: float) -> None:
+    end = time.monotonic() + timeout
+    while time.monotonic() < end:
+        if proc.poll() is not None:
+            raise AssertionError(f"telehaptic view exited with {proc.returncode} before serving")
+        with socket.socket() as s:
+            if s.connect_ex(("127.0.0.1", port)) == 0:
+                return
+        time.sleep(0.2)
+    raise AssertionError(f"nothing listens on port {port} after {timeout:g} s")
+
+
+def _hue_mask(img: np.ndarray, rgb: tuple[int, int, int], tol_deg: float = 14.0) -> np.ndarray:
+    """Pixels of ``img`` (h, w, 3) uint8 with ``rgb``'s hue (within ``tol_deg``) and a clear
+    saturation: the same colour under the viewer's shading, which changes the brightness
+    of a surface but not its hue."""
+    x = img.astype(float) / 255.0
+    mx, mn = x.max(axis=-1), x.min(axis=-1)
+    chroma = mx - mn
+    safe = np.where(chroma > 0, chroma, 1.0)
+    r, g, b = x[..., 0], x[..., 1], x[..., 2]
+    hue = 60.0 * np.where(
+        mx == r,
+        ((g - b) / safe) % 6.0,
+        np.where(mx == g, (b - r) / safe + 2.0, (r - g) / safe + 4.0),
+    )
+    sat = np.where(mx > 0, chroma / np.where(mx > 0, mx, 1.0), 0.0)
+    target = 360.0 * colorsys.rgb_to_hsv(*(c / 255.0 for c in rgb))[0]
+    d = np.abs((hue - target + 180.0) % 360.0 - 180.0)
+    return (d < tol_deg) & (sat > 0.35) & (chroma > 0.12)
+
+
+@pytest.fixture(scope="module")
+def served(tmp_path_factory: pytest.TempPathFactory):
+    """A case 3 recording served by ``telehaptic view --web`` on free ports: (url, process,
+    recording path). The servers are stopped afterwards."""
+    folder = tmp_path_factory.mktemp("browser")
+    path = folder / "case3.rrd"
+    recording.record_run(simulate(case_config("3", duration=DURATION)), path, "3", strict=True)
+    port, grpc = _free_port(), _free_port()
+    # BROWSER=true: Rerun would otherwise start the system browser itself.
+    env = {**os.environ, "BROWSER": "true"}
+    cmd = [sys.executable, "-m", "telehaptic_mj", "view", str(path), "--web",
+           "--port", str(port), "--grpc-port", str(grpc)]
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
+                            env=env, start_new_session=True)
+    try:
+        first = proc.stdout.readline()
+        _wait_listening(port, proc, LOAD_TIMEOUT)
+        _wait_listening(grpc, proc, LOAD_TIMEOUT)
+        yield first, proc, path
+    finally:
+        if proc.poll() is None:
+            os.killpg(proc.pid, signal.SIGINT)
+            try:
+                proc.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait(timeout=10)
+        proc.stdout.close()
+
+
+@pytest.fixture(scope="module")
+def page_seen(served, tmp_path_factory: pytest.TempPathFactory):
+    """The page opened in Chromium once the recording has loaded: (console lines,
+    panicked, bytes of the recording the viewer shows, screenshot of the 3D view as
+    (h, w, 3) uint8, profile folder)."""
+    first, proc, _ = served
+    url = viewer.web_viewer_url(*_ports(first))
+    profile = tmp_path_factory.mktemp("chromium-profile")
+    console: list[str] = []
+    keep = os.environ.get("TELEHAPTIC_SCREENSHOT_DIR")
+    with playwright_api.sync_playwright() as pw:
+        ctx = pw.chromium.launch_persistent_context(
+            str(profile), executable_path=CHROMIUM, headless=True, args=CHROMIUM_ARGS,
+            viewport=VIEWPORT,
+        )
+        try:
+            page = ctx.new_page()
+            page.on("console", lambda m: console.append(f"{m.type}: {m.text}"))
+            page.on("pageerror", lambda e: console.append(f"pageerror: {e}"))
+            page.goto(url)
+            page.wait_for_function("() => window._handle !== undefined",
+                                   timeout=1e3 * LOAD_TIMEOUT)
+            rrd = _wait_for_recording(page)
+            if keep:
+                page.wait_for_timeout(1500)
+                page.screenshot(path=str(Path(keep) / "viewer.png"))
+            # Only the viewport: the 3D view is then the left half of the page.
+            for panel in ("blueprint", "selection", "time"):
+                page.evaluate(f"window._handle.override_panel_state('{panel}', 'hidden')")
+            page.wait_for_timeout(2500)  # a few frames to lay out and draw
+            shot = page.screenshot()
+            panicked = bool(page.evaluate("window._handle.has_panicked()"))
+        finally:
+            ctx.close()
+    img = mpimg.imread(io.BytesIO(shot), format="png")
+    img = np.rint(255 * img[..., :3]).astype(np.uint8)
+    if keep:
+        mpimg.imsave(Path(keep) / "viewer_3d.png", img)
+    return console, panicked, rrd, img, profile
+
+
+def _ports(first_line: str) -> tuple[int, int]:
+    """(web port, gRPC port) from the address ``telehaptic view --web`` prints."""
+    from urllib.parse import parse_qs, unquote, urlparse
+
+    url = first_line.split(" at ", 1)[1].split()[0]
+    u = urlparse(url)
+    data = urlparse(unquote(parse_qs(u.query)["url"][0]))
+    return int(u.port), int(data.port)
+
+
+def _wait_for_recording(page) -> bytes:
+    """The recording the viewer shows, once its size stops growing (it streams in)."""
+    end = time.monotonic() + LOAD_TIMEOUT
+    last, data = -1, b""
+    while time.monotonic() < end:
+        b64 = page.evaluate(
+            """() => { try { const b = window._handle.save_recording();
+                 let s = ''; for (let i = 0; i < b.length; i += 32768)
+                   s += String.fromCharCode.apply(null, b.subarray(i, i + 32768));
+                 return btoa(s); } catch (e) { return null; } }"""
+        )
+        if b64:
+            data = base64.b64decode(b64)
+            if len(data) == last:
+                return data
+            last = len(data)
+        page.wait_for_timeout(1000)
+    raise AssertionError(f"the viewer did not finish loading the recording in {LOAD_TIMEOUT} s")
+
+
+def _scene_region(img: np.ndarray) -> np.ndarray:
+    """The case tab's 3D view: the left half of the viewport (the tab's column shares are
+    1:1), below the top bar and the view's title, inside its border."""
+    h, w, _ = img.shape
+    return img[int(0.12 * h) : int(0.97 * h), int(0.01 * w) : int(0.49 * w)]
+
+
+# ------------------------------------------------------------------------------ the server
+
+
+def test_view_web_prints_its_address_and_listens_on_localhost_only(served) -> None:
+    first, proc, _ = served
+    assert first.startswith("telehaptic view: serving "), first
+    port, grpc = _ports(first)
+    for p in (port, grpc):
+        assert _listening_addresses(p) == {"127.0.0.1"}, p
+    assert proc.poll() is None
+
+
+# ------------------------------------------------------------------------------ the page
+
+
+def test_viewer_loads_without_a_panic(page_seen) -> None:
+    console, panicked, *_ = page_seen
+    assert not panicked
+    bad = [line for line in console if "panicked" in line or line.startswith("pageerror")]
+    assert not bad, bad[:3]
+
+
+def test_viewer_shows_our_recording_by_its_application_id(page_seen, served) -> None:
+    _, _, rrd, _, profile = page_seen
+    shown = profile / "shown.rrd"
+    shown.write_bytes(rrd)
+    entries = RrdReader(shown).recordings()
+    assert [e.application_id for e in entries] == [recording.APPLICATION_ID]
+    ours = RrdReader(served[2]).recordings()[0]
+    assert entries[0].recording_id == ours.recording_id
+    entities = {c.entity_path for c in RrdReader(shown).stream().to_chunks()}
+    assert {"/case3/scene/curve", "/case3/scene/slave/forearm_link"} <= entities
+
+
+def test_3d_view_is_not_blank(page_seen) -> None:
+    img = _scene_region(page_seen[3])
+    # A blank or uniformly cleared view has one colour; the scene, its grid and shading give
+    # a spread of grey levels and many distinct colours.
+    assert img.std() > 8.0
+    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200
+
+
+def _extent(mask: np.ndarray) -> tuple[int, int, int, int]:
+    rows, cols = np.nonzero(mask)
+    return int(rows.min()), int(rows.max()), int(cols.min()), int(cols.max())
+
+
+def test_3d_view_frames_both_devices_and_the_whole_curve(page_seen) -> None:
+    img = _scene_region(page_seen[3])
+    h, w, _ = img.shape
+    curve = _hue_mask(img, recording.CURVE_RGB)
+    master = _hue_mask(img, recording.ROLE_RGB["master"])
+    slave = _hue_mask(img, recording.ROLE_RGB["slave"])
+    # Present: the curve's 39 spheres of 4 mm and the links are each many pixels.
+    for name, mask in (("curve", curve), ("master", master), ("slave", slave)):
+        assert mask.sum() > 150, f"{name}: {mask.sum()} pixels of its colour in the 3D view"
+    # Not dominated: the eye outside the links sees each device as a fraction of the view
+    # (an eye inside a link sees it fill most of the picture).
+    for name, mask in (("master", master), ("slave", slave)):
+        assert mask.mean() < 0.25, f"{name} covers {100 * mask.mean():.0f} % of the 3D view"
+    # In sight: nothing of the curve or the devices touches the view's edges (a margin of
+    # 1 % of the view), so none is cut off.
+    margin_r, margin_c = int(0.01 * h) + 1, int(0.01 * w) + 1
+    for name, mask in (("curve", curve), ("master", master), ("slave", slave)):
+        r0, r1, c0, c1 = _extent(mask)
+        assert r0 > margin_r and c0 > margin_c, f"{name} cut off at the top/left"
+        assert r1 < h - margin_r and c1 < w - margin_c, f"{name} cut off at the bottom/right"
+
+
+def test_servers_stop_and_leave_no_process(served, page_seen) -> None:
+    first, proc, _ = served
+    profile = page_seen[4]
+    assert proc.poll() is None
+    port, _ = _ports(first)
+    os.killpg(proc.pid, signal.SIGINT)
+    proc.wait(timeout=15)
+    deadline = time.monotonic() + 10
+    while _group_members(proc.pid) and time.monotonic() < deadline:
+        time.sleep(0.2)
+    assert _group_members(proc.pid) == []
+    assert _chromium_with(profile) == []
+    with socket.socket() as s:
+        assert s.connect_ex(("127.0.0.1", port)) != 0
