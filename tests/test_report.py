@@ -179,3 +179,69 @@ def test_angle_unit_keeps_the_largest_value_between_half_and_500_units(peak, uni
     assert name == unit
     if peak > 0:
         assert 0.5 <= scale * peak < 500.0
+
+
+# ------------------------------------------------- figures that show what they claim
+
+
+def test_reference_is_drawn_dashed_on_top_of_the_slave_it_coincides_with(made):
+    data = made["data"]
+    tr = data.outcomes["3"].result.trace
+    ref, sl = figures.first_sim(tr.theta_ref), figures.first_sim(tr.theta_slave)
+    with figures.styled():
+        fig = figures.figure_joints(tr.time, sl, "t", reference=ref, reference_label="ref",
+                                    label="slave")
+        model = figures.figure_model_joint(data.replays["linear"], 0, "t")
+    for ax in [*fig.axes[:3], model.axes[1]]:
+        slave, reference = ax.get_lines()[:2]
+        assert reference.get_zorder() > slave.get_zorder()
+        assert reference.get_linestyle() != "-"
+        # The slave shows round the dashes: wider than the reference line.
+        assert slave.get_linewidth() > 2 * reference.get_linewidth()
+
+
+def test_rls_figure_gives_every_series_its_own_colour(made):
+    nl = made["data"].replays["nonlinear"]
+    with figures.styled():
+        fig = figures.figure_rls(nl.time, figures.first_sim(nl.rls_coefficients), "t")
+    axes = np.array(fig.axes).reshape(3, 3)
+    b_colours = {line.get_color() for ax in axes[:, 2] for line in ax.get_lines()}
+    assert b_colours == set(figures.COEFFICIENT_COLORS.values())
+    a_colours = {line.get_color() for ax in axes[:, :2].ravel() for line in ax.get_lines()}
+    assert not b_colours & a_colours  # b1/b2 share no colour with any filter's a1/a2
+
+
+def test_reference_moves_only_when_a_master_encoder_count_changes(made):
+    # The claim of the error figures' captions: theta_ref is the slave's IK of the master's
+    # sensed tip, so its texture is the master's counts.
+    tr = made["data"].outcomes["3"].result.trace
+    ref = figures.first_sim(tr.theta_ref)
+    counts = figures.first_sim(tr.theta_master_sensed)
+    ref_moved = (np.diff(ref, axis=0) != 0).any(axis=1)
+    count_moved = (np.diff(counts, axis=0) != 0).any(axis=1)
+    np.testing.assert_array_equal(ref_moved, count_moved)
+    x = report.error_texture(made["data"].outcomes["3"].result)
+    assert x.ref_change_fraction == pytest.approx(count_moved.mean())
+
+
+def test_error_texture_high_band_matches_an_independent_filter(made):
+    result = made["data"].outcomes["4"].result
+    tr = result.trace
+    e = figures.first_sim(tr.theta_ref) - figures.first_sim(tr.theta_slave)
+    # The reference: an FFT brick wall at the split, on e less the line through its ends
+    # (so the periodic extension has no step to leak into the band).
+    n = len(e)
+    e = e - e[0] - np.outer(np.arange(n) / (n - 1), e[-1] - e[0])
+    f = np.fft.rfftfreq(n, 1e-3)
+    spec = np.fft.rfft(e, axis=0) * (f >= report.TEXTURE_SPLIT_HZ)[:, None]
+    rms = np.sqrt((np.fft.irfft(spec, n=n, axis=0) ** 2).mean(axis=0))
+    # Brick wall vs an 8th-order Butterworth: their band edges differ; the texture is
+    # broadband, far above 20 Hz, so by a few per cent of its energy.
+    np.testing.assert_allclose(report.error_texture(result).high_rms, rms, rtol=0.15)
+
+
+def test_error_figures_of_cases_3_and_4_say_what_their_texture_is(made):
+    md = made["md"]
+    for label in ("Figure 5.10", "Figure 5.13"):
+        caption = next(line for line in md.splitlines() if line.startswith(f"*{label}.*"))
+        assert "encoder counts" in caption and "sawtooth" in caption, label

@@ -4,7 +4,7 @@ pyplot, no global backend switch).
 * :data:`STYLE` and the colours — the one look of every figure;
 * :func:`figure_open_loop` (Figures 3.10, 3.11), :func:`figure_rls` (4.18, 5.6-5.8),
   :func:`figure_joints` (5.2-5.4, 5.9-5.13), :func:`figure_model_joint` (4.19-4.24),
-  :func:`figure_relative_errors` (5.14);
+  :func:`figure_relative_errors` (5.14), :func:`figure_tip_errors` (the cases side by side);
 * :func:`png_bytes` — a figure as PNG.
 """
 
@@ -24,7 +24,7 @@ from matplotlib.ticker import ScalarFormatter
 from telehaptic_mj.devices import openloop
 from telehaptic_mj.sim.cases import CASES
 from telehaptic_mj.sim.experiment import CaseOutcome
-from telehaptic_mj.sim.metrics import reduction
+from telehaptic_mj.sim.metrics import reduction, tip_error
 from telehaptic_mj.sim.plants import ReplayTrace
 
 THESIS_REDUCTIONS = {"3_vs_2": 0.60, "4_vs_3": 0.20}
@@ -56,6 +56,13 @@ JOINT_COLORS = ("#1f5fa8", "#c8452c", "#2e8b3a")
 MODEL_COLORS = {"closed form": "#1f5fa8", "MuJoCo": "#c8452c"}
 REFERENCE = {"color": "0.35", "linestyle": "--", "linewidth": 1.0}
 """Reference lines (the master's trajectory, a target pose)."""
+REFERENCE_ON_TOP = {"color": "0.05", "linestyle": (0, (4, 3)), "linewidth": 0.9, "zorder": 3}
+"""A reference that the response lies on: dashed, dark and thin, drawn above the response
+(:data:`RESPONSE_UNDER`), so both stay visible where they coincide."""
+RESPONSE_UNDER = {"linewidth": 2.2, "alpha": 0.85, "zorder": 2}
+"""A response drawn under its reference: wide enough to show round the dashes."""
+COEFFICIENT_COLORS = {"b1": "#7b3294", "b2": "#e08214"}
+"""b1 and b2 of the RLS filters: colours no joint uses (the rows are filters of joints)."""
 THESIS_BAR = {"facecolor": "white", "edgecolor": "0.3", "hatch": "///", "linewidth": 0.8}
 """Bars that show the thesis's numbers."""
 _SUB = "\u2081\u2082\u2083"  # subscripts 1-3 for plain-text labels
@@ -169,8 +176,9 @@ def figure_rls(t: np.ndarray, coefficients: np.ndarray, title: str) -> Figure:
         axes[j, 0].set_ylabel(f"filter {j + 1} ({theta_label(j)})\n$a_1$ [1]")
         axes[j, 1].plot(t, c[:, 1], color=JOINT_COLORS[j])
         axes[j, 1].set_ylabel("$a_2$ [1]")
-        axes[j, 2].plot(t, 1e6 * c[:, 2], color="#1f5fa8", label="$b_1$")
-        axes[j, 2].plot(t, 1e6 * c[:, 3], color="#c8452c", label="$b_2$")
+        axes[j, 2].plot(t, 1e6 * c[:, 2], color=COEFFICIENT_COLORS["b1"], label="$b_1$")
+        axes[j, 2].plot(t, 1e6 * c[:, 3], color=COEFFICIENT_COLORS["b2"], linestyle="--",
+                        label="$b_2$")
         axes[j, 2].set_ylabel("$b_1$, $b_2$ [\u00b5rad/(N m)]")
         axes[j, 2].legend(loc="best")
         for ax in axes[j, :2]:
@@ -196,14 +204,18 @@ def figure_joints(
     label: str = "",
 ) -> Figure:
     """Three stacked panels of (n, 3) angles [rad] against time, in one unit chosen for
-    the figure; ``reference`` (n, 3) is drawn dashed beneath."""
+    the figure; ``reference`` (n, 3) is drawn dashed on top of the angles (which are drawn
+    wide beneath it), so it stays visible where they coincide."""
     scale, unit = angle_unit(theta if reference is None else np.concatenate([theta, reference]))
     fig = new_figure(8.0, 6.5)
     axes = fig.subplots(3, 1, sharex=True, squeeze=False)[:, 0]
     for j, ax in enumerate(axes):
         if reference is not None:
-            ax.plot(t, scale * reference[:, j], **REFERENCE, label=reference_label)
-        ax.plot(t, scale * theta[:, j], color=JOINT_COLORS[j], label=label or None)
+            ax.plot(t, scale * theta[:, j], color=JOINT_COLORS[j], label=label or None,
+                    **RESPONSE_UNDER)
+            ax.plot(t, scale * reference[:, j], **REFERENCE_ON_TOP, label=reference_label)
+        else:
+            ax.plot(t, scale * theta[:, j], color=JOINT_COLORS[j], label=label or None)
         ax.set_ylabel(f"${symbol}_{j + 1}$ [{unit}]")
         if reference is not None and j == 0:
             ax.legend(loc="best")
@@ -215,7 +227,8 @@ def figure_joints(
 
 def figure_model_joint(rp: ReplayTrace, j: int, title: str) -> Figure:
     """One joint of a replay as the thesis's panels: (a) master trajectory (the reference),
-    (b) the model slave's, (c) their difference."""
+    (b) the model slave's with the reference dashed on top (they coincide to the eye),
+    (c) their difference, on its own scale."""
     t = rp.time
     ref, sl = first_sim(rp.theta_ref)[:, j], first_sim(rp.theta_slave)[:, j]
     err = ref - sl
@@ -226,9 +239,11 @@ def figure_model_joint(rp: ReplayTrace, j: int, title: str) -> Figure:
     axes[0].plot(t, s_ang * ref, color="0.25")
     axes[0].set_ylabel(f"{theta_label(j)} master [{u_ang}]")
     axes[0].set_title("(a) master trajectory (reference)", loc="left")
-    axes[1].plot(t, s_ang * sl, color=JOINT_COLORS[j])
+    axes[1].plot(t, s_ang * sl, color=JOINT_COLORS[j], label="slave", **RESPONSE_UNDER)
+    axes[1].plot(t, s_ang * ref, **REFERENCE_ON_TOP, label="reference (a)")
     axes[1].set_ylabel(f"{theta_label(j)} slave [{u_ang}]")
-    axes[1].set_title("(b) slave trajectory", loc="left")
+    axes[1].set_title("(b) slave trajectory, reference dashed on top", loc="left")
+    axes[1].legend(loc="best")
     axes[2].plot(t, s_err * err, color=JOINT_COLORS[j])
     axes[2].set_ylabel(f"$e_{j + 1}$ [{u_err}]")
     axes[2].set_title(f"(c) error $e_{j + 1}$ = master − slave", loc="left")
@@ -312,5 +327,32 @@ def figure_relative_errors(cases: dict[str, Any], title: str) -> Figure:
                 Patch(**THESIS_BAR, label="thesis (Section 5.3); in (a)-(c) its reductions "
                                           "applied to our case 2")]
     fig.legend(handles=handles, loc="outside lower center", ncols=len(handles))
+    fig.suptitle(title)
+    return fig
+
+
+CASE_COLORS = {"1": "0.45", "2": "#c8452c", "3": "#1f5fa8", "4": "#2e8b3a", "3ff": "#7b3294"}
+"""One colour per case in :func:`figure_tip_errors` (others: matplotlib's cycle)."""
+
+
+def figure_tip_errors(outcomes: Sequence[CaseOutcome], title: str) -> Figure:
+    """The tip error |tip_master - tip_slave| [mm] of each case against time (log scale,
+    one line per case, first simulation), with each case's RMS in its legend entry."""
+    fig = new_figure(9.0, 4.2)
+    ax = fig.subplots()
+    for o in outcomes:
+        tr = o.result.trace
+        n = tr.steps_done
+        err = 1e3 * tip_error(first_sim(tr.tip_master[:n]), first_sim(tr.tip_slave[:n]))
+        rms = float(np.sqrt(np.mean(err**2))) if n else float("nan")
+        # The first step's error is exactly 0 (both tips start at the same point): off a log
+        # axis, so it is left out.
+        shown = np.where(err > 0, err, np.nan)
+        ax.plot(tr.time[:n], shown, color=CASE_COLORS.get(o.key), linewidth=1.0,
+                label=f"{case_title(o.key)}: RMS {rms:.3g} mm{failed_note(o)}")
+    ax.set_yscale("log")
+    ax.set_xlabel("time [s]")
+    ax.set_ylabel("tip error |tip$_m$ − tip$_s$| [mm]")
+    ax.legend(loc="lower right")
     fig.suptitle(title)
     return fig

@@ -25,8 +25,10 @@ from typing import Any
 
 import numpy as np
 from matplotlib.figure import Figure
+from scipy.signal import butter, sosfiltfilt
 
 from telehaptic_mj import __version__
+from telehaptic_mj.control.sensing import encoder_quantum
 from telehaptic_mj.devices import analysis, openloop
 from telehaptic_mj.devices.params import PHANTOM_15
 from telehaptic_mj.errors import OptionError
@@ -50,6 +52,7 @@ from telehaptic_mj.outputs.figures import (
 from telehaptic_mj.outputs.text import number, percent
 from telehaptic_mj.sim.cases import THESIS_CASES, curve_pair
 from telehaptic_mj.sim.experiment import CaseOutcome, report_dict, run_cases
+from telehaptic_mj.sim.loop import RunResult
 from telehaptic_mj.sim.metrics import relative_tracking_error
 from telehaptic_mj.sim.plants import PLANTS, ReplayTrace, replay
 
@@ -179,6 +182,127 @@ def compute(settings: ReportSettings | None = None, progress: Progress | None = 
     )
 
 
+# --- what the error figures' texture is ---------------------------------------------------
+
+TEXTURE_SPLIT_HZ = 20.0
+"""[Hz] The error figures' fine texture is the part of e above this (the velocity filter's
+cut-off); the tracking error proper lies below."""
+SAWTOOTH_DROP = 0.2e-3
+"""[rad] A sawtooth tooth of e3: a fall of more than this within :data:`SAWTOOTH_WINDOW`."""
+SAWTOOTH_WINDOW = 30
+"""[steps] The window of a tooth's fall (30 ms)."""
+
+
+@dataclass(frozen=True)
+class ErrorTexture:
+    """What the error figures' fine structure is made of, measured on one run."""
+
+    ref_change_fraction: float
+    """Fraction of the 1 ms steps at which theta_ref changes at all [1]."""
+    ref_jump: np.ndarray
+    """Median size of a change of theta_ref per joint [rad], (3,)."""
+    master_quantum: np.ndarray
+    """The master's encoder quantum per joint [rad], (3,)."""
+    slave_quantum: np.ndarray
+    """The slave's encoder quantum per joint [rad], (3,)."""
+    high_rms: np.ndarray
+    """RMS of e above :data:`TEXTURE_SPLIT_HZ` per joint [rad], (3,)."""
+    teeth_per_s: float
+    """Falls of e3 by more than :data:`SAWTOOTH_DROP` in :data:`SAWTOOTH_WINDOW` steps, per
+    second of the run [1/s]."""
+    teeth_in_reference: float
+    """Share of those falls that theta_ref3 makes (rather than the slave rising) [1]."""
+
+
+def error_texture(result: RunResult) -> ErrorTexture:
+    """Measure :class:`ErrorTexture` on the first simulation of a run.
+
+    theta_ref is the slave's inverse kinematics of the master's *sensed* tip, so it moves
+    only when one of the master's encoders changes its count; the sizes of those moves
+    beside the encoders' quanta show whether a texture is the encoders' counts.
+    """
+    tr, sc = result.trace, result.scene
+    n = tr.steps_done
+    h = float(sc.model.opt.timestep)
+    ref, sl = first_sim(tr.theta_ref)[:n], first_sim(tr.theta_slave)[:n]
+    e = ref - sl
+    d = np.abs(np.diff(ref, axis=0))
+    moved = d > 0.0
+    jump = np.array([np.median(d[moved[:, j], j]) if moved[:, j].any() else 0.0
+                     for j in range(3)])
+    # An 8th-order Butterworth high-pass run forward and back (no phase shift); runs too
+    # short for its start-up transient have no band to measure.
+    sos = butter(8, TEXTURE_SPLIT_HZ, btype="highpass", fs=1.0 / h, output="sos")
+    high = (np.sqrt((sosfiltfilt(sos, e - e.mean(axis=0), axis=0) ** 2).mean(axis=0))
+            if n > 100 else np.zeros(3))
+    w = SAWTOOTH_WINDOW
+    fall = e[w:, 2] - e[:-w, 2]
+    starts: list[int] = []
+    for i in np.flatnonzero(fall < -SAWTOOTH_DROP):
+        if not starts or i - starts[-1] > 3 * w:  # one tooth, counted once
+            starts.append(int(i))
+    idx = np.array(starts, dtype=int)
+    by_ref = (ref[idx + w, 2] - ref[idx, 2]) if idx.size else np.zeros(0)
+    by_all = fall[idx] if idx.size else np.zeros(0)
+    share = float(np.mean(np.abs(by_ref) > 0.5 * np.abs(by_all))) if idx.size else 0.0
+    cfg = result.config
+    return ErrorTexture(
+        ref_change_fraction=float(moved.any(axis=1).mean()) if n > 1 else 0.0,
+        ref_jump=jump,
+        master_quantum=encoder_quantum(sc.master.params, cfg.sensing.for_device(sc.master.params)),
+        slave_quantum=encoder_quantum(sc.slave.params, cfg.sensing.for_device(sc.slave.params)),
+        high_rms=high,
+        teeth_per_s=len(starts) / (n * h) if n else 0.0,
+        teeth_in_reference=share,
+    )
+
+
+def texture_caption(x: ErrorTexture) -> str:
+    """The error figures' texture in words, from :func:`error_texture`."""
+    mrad = lambda v: "/".join(f"{1e3 * a:.3g}" for a in v)  # noqa: E731
+    if not x.master_quantum.any():
+        return (f"Above {TEXTURE_SPLIT_HZ:g} Hz e has RMS {mrad(x.high_rms)} mrad (θ1/θ2/θ3); "
+                "the sensing is ideal, so no encoder counts are in it.")
+    return (
+        f"**The fine band on every trace is the master's encoder counts:** θ_ref is the slave's "
+        f"inverse kinematics of the master's *sensed* tip, and it changes at "
+        f"{100 * x.ref_change_fraction:.0f} % of the 1 ms steps (the master's encoders, "
+        f"{mrad(x.master_quantum[:1])} mrad a count, toggling between neighbouring counts), by a "
+        f"median {mrad(x.ref_jump)} mrad per change (θ1/θ2/θ3); above "
+        f"{TEXTURE_SPLIT_HZ:g} Hz, the velocity filter's cut-off, e has RMS "
+        f"{mrad(x.high_rms)} mrad, below the slave's own encoder quanta "
+        f"({mrad(x.slave_quantum)} mrad). **The sawtooth of e3** ({x.teeth_per_s:.1f} falls of "
+        f"more than {1e3 * SAWTOOTH_DROP:g} mrad within {SAWTOOTH_WINDOW} ms per second) is made "
+        f"by the reference in {100 * x.teeth_in_reference:.0f} % of the falls: θ_ref3 falls and "
+        "the slave then follows. Both are what a real device's encoders give; with ideal sensing "
+        "the band shrinks and most teeth go (`python scripts/measure_error_texture.py` runs both)."
+    )
+
+
+def coefficient_change(coefficients: np.ndarray) -> str:
+    """The filters' start values and how far each coefficient moves over the run, in
+    words, from ``coefficients`` (n, 3, 4) [a1, a2, b1, b2] per filter."""
+    start = coefficients[0]
+    moved = np.abs(coefficients - start).max(axis=0)  # (3, 4)
+    # Each move against its kind's size: a1, a2 against their own start, b1, b2 against
+    # the larger b of the filter (b2 may start at 0).
+    b_size = np.abs(start[:, 2:]).max(axis=1, keepdims=True)
+    scale = np.concatenate([np.abs(start[:, :2]), np.repeat(b_size, 2, axis=1)], axis=1)
+    rel = moved / np.where(scale > 0, scale, 1.0)
+    rows = []
+    for j in range(3):
+        a1, a2, b1, b2 = start[j]
+        rows.append(f"filter {j + 1} starts at [{a1:.4g}, {a2:.4g}, {1e6 * b1:.3g}, "
+                    f"{1e6 * b2:.3g}]")
+    if rel.max() < 1e-3:
+        verdict = ("and no coefficient moves by more than 0.1 % of its start value over the "
+                   "run: the filters hold their prior")
+    else:
+        verdict = ("and the largest move of a coefficient over the run is "
+                   f"{100 * rel.max():.3g} % of its start value")
+    return "Measured (b in µrad/(N m)): " + "; ".join(rows) + f"; {verdict}."
+
+
 # --- the figure list -----------------------------------------------------------------------
 
 
@@ -293,11 +417,12 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
         specs.append(FigureSpec(
             "fig4_18.png", "Figure 4.18", "chapter4",
             "The three second-order filters H(z) = (b1 + b2 z⁻¹)/(1 + a1 z⁻¹ + a2 z⁻²) "
-            "(inputs: torques; desired signal: the joint error) as they adapt in the "
+            "(inputs: torques; desired signal: the joint error) over the run of the "
             "closed-form nonlinear slave replaying case 3 (Section 4.12's plant, the model "
             "of the thesis's Figure 4.8). The filters start from the Chapter 3 model of each "
             "joint, [a1, a2, b1, b2] = [−2, 1, −h²/2M, −h²/2M], so a1, a2 stay near −2, 1 "
-            "and b1, b2 are ~1e-5 rad/(N m).",
+            "and b1, b2 are ~1e-5 rad/(N m). "
+            + coefficient_change(first_sim(nl.rls_coefficients)),
             lambda: figure_rls(nl.time, first_sim(nl.rls_coefficients),
                                "Figure 4.18 — RLS filter coefficients, closed-form nonlinear "
                                "slave, case 3")))
@@ -359,14 +484,16 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
                     "reference is its own inverse kinematics of the master's tip, not these "
                     f"angles.{fail}")
         if which == "slave":
-            return (f"The slave's joint angles (solid) and its reference (dashed), "
+            return (f"The slave's joint angles (wide, solid) and its reference (dashed, on top: "
+                    f"they coincide to within a few mrad, Figure {num_of[key, 'error'][7:]}), "
                     f"{case_title(key)}. Relative tracking error θ1..θ3: {rel_s} "
                     f"(thesis: {THESIS_CASE_CLAIMS[key]}).{fail}")
+        texture = f" {texture_caption(error_texture(o[key].result))}" if key in ("3", "4") else ""
         return (f"e = θ_ref − θ_slave (5.4), {case_title(key)}. RMS tip error "
                 f"{number(cs['rms_tip_error_mm'], '.3g')} mm, maximum "
                 f"{number(cs['max_tip_error_mm'], '.3g')} mm; "
                 f"relative tracking error θ1..θ3: {rel_s} (thesis: {THESIS_CASE_CLAIMS[key]})."
-                f"{fail}")
+                f"{texture}{fail}")
 
     for key, which in (("2", "master"), ("2", "slave"), ("2", "error")):
         specs.append(FigureSpec(files[key, which], num_of[key, which], "case2",
@@ -377,7 +504,7 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
             "fig5_6-8.png", "Figures 5.6–5.8", "case3",
             "The three filters' coefficients in the MuJoCo run of case 3 (the thesis gives one "
             "figure per filter; here one row each). Compare Figure 4.18, the same filters on "
-            "the closed-form plant.",
+            "the closed-form plant. " + coefficient_change(first_sim(tr3.rls_coefficients)),
             lambda: figure_rls(tr3.time, first_sim(tr3.rls_coefficients),
                                "Figures 5.6–5.8 — RLS filter coefficients, MuJoCo, "
                                + case_title("3") + failed_note(c3))))

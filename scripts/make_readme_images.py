@@ -1,0 +1,92 @@
+"""Make the README's pictures in docs/img/ (each under 300 kB).
+
+* ``viewer.png`` — ``telehaptic view --web`` on a 2 s case 3 recording, in headless
+  Chromium: the screenshot the browser test takes (``tests/test_browser.py``, run here with
+  ``TELEHAPTIC_SCREENSHOT_DIR``); needs /usr/bin/chromium and Playwright;
+* ``tip_error_cases.png`` — the tip error of every case the report runs, against time;
+* ``fig5_9.png``, ``fig5_14.png`` — two figures of ``telehaptic report`` (the slave's angles
+  with their reference on top, the relative errors beside the thesis's reductions).
+
+Usage: ``python scripts/make_readme_images.py [--skip-browser]`` from the repository's root
+(about three minutes: the report's runs and the browser test).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import shutil
+import subprocess
+import sys
+import tempfile
+from pathlib import Path
+
+from PIL import Image
+
+from telehaptic_mj.outputs import figures, report
+
+ROOT = Path(__file__).resolve().parent.parent
+OUT = ROOT / "docs" / "img"
+MAX_BYTES = 300_000
+REPORT_FIGURES = ("fig5_9.png", "fig5_14.png")
+
+
+def shrink(path: Path) -> None:
+    """Re-encode ``path`` as an optimised palette PNG (256 colours) if that is smaller;
+    fail if it is still over :data:`MAX_BYTES`."""
+    img = Image.open(path).convert("RGB")
+    tmp = path.with_suffix(".tmp.png")
+    img.quantize(colors=256, method=Image.Quantize.MEDIANCUT).save(tmp, optimize=True)
+    if tmp.stat().st_size < path.stat().st_size:
+        tmp.replace(path)
+    else:
+        tmp.unlink()
+    size = path.stat().st_size
+    if size > MAX_BYTES:
+        raise SystemExit(f"{path}: {size} bytes, more than {MAX_BYTES}")
+    print(f"wrote {path.relative_to(ROOT)} ({size // 1000} kB)")
+
+
+def report_images() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        data, _ = report.make_report(tmp)
+        for name in REPORT_FIGURES:
+            shutil.copyfile(Path(tmp) / name, OUT / name)
+            shrink(OUT / name)
+    outcomes = [data.outcomes[k] for k in report.CASE_KEYS]
+    with figures.styled():
+        fig = figures.figure_tip_errors(
+            outcomes, "Tip error per case (12 s, one pass over the curve, realistic sensing)"
+        )
+        (OUT / "tip_error_cases.png").write_bytes(figures.png_bytes(fig))
+    shrink(OUT / "tip_error_cases.png")
+
+
+def browser_image() -> None:
+    with tempfile.TemporaryDirectory() as tmp:
+        env = {**os.environ, "TELEHAPTIC_SCREENSHOT_DIR": tmp}
+        rc = subprocess.call(
+            [sys.executable, "-m", "pytest", "-q", "-rs", str(ROOT / "tests" / "test_browser.py")],
+            env=env,
+            cwd=ROOT,
+        )
+        shot = Path(tmp) / "viewer.png"
+        if rc != 0 or not shot.exists():
+            raise SystemExit("the browser test failed or was skipped: no viewer.png")
+        shutil.copyfile(shot, OUT / "viewer.png")
+    shrink(OUT / "viewer.png")
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--skip-browser", action="store_true",
+                        help="keep docs/img/viewer.png as it is (no Chromium here)")
+    args = parser.parse_args()
+    OUT.mkdir(parents=True, exist_ok=True)
+    report_images()
+    if not args.skip_browser:
+        browser_image()
+
+
+if __name__ == "__main__":
+    main()
