@@ -245,3 +245,16 @@ def test_error_figures_of_cases_3_and_4_say_what_their_texture_is(made):
     for label in ("Figure 5.10", "Figure 5.13"):
         caption = next(line for line in md.splitlines() if line.startswith(f"*{label}.*"))
         assert "encoder counts" in caption and "sawtooth" in caption, label
+
+
+def test_tip_error_figure_has_one_line_per_case_with_the_metrics_rms(made):
+    data = made["data"]
+    outcomes = [data.outcomes[k] for k in report.CASE_KEYS]
+    with figures.styled():
+        fig = figures.figure_tip_errors(outcomes, "t")
+    lines = fig.axes[0].get_lines()
+    assert len(lines) == len(outcomes)
+    for o, line in zip(outcomes, lines, strict=True):
+        rms = data.cases["cases"][o.key]["rms_tip_error_mm"]
+        assert f"RMS {rms:.3g} mm" in line.get_label()
+        assert len({line.get_color() for line in lines}) == len(lines)

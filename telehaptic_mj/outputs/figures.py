@@ -336,23 +336,22 @@ CASE_COLORS = {"1": "0.45", "2": "#c8452c", "3": "#1f5fa8", "4": "#2e8b3a", "3ff
 
 
 def figure_tip_errors(outcomes: Sequence[CaseOutcome], title: str) -> Figure:
-    """The tip error |tip_master - tip_slave| [mm] of each case against time (log scale,
-    one line per case, first simulation), with each case's RMS in its legend entry."""
+    """The tip error |tip_master - tip_slave| [mm] of each case against time (one line per
+    case, first simulation), with each case's RMS in its legend entry."""
     fig = new_figure(9.0, 4.2)
     ax = fig.subplots()
+    peak = 0.0
     for o in outcomes:
         tr = o.result.trace
         n = tr.steps_done
         err = 1e3 * tip_error(first_sim(tr.tip_master[:n]), first_sim(tr.tip_slave[:n]))
         rms = float(np.sqrt(np.mean(err**2))) if n else float("nan")
-        # The first step's error is exactly 0 (both tips start at the same point): off a log
-        # axis, so it is left out.
-        shown = np.where(err > 0, err, np.nan)
-        ax.plot(tr.time[:n], shown, color=CASE_COLORS.get(o.key), linewidth=1.0,
+        peak = max(peak, float(np.nanmax(err, initial=0.0)))
+        ax.plot(tr.time[:n], err, color=CASE_COLORS.get(o.key), linewidth=1.0,
                 label=f"{case_title(o.key)}: RMS {rms:.3g} mm{failed_note(o)}")
-    ax.set_yscale("log")
+    ax.set_ylim(0.0, 1.4 * peak if peak > 0 else 1.0)  # room for the legend above the lines
     ax.set_xlabel("time [s]")
     ax.set_ylabel("tip error |tip$_m$ − tip$_s$| [mm]")
-    ax.legend(loc="lower right")
+    ax.legend(loc="upper left", ncols=2)
     fig.suptitle(title)
     return fig
