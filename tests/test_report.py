@@ -244,7 +244,7 @@ def test_error_figures_of_cases_3_and_4_say_what_their_texture_is(made):
     md = made["md"]
     for label in ("Figure 5.10", "Figure 5.13"):
         caption = next(line for line in md.splitlines() if line.startswith(f"*{label}.*"))
-        assert "encoder counts" in caption and "sawtooth" in caption, label
+        assert "encoder count changes" in caption and "sawtooth" in caption, label
 
 
 def test_tip_error_figure_has_one_line_per_case_with_the_metrics_rms(made):

@@ -264,18 +264,18 @@ def texture_caption(x: ErrorTexture) -> str:
         return (f"Above {TEXTURE_SPLIT_HZ:g} Hz e has RMS {mrad(x.high_rms)} mrad (θ1/θ2/θ3); "
                 "the sensing is ideal, so no encoder counts are in it.")
     return (
-        f"**The fine band on every trace is the master's encoder counts:** θ_ref is the slave's "
-        f"inverse kinematics of the master's *sensed* tip, and it changes at "
-        f"{100 * x.ref_change_fraction:.0f} % of the 1 ms steps (the master's encoders, "
-        f"{mrad(x.master_quantum[:1])} mrad a count, toggling between neighbouring counts), by a "
-        f"median {mrad(x.ref_jump)} mrad per change (θ1/θ2/θ3); above "
-        f"{TEXTURE_SPLIT_HZ:g} Hz, the velocity filter's cut-off, e has RMS "
-        f"{mrad(x.high_rms)} mrad, below the slave's own encoder quanta "
-        f"({mrad(x.slave_quantum)} mrad). **The sawtooth of e3** ({x.teeth_per_s:.1f} falls of "
-        f"more than {1e3 * SAWTOOTH_DROP:g} mrad within {SAWTOOTH_WINDOW} ms per second) is made "
-        f"by the reference in {100 * x.teeth_in_reference:.0f} % of the falls: θ_ref3 falls and "
-        "the slave then follows. Both are what a real device's encoders give; with ideal sensing "
-        "the band shrinks and most teeth go (`python scripts/measure_error_texture.py` runs both)."
+        f"**The fine band on every trace comes with the encoders:** θ_ref is the slave's "
+        f"inverse kinematics of the master's *sensed* tip, so it moves only when a master "
+        f"encoder count changes ({100 * x.ref_change_fraction:.0f} % of the 1 ms steps), in "
+        f"steps of a median {mrad(x.ref_jump)} mrad (θ1/θ2/θ3; a count of the master is "
+        f"{mrad(x.master_quantum[:1])} mrad of its own angles); above {TEXTURE_SPLIT_HZ:g} Hz, "
+        f"the velocity filter's cut-off, e has RMS {mrad(x.high_rms)} mrad, below the slave's "
+        f"own encoder quanta ({mrad(x.slave_quantum)} mrad). **The sawtooth of e3** "
+        f"({x.teeth_per_s:.1f} falls of more than {1e3 * SAWTOOTH_DROP:g} mrad within "
+        f"{SAWTOOTH_WINDOW} ms per second) is made by the reference in "
+        f"{100 * x.teeth_in_reference:.0f} % of the falls: θ_ref3 falls and the slave then "
+        "follows. With ideal sensing the band shrinks and the teeth are rarer "
+        "(`python scripts/measure_error_texture.py` measures both)."
     )
 
 
