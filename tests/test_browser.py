@@ -218,16 +218,32 @@ def page_seen(served, tmp_path_factory: pytest.TempPathFactory):
             # Only the viewport: the 3D view is then the left half of the page.
             for panel in ("blueprint", "selection", "time"):
                 page.evaluate(f"window._handle.override_panel_state('{panel}', 'hidden')")
-            page.wait_for_timeout(2500)  # a few frames to lay out and draw
-            shot = page.screenshot()
+            # Software WebGL on loaded cores may take a while to draw the laid-out page:
+            # screenshots until the 3D view has been drawn, or the time is up.
+            end = time.monotonic() + LOAD_TIMEOUT
+            while True:
+                page.wait_for_timeout(2500)
+                img = _decode(page.screenshot())
+                if _drawn(_scene_region(img)) or time.monotonic() > end:
+                    break
             panicked = bool(page.evaluate("window._handle.has_panicked()"))
         finally:
             ctx.close()
-    img = mpimg.imread(io.BytesIO(shot), format="png")
-    img = np.rint(255 * img[..., :3]).astype(np.uint8)
     if keep:
         mpimg.imsave(Path(keep) / "viewer_3d.png", img)
     return console, panicked, rrd, img, profile
+
+
+def _decode(png: bytes) -> np.ndarray:
+    """A PNG screenshot as (h, w, 3) uint8."""
+    img = mpimg.imread(io.BytesIO(png), format="png")
+    return np.rint(255 * img[..., :3]).astype(np.uint8)
+
+
+def _drawn(region: np.ndarray) -> bool:
+    """Whether a view shows something: a blank or uniformly cleared view has one colour;
+    a scene with its grid and shading a spread of grey levels and many distinct colours."""
+    return bool(region.std() > 8.0 and len(np.unique(region.reshape(-1, 3), axis=0)) > 200)
 
 
 def _ports(first_line: str) -> tuple[int, int]:
@@ -302,11 +318,7 @@ def test_viewer_shows_our_recording_by_its_application_id(page_seen, served) -> 
 
 
 def test_3d_view_is_not_blank(page_seen) -> None:
-    img = _scene_region(page_seen[3])
-    # A blank or uniformly cleared view has one colour; the scene, its grid and shading give
-    # a spread of grey levels and many distinct colours.
-    assert img.std() > 8.0
-    assert len(np.unique(img.reshape(-1, 3), axis=0)) > 200
+    assert _drawn(_scene_region(page_seen[3]))
 
 
 def _extent(mask: np.ndarray) -> tuple[int, int, int, int]:
