@@ -3,7 +3,8 @@
 Each subcommand lives in its own module with two functions: ``register(subparsers)``
 adds its parser, and the parser's ``func`` default runs it and returns an exit code.
 Errors of :class:`telehaptic_mj.errors.TelehapticError` become one line on stderr and
-that error's exit code (2 bad input, 3 unstable run); no traceback.
+that error's exit code (:data:`EXIT_CODES_HELP`); any other exception is an internal error:
+one line naming the command and the global ``--debug`` (which shows the traceback), exit 1.
 
 A command imports the simulation stack (numba, MuJoCo, dm_control, scipy, rerun,
 matplotlib: ~5 s together) inside its ``main``, never at the top of its module, so
@@ -24,6 +25,17 @@ _SUBCOMMANDS = ("run", "analyze", "report", "view", "bench", "sweep")
 """Subcommand modules, in the order --help lists them."""
 
 
+EXIT_CODES_HELP = """\
+exit codes (every command):
+  0    ok
+  1    internal error: a bug (one line; run again with --debug for the traceback)
+  2    bad input: an option, a curve file or an output path (one line says what)
+  3    a run went unstable or is suspect (physically implausible); its outputs are still
+       written, marked "failed" or "suspect", and the reason is on stderr
+  130  interrupted (Ctrl-C); outputs already on disk are left as they were
+"""
+
+
 class _Parser(argparse.ArgumentParser):
     """argparse with exit code 2 and a one-line message for bad options."""
 
@@ -39,7 +51,11 @@ def build_parser() -> argparse.ArgumentParser:
             "master PHANToM along a curve of haptic objects, a trainee's slave PHANToM follows "
             "it at 1 kHz, per-joint RLS filters cut the tracking error."
         ),
+        epilog=EXIT_CODES_HELP,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
     )
+    parser.add_argument("--debug", action="store_true",
+                        help="on an internal error, show the traceback instead of one line")
     parser.add_argument("--version", action="version", version=f"telehaptic-mj {__version__}")
     sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name in _SUBCOMMANDS:
@@ -61,6 +77,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"telehaptic {args.command}: interrupted", file=sys.stderr)
         return 130
+    except Exception as exc:  # noqa: BLE001 - the one place that turns a bug into one line
+        if args.debug:
+            raise
+        message = " ".join(str(exc).split()) or "(no message)"
+        print(
+            f"telehaptic {args.command}: internal error ({type(exc).__name__}: {message}); "
+            f"run `telehaptic --debug {args.command} ...` for the traceback",
+            file=sys.stderr,
+        )
+        return 1
 
 
 if __name__ == "__main__":

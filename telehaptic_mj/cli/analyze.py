@@ -10,6 +10,7 @@ import argparse
 import time
 from pathlib import Path
 
+from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_output_path
 from telehaptic_mj.devices.params import DEVICES
 from telehaptic_mj.errors import OptionError, TelehapticError
@@ -35,6 +36,13 @@ Notes name where the thesis's printed values are in error. The runs take a few s
 skips them."""
 
 
+_TORQUE = options.real("torque", -max(max(d.torque_limit) for d in DEVICES.values()),
+                       max(max(d.torque_limit) for d in DEVICES.values()), "N m",
+                       why="no device's motors give more")
+"""A constant joint torque: finite, within the largest motor limit of any device (the
+chosen device's own limits are checked once it is known)."""
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     parser = subparsers.add_parser(
         "analyze", help=_HELP, description=_DESCRIPTION,
@@ -42,7 +50,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     parser.add_argument("--device", choices=sorted(DEVICES), default="phantom15",
                         help="device parameter set (default: phantom15)")
-    parser.add_argument("--tau", nargs=2, type=float, metavar=("TAU2", "TAU3"),
+    parser.add_argument("--tau", nargs=2, type=_TORQUE, metavar=("TAU2", "TAU3"),
                         default=None,
                         help="constant torques of the equilibria and runs [N m] "
                              "(default: 0.01 0.01, the thesis's)")

@@ -1,7 +1,9 @@
 """Option parsers and help texts that several ``telehaptic`` commands share.
 
-* argparse types: :func:`number`, :func:`positive`, :func:`duration`, :func:`speed`,
-  :func:`forgetting_factor`, :func:`seed`, :func:`count`, :func:`case_key`;
+* argparse types, every one finite and in a stated range with its unit: :func:`real`,
+  :func:`in_range` (a run parameter's range, shared with the sweep), :func:`integer`,
+  :data:`duration`, :data:`speed`, :data:`forgetting_factor`, :data:`seed`, :data:`count`,
+  :func:`case_key`;
 * :data:`DURATION_HELP`, :data:`SPEED_HELP`, :data:`MAX_SIMULATED`.
 """
 
@@ -12,9 +14,9 @@ import math
 from collections.abc import Callable
 from typing import Any
 
-MAX_SIMULATED = 1800.0
-"""[s] Most simulated time one command holds in memory (duration x seeds or cases): a
-trace takes about 1.6 kB per 1 ms step and simulation, so ~3 GB."""
+from telehaptic_mj.sim.ranges import DURATION, LAMBDA, SPEED, Range
+from telehaptic_mj.sim.ranges import MAX_SIMULATED as MAX_SIMULATED
+
 DURATION_HELP = ("how long the run lasts [s] (default 12: one pass at speed 1); it does not "
                  "change how fast the trainer moves")
 SPEED_HELP = ("how fast the trainer moves, x the thesis's (1: one pass over the curve in "
@@ -31,64 +33,47 @@ def _cases() -> dict[str, Any]:
     return CASES
 
 
-def _max_speed() -> float:
-    from telehaptic_mj.world.hands import MAX_SPEED
-
-    return MAX_SPEED
-
-
-def number(kind: str, strict: bool) -> Callable[[str], float]:
-    """An argparse type: a finite float > 0 (``strict``) or >= 0."""
+def real(kind: str, low: float, high: float, unit: str = "", low_open: bool = False,
+         why: str = "") -> Callable[[str], float]:
+    """An argparse type: a finite float in ``[low, high]`` (``(low, high]`` if
+    ``low_open``); the message names ``kind``, the interval, its ``unit`` and ``why``."""
+    bracket = "(" if low_open else "["
+    interval = f"{bracket}{low:g}, {high:g}] {unit}".rstrip()
+    words = f"{'>' if low_open else '>='} {low:g} and <= {high:g}"
+    tail = f"; {why}" if why else ""
 
     def parse(text: str) -> float:
         try:
             value = float(text)
         except ValueError:
-            raise argparse.ArgumentTypeError(f"{kind} must be a number, got {text!r}") from None
-        if not math.isfinite(value) or value < 0 or (strict and value == 0):
-            bound = "> 0" if strict else ">= 0"
-            raise argparse.ArgumentTypeError(f"{kind} must be {bound}, got {text}")
+            raise argparse.ArgumentTypeError(
+                f"{kind} must be a number in {interval}, got {text!r}") from None
+        inside = value > low if low_open else value >= low
+        if not (math.isfinite(value) and inside and value <= high):
+            raise argparse.ArgumentTypeError(
+                f"{kind} must be in {interval} ({words}{tail}), got {text}")
         return value
 
     return parse
 
 
-def positive(kind: str) -> Callable[[str], float]:
-    """An argparse type: a finite float > 0."""
-    return number(kind, strict=True)
+def in_range(kind: str, r: Range, factor: float = 1.0, unit: str | None = None
+             ) -> Callable[[str], float]:
+    """An argparse type for a run parameter: its shared range
+    (:mod:`telehaptic_mj.sim.ranges`), optionally in another unit (``factor`` x the
+    range's unit is ``unit``)."""
+    if unit is not None:
+        r = r.scaled(factor, unit)
+    return real(kind, r.low, r.high, r.unit, r.low_open)
 
 
-def duration(text: str) -> float:
-    """A run's duration [s]: > 0 and at most :data:`MAX_SIMULATED`."""
-    value = positive("duration")(text)
-    if value > MAX_SIMULATED:
-        raise argparse.ArgumentTypeError(
-            f"duration must be at most {MAX_SIMULATED:g} s (the trace is held in memory), "
-            f"got {text}"
-        )
-    return value
-
-
-def speed(text: str) -> float:
-    """The trainer's speed, x the thesis's: > 0 and at most ``hands.MAX_SPEED``."""
-    value = positive("speed")(text)
-    limit = _max_speed()
-    if value > limit:
-        raise argparse.ArgumentTypeError(
-            f"speed must be at most {limit:g} (x the thesis's trainer), got {text}"
-        )
-    return value
-
-
-def forgetting_factor(text: str) -> float:
-    """The RLS forgetting factor lambda in (0, 1]."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"lambda must be a number, got {text!r}") from None
-    if not (0.0 < value <= 1.0):
-        raise argparse.ArgumentTypeError(f"lambda must be in (0, 1], got {text}")
-    return value
+duration = real("duration", DURATION.low, DURATION.high, DURATION.unit, DURATION.low_open,
+                why="the trace is held in memory")
+"""A run's duration [s]: > 0 and at most :data:`MAX_SIMULATED`."""
+speed = in_range("speed", SPEED)
+"""The trainer's speed, x the thesis's: > 0 and at most ``hands.MAX_SPEED``."""
+forgetting_factor = in_range("lambda", LAMBDA)
+"""The RLS forgetting factor lambda in (0, 1]."""
 
 
 def integer(kind: str, low: int) -> Callable[[str], int]:

@@ -48,12 +48,8 @@ examples:
 """
 
 
-def _open_loop_duration(text: str) -> float:
-    value = options.positive("open-loop duration")(text)
-    if value > MAX_OPEN_LOOP:
-        raise argparse.ArgumentTypeError(
-            f"open-loop duration must be at most {MAX_OPEN_LOOP:g} s, got {text}")
-    return value
+_open_loop_duration = options.real("open-loop duration", 0.0, MAX_OPEN_LOOP, "s", low_open=True,
+                                   why="its MuJoCo arrays hold every step")
 
 
 def register(sub: argparse._SubParsersAction) -> None:

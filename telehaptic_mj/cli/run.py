@@ -14,6 +14,7 @@ from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError, TelehapticError
 from telehaptic_mj.io import atomic_write_json
 from telehaptic_mj.outputs.text import number
+from telehaptic_mj.sim import ranges
 
 HELP = "run the thesis's cases headless and print (and save) their metrics"
 DESCRIPTION = """\
@@ -72,11 +73,11 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help=options.SPEED_HELP)
     p.add_argument("--seed", type=options.seed, action="append", metavar="N",
                    help="trainee seed; repeat to run several seeds as one batch (default 0)")
-    p.add_argument("--contact-k", type=options.number("contact stiffness", strict=False),
+    p.add_argument("--contact-k", type=options.in_range("contact stiffness", ranges.CONTACT_K),
                    default=0.6,
                    metavar="N/mm",
                    help="surface stiffness K (default 0.6 N/mm, GHOST)")
-    p.add_argument("--contact-b", type=options.number("contact damping", strict=False),
+    p.add_argument("--contact-b", type=options.in_range("contact damping", ranges.CONTACT_B),
                    default=0.4,
                    metavar="N*s/mm",
                    help="surface damping B (default 0.4 N s/mm, GHOST as printed)")
@@ -86,11 +87,12 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensing", choices=("realistic", "ideal"), default="realistic",
                    help="what the controllers see: the device's encoders, velocity filter, "
                         "delay, DAC and friction (default), or the exact state (ideal)")
-    p.add_argument("--delay", type=options.number("delay", strict=False), default=0.0,
+    p.add_argument("--delay", type=options.in_range("delay", ranges.DELAY), default=0.0,
                    metavar="MS",
                    help="extra measurement delay [ms, whole steps] on top of the one sample "
                         "of computation (realistic sensing; default 0)")
-    p.add_argument("--noise", type=options.number("noise", strict=False), default=0.0,
+    p.add_argument("--noise", type=options.in_range("noise", ranges.NOISE, 1e-3, "rad"),
+                   default=0.0,
                    metavar="RAD",
                    help="white joint-angle noise before the encoders [rad] (default 0)")
     p.add_argument("--no-probe", action="store_true",

@@ -1,7 +1,8 @@
 """The grid of a parameter sweep: what can be swept, the points, the table.
 
 * :data:`PARAMS` — the sweepable parameters (units as on the command line), each with its
-  range and how it replaces fields of a :class:`telehaptic_mj.sim.config.RunConfig`;
+  range (:data:`telehaptic_mj.sim.ranges.RANGES`) and how it replaces fields of a
+  :class:`telehaptic_mj.sim.config.RunConfig`;
 * :func:`parse_param` — ``NAME=V1,V2,...`` checked against the range;
 * :class:`SweepPoint`, :class:`SweepSpec` — the Cartesian product cases x parameter values
   x seeds;
@@ -27,6 +28,7 @@ from typing import Any
 
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.io import atomic_write_bytes
+from telehaptic_mj.sim.ranges import RANGES, Range
 from telehaptic_mj.world.contact import per_mm
 
 MAX_POINTS = 100_000
@@ -35,29 +37,27 @@ MAX_POINTS = 100_000
 
 @dataclass(frozen=True)
 class SweepParam:
-    """A sweepable parameter: its unit on the command line, its range, how it applies."""
+    """A sweepable parameter: its range (:mod:`telehaptic_mj.sim.ranges`, shared with
+    ``telehaptic run``'s options), its help, how it applies."""
 
-    name: str
-    unit: str
+    range: Range
     help: str
-    low: float
-    high: float
-    low_open: bool
-    """True: the value must be > low; False: >= low."""
     apply: Callable[[Any, float], Any]
     """(RunConfig, value) -> RunConfig with the value in place."""
 
+    @property
+    def name(self) -> str:
+        return self.range.name
+
+    @property
+    def unit(self) -> str:
+        return self.range.unit
+
     def check(self, value: float) -> None:
-        lo_ok = value > self.low if self.low_open else value >= self.low
-        if not (math.isfinite(value) and lo_ok and value <= self.high):
-            raise OptionError(
-                f"--param {self.name}: {value:g} is out of range; {self.name} must be in "
-                f"{self.range_text()}"
-            )
+        self.range.check(value, f"--param {self.name}")
 
     def range_text(self) -> str:
-        bracket = "(" if self.low_open else "["
-        return f"{bracket}{self.low:g}, {self.high:g}] {self.unit}".rstrip()
+        return self.range.text()
 
 
 def _replace(obj: Any, **changes: Any) -> Any:
@@ -78,156 +78,88 @@ PARAMS: dict[str, SweepParam] = {
     p.name: p
     for p in (
         SweepParam(
-            "contact_k",
-            "N/mm",
+            RANGES["contact_k"],
             "surface stiffness K",
-            0.0,
-            100.0,
-            False,
             lambda c, v: _replace(c, contact=_replace(c.contact, stiffness=per_mm(v))),
         ),
         SweepParam(
-            "contact_b",
-            "N*s/mm",
+            RANGES["contact_b"],
             "surface damping B",
-            0.0,
-            100.0,
-            False,
             lambda c, v: _replace(c, contact=_replace(c.contact, damping=per_mm(v))),
         ),
         SweepParam(
-            "lam",
-            "",
+            RANGES["lam"],
             "RLS forgetting factor lambda",
-            0.0,
-            1.0,
-            True,
             lambda c, v: _replace(c, rls=_replace(c.rls, lam=v)),
         ),
         SweepParam(
-            "rho",
-            "rad^2/(N m)^2",
+            RANGES["rho"],
             "RLS control weighting (smaller: closer to deadbeat)",
-            0.0,
-            1.0,
-            False,
             lambda c, v: _replace(c, rls=_replace(c.rls, rho=v)),
         ),
         SweepParam(
-            "kp_scale",
-            "x",
+            RANGES["kp_scale"],
             "coupling kp, times the default",
-            0.0,
-            100.0,
-            False,
             lambda c, v: _replace(c, gains=_replace(c.gains, kp=_scaled(c.gains.kp, v))),
         ),
         SweepParam(
-            "kd_scale",
-            "x",
+            RANGES["kd_scale"],
             "coupling kd, times the default",
-            0.0,
-            100.0,
-            False,
             lambda c, v: _replace(c, gains=_replace(c.gains, kd=_scaled(c.gains.kd, v))),
         ),
         SweepParam(
-            "speed",
-            "x",
+            RANGES["speed"],
             "the trainer's speed, times the thesis's (one pass in 11 s)",
-            0.0,
-            10.0,
-            True,
             lambda c, v: _replace(c, speed=v),
         ),
         SweepParam(
-            "push_force",
-            "N",
+            RANGES["push_force"],
             "peak of the trainee's pushes off the path",
-            0.0,
-            20.0,
-            False,
             lambda c, v: _replace(c, behaviour=_replace(c.behaviour, push_force=v)),
         ),
         SweepParam(
-            "push_rate",
-            "1/s",
+            RANGES["push_rate"],
             "how often the trainee pushes",
-            0.0,
-            10.0,
-            False,
             lambda c, v: _replace(c, behaviour=_replace(c.behaviour, push_rate=v)),
         ),
         SweepParam(
-            "wander_std",
-            "mm",
+            RANGES["wander_std"],
             "std of the trainee's wander",
-            0.0,
-            20.0,
-            False,
             lambda c, v: _replace(c, behaviour=_replace(c.behaviour, wander_std=1e-3 * v)),
         ),
         SweepParam(
-            "trainee_k",
-            "N/m",
+            RANGES["trainee_k"],
             "trainee hand stiffness",
-            0.0,
-            5000.0,
-            False,
             lambda c, v: _replace(c, trainee=_replace(c.trainee, stiffness=v)),
         ),
         SweepParam(
-            "trainee_b",
-            "N*s/m",
+            RANGES["trainee_b"],
             "trainee hand damping",
-            0.0,
-            500.0,
-            False,
             lambda c, v: _replace(c, trainee=_replace(c.trainee, damping=v)),
         ),
         SweepParam(
-            "delay",
-            "ms",
+            RANGES["delay"],
             "extra measurement delay (whole steps) on top of the one sample of computation",
-            0.0,
-            100.0,
-            False,
             lambda c, v: _replace(c, sensing=_replace(c.sensing, extra_delay=_whole_ms(v))),
         ),
         SweepParam(
-            "noise",
-            "mrad",
+            RANGES["noise"],
             "white joint-angle noise before the encoders",
-            0.0,
-            10.0,
-            False,
             lambda c, v: _replace(c, sensing=_replace(c.sensing, noise_std=1e-3 * v)),
         ),
         SweepParam(
-            "velocity_cutoff",
-            "Hz",
+            RANGES["velocity_cutoff"],
             "cut-off of the drivers' velocity filter",
-            0.0,
-            500.0,
-            True,
             lambda c, v: _replace(c, sensing=_replace(c.sensing, velocity_cutoff=v)),
         ),
         SweepParam(
-            "budget",
-            "x",
+            RANGES["budget"],
             "share of the device's 1.86 N/mm the RLS-compensated controller may render",
-            0.0,
-            10.0,
-            False,
             lambda c, v: _replace(c, rls=_replace(c.rls, budget=v)),
         ),
         SweepParam(
-            "trainee_mass",
-            "kg",
+            RANGES["trainee_mass"],
             "trainee hand mass",
-            0.0,
-            10.0,
-            True,
             lambda c, v: _replace(c, trainee=_replace(c.trainee, mass=v)),
         ),
     )
