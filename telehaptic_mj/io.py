@@ -57,7 +57,11 @@ def _jsonable(x: Any) -> Any:
     return x
 
 
+def json_text(data: Any) -> str:
+    """``data`` as indented JSON text (NaN and inf become null), ending in a newline."""
+    return json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n"
+
+
 def atomic_write_json(path: str | os.PathLike[str], data: Any) -> Path:
     """Write ``data`` as indented JSON (NaN and inf become null), atomically."""
-    text = json.dumps(_jsonable(data), indent=2, allow_nan=False) + "\n"
-    return atomic_write_bytes(path, text.encode())
+    return atomic_write_bytes(path, json_text(data).encode())

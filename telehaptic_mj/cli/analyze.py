@@ -7,14 +7,14 @@ Prints one aligned table, quantity | thesis (as printed) | ours | note, computed
 from __future__ import annotations
 
 import argparse
+import textwrap
 import time
 from pathlib import Path
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_output_path
+from telehaptic_mj.cli.paths import check_output_path, human, write_json
 from telehaptic_mj.devices.params import DEVICES
-from telehaptic_mj.errors import OptionError, TelehapticError
-from telehaptic_mj.io import atomic_write_json
+from telehaptic_mj.errors import OptionError
 
 _HELP = "print the thesis's Chapter 3 analysis next to ours (equilibria, A, B, z-domain TFs, runs)"
 _DESCRIPTION = """\
@@ -38,7 +38,7 @@ skips them."""
 
 _TORQUE = options.real("torque", -max(max(d.torque_limit) for d in DEVICES.values()),
                        max(max(d.torque_limit) for d in DEVICES.values()), "N m",
-                       why="no device's motors give more")
+                       why="beyond every device's motor limits")
 """A constant joint torque: finite, within the largest motor limit of any device (the
 chosen device's own limits are checked once it is known)."""
 
@@ -55,23 +55,44 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         help="constant torques of the equilibria and runs [N m] "
                              "(default: 0.01 0.01, the thesis's)")
     parser.add_argument("--json", type=Path, metavar="PATH",
-                        help="also write every number as JSON to PATH")
+                        help="also write every number as JSON to PATH; '-' writes it to "
+                             "stdout, and the table then goes to stderr")
     parser.add_argument("--no-sim", action="store_true",
                         help="skip the open-loop simulations (the slow part, a few seconds)")
     parser.set_defaults(func=run)
 
 
-def format_table(rows: list[tuple[str, str, str, str]]) -> str:
-    """Rows as an aligned text table with a header; long cells are not wrapped."""
+MAX_COLUMNS = 100
+"""Widest line the table prints; longer cells wrap inside their column."""
+
+
+def format_table(rows: list[tuple[str, str, str, str]], width: int = MAX_COLUMNS) -> str:
+    """Rows as an aligned text table with a header, at most ``width`` columns: each column
+    is as wide as its widest cell up to a share of ``width``, and a longer cell wraps onto
+    further lines of its row (the column separators stay aligned)."""
     header = ("quantity", "thesis (printed)", "ours", "note")
-    widths = [max(len(r[i]) for r in [header, *rows]) for i in range(3)]
+    sep = " | "
+    natural = [max(len(r[i]) for r in [header, *rows]) for i in range(4)]
+    # Shares of the line: the quantity and the two values first, the note takes the rest.
+    room = width - len(sep) * 3
+    caps = [int(room * f) for f in (0.27, 0.22, 0.22)]
+    widths = [min(n, c) for n, c in zip(natural, caps, strict=False)]
+    widths.append(max(room - sum(widths), 12))
 
-    def line(r: tuple[str, str, str, str]) -> str:
-        cells = [r[i].ljust(widths[i]) for i in range(3)]
-        return " | ".join([*cells, r[3]]).rstrip()
+    def wrap(text: str, w: int) -> list[str]:
+        return textwrap.wrap(text, w, break_on_hyphens=False) or [""]
 
-    rule = "-+-".join("-" * w for w in widths) + "-+-" + "-" * len(header[3])
-    return "\n".join([line(header), rule, *(line(r) for r in rows)])
+    def line(r: tuple[str, str, str, str]) -> list[str]:
+        cells = [wrap(r[i], widths[i]) for i in range(4)]
+        height = max(len(c) for c in cells)
+        out = []
+        for k in range(height):
+            parts = [(c[k] if k < len(c) else "").ljust(widths[i]) for i, c in enumerate(cells)]
+            out.append(sep.join(parts).rstrip())
+        return out
+
+    rule = "-+-".join("-" * w for w in widths)
+    return "\n".join([*line(header), rule, *(x for r in rows for x in line(r))])
 
 
 def run(args: argparse.Namespace) -> int:
@@ -89,21 +110,18 @@ def run(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     data = analysis.chapter3_json(p, tau, simulate=not args.no_sim)
     rows = analysis.chapter3_table(p, data)
-    print(f"Chapter 3 analysis of the {p.name} (tau2, tau3 = {tau[0]:g}, {tau[1]:g} N m, "
-          f"T = {chapter3.SAMPLE_PERIOD:g} s, damping K = {', '.join(f'{k:g}' for k in p.damping)}"
-          f" N m s/rad)")
-    print(format_table(rows))
+    out = human(args.json)
+    print(f"Chapter 3, {p.name}: tau {tau[0]:g}, {tau[1]:g} N m; "
+          f"T {chapter3.SAMPLE_PERIOD:g} s; K "
+          f"{', '.join(f'{k:.3g}' for k in p.damping)} N m s/rad", file=out)
+    print(format_table(rows), file=out)
     if p.name == "PHANToM 1.5":
         print(
             "\nH1: the thesis states K1 = 0.05 but its printed H1 (3.125) is the ZOH with "
-            "K1 = 0.01; 'H1' in the JSON is that one, 'H1_device' uses the device's K1."
+            "K1 = 0.01;\n'H1' in the JSON is that one, 'H1_device' uses the device's K1.",
+            file=out,
         )
-    if args.json is not None:
-        try:
-            atomic_write_json(args.json, data)
-        except OSError as exc:
-            why = exc.strerror or type(exc).__name__
-            raise TelehapticError(f"--json {args.json}: cannot write ({why})") from None
-        print(f"\nwrote {args.json}")
-    print(f"({time.perf_counter() - start:.1f} s)")
+    if args.json is not None and write_json("--json", args.json, data):
+        print(f"\nwrote {args.json}", file=out)
+    print(f"({time.perf_counter() - start:.1f} s)", file=out)
     return 0

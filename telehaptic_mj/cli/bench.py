@@ -7,8 +7,7 @@ from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_output_path
-from telehaptic_mj.io import atomic_write_json
+from telehaptic_mj.cli.paths import check_output_path, human, write_json
 from telehaptic_mj.outputs.text import number
 
 HELP = "time the 1 kHz loop against the bare physics (real-time factor, us per step)"
@@ -61,7 +60,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also profile the loop (cProfile, 4 s or --duration if shorter) and list the N "
         "functions with the most own time",
     )
-    p.add_argument("--json", type=Path, metavar="PATH", help="write the numbers as JSON")
+    p.add_argument("--json", type=Path, metavar="PATH",
+                   help="write the numbers as JSON; '-' writes them to stdout, and the "
+                        "report then goes to stderr")
     p.set_defaults(func=main)
 
 
@@ -133,20 +134,20 @@ def main(args: argparse.Namespace) -> int:
         check_output_path("--json", args.json)
     bench = run_benchmark(args.case, args.duration, recording=not args.no_recording,
                           speed=args.speed)
-    print(format_bench(bench))
-    print(f"trainer speed: {args.speed:g} x the thesis's")
+    out = human(args.json)
+    print(format_bench(bench), file=out)
+    print(f"trainer speed: {args.speed:g} x the thesis's", file=out)
     doc = bench.to_dict()
     doc["speed"] = args.speed
     if args.profile:
         total, rows = profile_loop(args.case, min(args.duration, 4.0), top=args.profile,
                                    speed=args.speed)
-        print()
-        print(format_profile(total, rows))
+        print(file=out)
+        print(format_profile(total, rows), file=out)
         doc["profile"] = {
             "us_per_step_profiled": total,
             "top": [vars(r) for r in rows],
         }
-    if args.json is not None:
-        atomic_write_json(args.json, doc)
-        print(f"wrote {args.json}")
+    if args.json is not None and write_json("--json", args.json, doc):
+        print(f"wrote {args.json}", file=out)
     return 0

@@ -1,11 +1,57 @@
-"""Checks that an output can be written, made before any simulation starts."""
+"""Checks that an output can be written, made before any simulation starts, and the
+writing of a command's JSON (to a file, or to standard output for ``--json -``).
+
+The rules for output names: ``--json`` takes any name (or ``-``); ``--rrd``, ``--trace``
+and ``sweep --out`` must end in their format's suffix (``.rrd``, ``.npz``, ``.csv``),
+compared without regard to case; an output is a regular file (a symlink to one is
+followed), never a device, FIFO, socket or folder, never an input of the command nor
+another of its outputs.
+"""
 
 from __future__ import annotations
 
+import sys
 import tempfile
 from pathlib import Path
+from typing import Any, TextIO
 
-from telehaptic_mj.errors import OptionError
+from telehaptic_mj.errors import OptionError, TelehapticError
+from telehaptic_mj.io import atomic_write_json, json_text
+
+STDOUT = "-"
+"""``--json -``: the JSON goes to standard output, the human-readable text to stderr."""
+
+
+def is_stdout(path: Path | None) -> bool:
+    """Whether an output option names standard output (``-``)."""
+    return path is not None and str(path) == STDOUT
+
+
+def human(json_path: Path | None) -> TextIO:
+    """Where a command prints its tables and ``wrote`` lines: stdout, or stderr while the
+    JSON goes to stdout (``--json -``), so that stdout holds the JSON alone."""
+    return sys.stderr if is_stdout(json_path) else sys.stdout
+
+
+def check_suffix(option: str, path: Path | None, suffix: str, what: str) -> None:
+    """Fail (exit 2) unless ``path``'s name ends in ``suffix`` (any case: ``.RRD`` too)."""
+    if path is not None and path.suffix.lower() != suffix:
+        raise OptionError(f"{option} {path}: {what}; its name must end in {suffix}")
+
+
+def write_json(option: str, path: Path, data: Any) -> bool:
+    """Write ``data`` as JSON to ``path`` atomically, or to stdout for ``-``; returns
+    whether a file was written (so the caller says ``wrote PATH``)."""
+    if is_stdout(path):
+        sys.stdout.write(json_text(data))
+        sys.stdout.flush()
+        return False
+    try:
+        atomic_write_json(path, data)
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise TelehapticError(f"{option} {path}: cannot write ({why})") from None
+    return True
 
 
 def _check_folder(option: str, shown: Path, folder: Path) -> None:
@@ -31,6 +77,10 @@ def check_output_path(option: str, path: Path) -> None:
     replace. A symlink is followed: the file it points to is checked (and replaced)."""
     if str(path) == "":
         raise OptionError(f"{option}: the file name is empty")
+    if is_stdout(path):
+        if option != "--json":
+            raise OptionError(f"{option} -: only --json can go to standard output")
+        return
     if path.is_dir():
         raise OptionError(f"{option} {path}: is a folder; give a file name")
     target = path.resolve()
@@ -51,7 +101,7 @@ def check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | Non
         if path is not None:
             seen[path.resolve()] = f"the input {option}"
     for option, path in outputs.items():
-        if path is None:
+        if path is None or is_stdout(path):
             continue
         key = path.resolve()
         if key in seen:

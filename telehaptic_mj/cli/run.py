@@ -9,10 +9,15 @@ from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.cli.paths import (
+    check_distinct,
+    check_output_path,
+    check_suffix,
+    human,
+    write_json,
+)
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError, TelehapticError
-from telehaptic_mj.io import atomic_write_json
 from telehaptic_mj.outputs.text import number
 from telehaptic_mj.sim import ranges
 
@@ -97,7 +102,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="white joint-angle noise before the encoders [rad] (default 0)")
     p.add_argument("--no-probe", action="store_true",
                    help="skip the stiffness probe of each case's controller (~1 s a case)")
-    p.add_argument("--json", type=Path, metavar="PATH", help="write the metrics as JSON")
+    p.add_argument("--json", type=Path, metavar="PATH",
+                   help="write the metrics as JSON; '-' writes them to stdout, and the table "
+                        "and 'wrote' lines then go to stderr")
     p.add_argument("--rrd", type=Path, metavar="PATH",
                    help="write a Rerun recording: every case in this one file, side by side")
     p.add_argument("--trace", type=Path, metavar="PATH",
@@ -180,22 +187,21 @@ def format_table(report: dict[str, Any]) -> str:
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
     from telehaptic_mj.outputs.recording import record_cases
-    from telehaptic_mj.outputs.tracefile import check_suffix, write_trace
+    from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
     from telehaptic_mj.sim.cases import curve_pair
     from telehaptic_mj.sim.experiment import report_dict, run_cases
     from telehaptic_mj.world.curve_files import load_curve
 
     keys = options.all_cases() if args.all else (args.case,)
     # Every check before the first step: a bad option must not cost a simulation.
+    check_suffix("--rrd", args.rrd, ".rrd", "a Rerun recording")
     if args.rrd is not None:
-        if args.rrd.suffix != ".rrd":
-            raise OptionError(f"--rrd {args.rrd}: the recording's name must end in .rrd")
         check_output_path("--rrd", args.rrd)
     if args.json is not None:
         check_output_path("--json", args.json)
     trace_path = getattr(args, "trace", None)
+    check_suffix("--trace", trace_path, SUFFIX, "a NumPy .npz archive")
     if trace_path is not None:
-        check_suffix(trace_path, "--trace")
         check_output_path("--trace", trace_path)
     check_distinct({"--json": args.json, "--rrd": args.rrd, "--trace": trace_path},
                    {"--curve": args.curve})
@@ -215,26 +221,22 @@ def main(args: argparse.Namespace) -> int:
         bar.close()
     report = report_dict(outcomes)
     # The JSON first: nothing after the runs may lose their numbers.
-    if args.json is not None:
-        try:
-            atomic_write_json(args.json, report)
-        except OSError as exc:
-            why = exc.strerror or type(exc).__name__
-            raise TelehapticError(f"--json {args.json}: cannot write ({why})") from None
+    wrote_json = args.json is not None and write_json("--json", args.json, report)
     if trace_path is not None:
         try:
             write_trace(trace_path, outcomes)
         except OSError as exc:
             why = exc.strerror or type(exc).__name__
             raise TelehapticError(f"--trace {trace_path}: cannot write ({why})") from None
-    print(format_table(report))
-    if args.json is not None:
-        print(f"wrote {args.json}")
+    out = human(args.json)
+    print(format_table(report), file=out)
+    if wrote_json:
+        print(f"wrote {args.json}", file=out)
     if trace_path is not None:
-        print(f"wrote {trace_path}")
+        print(f"wrote {trace_path}", file=out)
     if args.rrd is not None:
         for path in record_cases(outcomes, args.rrd):
-            print(f"wrote {path}")
+            print(f"wrote {path}", file=out)
     failed = [o for o in outcomes if o.failed]
     if failed:
         for o in failed:

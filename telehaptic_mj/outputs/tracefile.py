@@ -47,8 +47,8 @@ CONTACTS = {"contact_master": "tau_env_master", "contact_slave": "tau_env_slave"
 
 
 def check_suffix(path: Path, option: str = "--trace") -> None:
-    """Raise :class:`OptionError` unless ``path`` ends in ``.npz``."""
-    if path.suffix != SUFFIX:
+    """Raise :class:`OptionError` unless ``path`` ends in ``.npz`` (any case)."""
+    if path.suffix.lower() != SUFFIX:
         raise OptionError(f"{option} {path}: the trace's name must end in {SUFFIX}")
 
 

@@ -85,6 +85,11 @@ def load_curve(path: str | Path) -> Curve:
         raise CurveFileError(
             path, "(file)", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
         ) from None
+    except ValueError:
+        # Python refuses integers of more than 4300 digits (sys.get_int_max_str_digits).
+        raise CurveFileError(
+            path, "(file)", "not a curve file: a number has thousands of digits"
+        ) from None
     return curve_from_dict(data, source=str(path))
 
 
