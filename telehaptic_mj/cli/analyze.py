@@ -9,7 +9,6 @@ from __future__ import annotations
 import argparse
 import textwrap
 import time
-from pathlib import Path
 
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_output_path, human, write_json
@@ -54,7 +53,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                         default=None,
                         help="constant torques of the equilibria and runs [N m] "
                              "(default: 0.01 0.01, the thesis's)")
-    parser.add_argument("--json", type=Path, metavar="PATH",
+    parser.add_argument("--json", type=options.path, metavar="PATH",
                         help="also write every number as JSON to PATH; '-' writes it to "
                              "stdout, and the table then goes to stderr")
     parser.add_argument("--no-sim", action="store_true",

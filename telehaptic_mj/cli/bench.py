@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli import options
@@ -60,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         help="also profile the loop (cProfile, 4 s or --duration if shorter) and list the N "
         "functions with the most own time",
     )
-    p.add_argument("--json", type=Path, metavar="PATH",
+    p.add_argument("--json", type=options.path, metavar="PATH",
                    help="write the numbers as JSON; '-' writes them to stdout, and the "
                         "report then goes to stderr")
     p.set_defaults(func=main)

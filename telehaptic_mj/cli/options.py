@@ -3,7 +3,7 @@
 * argparse types, every one finite and in a stated range with its unit: :func:`real`,
   :func:`in_range` (a run parameter's range, shared with the sweep), :func:`integer`,
   :data:`duration`, :data:`speed`, :data:`forgetting_factor`, :data:`seed`, :data:`count`,
-  :func:`case_key`;
+  :func:`case_key`, :func:`path` (not empty);
 * :data:`DURATION_HELP`, :data:`SPEED_HELP`, :data:`MAX_SIMULATED`.
 """
 
@@ -12,6 +12,7 @@ from __future__ import annotations
 import argparse
 import math
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.sim.ranges import DURATION, LAMBDA, SPEED, Range
@@ -96,6 +97,14 @@ seed = integer("seed", 0)
 """A trainee seed: an integer >= 0."""
 count = integer("", 0)
 """An integer >= 0."""
+
+
+def path(text: str) -> Path:
+    """An argparse type: a file path; an empty one is refused (``Path("")`` would be the
+    current folder, which then reads as a puzzling ``.: is a directory``)."""
+    if text == "":
+        raise argparse.ArgumentTypeError("the path is empty; give a file name")
+    return Path(text)
 
 
 def case_key(text: str) -> str:

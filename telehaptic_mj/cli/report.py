@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_output_dir
@@ -60,7 +59,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+    p.add_argument("--out", type=options.path, required=True, metavar="DIR",
                    help="folder for the figures and report.md (created if missing)")
     p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP.replace("the run", "each case"))

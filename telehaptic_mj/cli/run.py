@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli import options
@@ -69,7 +68,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     which.add_argument("--case", type=options.case_key, metavar="K",
                        help="one case (the list above)")
     which.add_argument("--all", action="store_true", help="cases 1-4 and the four baselines")
-    p.add_argument("--curve", type=Path, metavar="PATH",
+    p.add_argument("--curve", type=options.path, metavar="PATH",
                    help="a curve file (assets/curves/README.md); spheres or tori, the other "
                         "is built on the same path (default: the thesis's cubic)")
     p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
@@ -77,7 +76,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--speed", type=options.speed, default=1.0, metavar="X",
                    help=options.SPEED_HELP)
     p.add_argument("--seed", type=options.seed, action="append", metavar="N",
-                   help="trainee seed; repeat to run several seeds as one batch (default 0)")
+                   help="trainee seed (default 0); repeat to run several seeds as one batch: "
+                        "each row is then the mean over the seeds (max and sat.: the worst "
+                        "seed), and the JSON says so ('over_seeds')")
     p.add_argument("--contact-k", type=options.in_range("contact stiffness", ranges.CONTACT_K),
                    default=0.6,
                    metavar="N/mm",
@@ -102,12 +103,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="white joint-angle noise before the encoders [rad] (default 0)")
     p.add_argument("--no-probe", action="store_true",
                    help="skip the stiffness probe of each case's controller (~1 s a case)")
-    p.add_argument("--json", type=Path, metavar="PATH",
+    p.add_argument("--json", type=options.path, metavar="PATH",
                    help="write the metrics as JSON; '-' writes them to stdout, and the table "
                         "and 'wrote' lines then go to stderr")
-    p.add_argument("--rrd", type=Path, metavar="PATH",
+    p.add_argument("--rrd", type=options.path, metavar="PATH",
                    help="write a Rerun recording: every case in this one file, side by side")
-    p.add_argument("--trace", type=Path, metavar="PATH",
+    p.add_argument("--trace", type=options.path, metavar="PATH",
                    help="write every step of every case as one .npz (SI units, a leading "
                         "case axis: tips, true and sensed angles, reference, torque command "
                         "and applied torque, hand forces, contact flags, surface, seeds; "
@@ -151,6 +152,10 @@ def format_table(report: dict[str, Any]) -> str:
         f" {'[%]':>6} {'[%]':>5} {'[%]':>5} {'[mNm]':>6} {'N/mm':>6} {'[xRT]':>6}"
     )
     lines = [head, "-" * len(head.splitlines()[0])]
+    seeds = report.get("settings", {}).get("seeds", [])
+    if len(seeds) > 1:
+        lines.insert(0, f"seeds {', '.join(map(str, seeds))}: each row is the mean over the "
+                        "seeds (max and sat.: the worst seed)")
     for key, c in report["cases"].items():
         rel = c["relative_tracking_error"]
         joint = c["rms_joint_error_rad"]
@@ -206,6 +211,8 @@ def main(args: argparse.Namespace) -> int:
     check_distinct({"--json": args.json, "--rrd": args.rrd, "--trace": trace_path},
                    {"--curve": args.curve})
     n_seeds = len(args.seed or (0,))
+    if args.seed and len(set(args.seed)) != n_seeds:
+        raise OptionError(f"--seed: a seed appears twice in {args.seed}; each seed runs once")
     if args.duration * n_seeds > options.MAX_SIMULATED:
         raise OptionError(
             f"--duration {args.duration:g} s x {n_seeds} seeds: at most {options.MAX_SIMULATED:g} "

@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import os
 import sys
-from pathlib import Path
 
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_distinct, check_output_path
@@ -105,7 +104,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         help=options.SPEED_HELP + "; or sweep it with --param speed=...",
     )
     p.add_argument(
-        "--curve", type=Path, metavar="PATH", help="a curve file (default: the thesis's cubic)"
+        "--curve", type=options.path, metavar="PATH",
+        help="a curve file (default: the thesis's cubic)",
     )
     p.add_argument(
         "--jobs",
@@ -114,7 +114,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="worker processes (default: the CPUs available)",
     )
-    p.add_argument("--out", type=Path, required=True, metavar="PATH", help="the CSV table")
+    p.add_argument("--out", type=options.path, required=True, metavar="PATH", help="the CSV table")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 

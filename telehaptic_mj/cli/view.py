@@ -11,6 +11,7 @@ import os
 import sys
 from pathlib import Path
 
+from telehaptic_mj.cli import options
 from telehaptic_mj.errors import InputError
 from telehaptic_mj.outputs.viewer import open_viewer
 
@@ -26,7 +27,7 @@ the command says what to do instead and exits with code 2. --web serves the web 
 instead (on port 9090, the data from a server on port 9876), which needs no display: open
 the address it prints in a browser on this machine, or forward both ports.
 
-exit codes: 0 viewer closed, 2 no such file / not a recording / no display.
+exit codes: 0 viewer closed, 2 no such file / a directory / not a recording / no display.
 """
 EPILOG = """\
 examples:
@@ -43,7 +44,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("path", type=Path, metavar="PATH", help="a .rrd recording")
+    p.add_argument("path", type=options.path, metavar="PATH", help="a .rrd recording")
     p.add_argument(
         "--web",
         action="store_true",
@@ -74,13 +75,22 @@ def no_display_message(path: Path) -> str:
 
 def main(args: argparse.Namespace) -> int:
     path: Path = args.path
-    if not path.is_file():
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, not a recording (a .rrd file)")
+    if not path.exists():
         raise InputError(f"{path}: no such file")
-    if not args.web and not display_available():
-        print(no_display_message(path), file=sys.stderr)
-        return 2
+    if not path.is_file():
+        raise InputError(f"{path}: not a regular file, so not a recording (a .rrd file)")
+    # The file is checked before the display: a wrong file is the first thing to fix.
     # Rerun is imported on use (telehaptic_mj.cli's docstring).
     from telehaptic_mj.outputs import recording
 
-    recording.check_recording(path)
+    try:
+        recording.check_recording(path)
+    except InputError as exc:
+        detail = str(exc).removeprefix(f"{path}: ")
+        raise InputError(f"{path}: not a recording ({detail})") from None
+    if not args.web and not display_available():
+        print(no_display_message(path), file=sys.stderr)
+        return 2
     return open_viewer(path, web=args.web)

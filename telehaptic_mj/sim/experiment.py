@@ -123,6 +123,12 @@ def _settings(outcome: CaseOutcome) -> dict[str, Any]:
     }
 
 
+OVER_SEEDS = ("each seed is one simulation of a batch; every figure is the mean over the "
+              "seeds, except max_* and saturated_fraction (the worst seed) and "
+              "limit_cycle_s (the earliest)")
+"""How the metrics of several seeds are combined into one row (metrics.summarize)."""
+
+
 def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
     """The JSON document of ``telehaptic run``."""
     cases = {}
@@ -151,6 +157,7 @@ def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
         "telehaptic_mj": __version__,
         "status": "failed" if any(o.failed for o in outcomes) else "ok",
         "settings": _settings(outcomes[0]) if outcomes else {},
+        "over_seeds": OVER_SEEDS,
         "cases": cases,
         "reductions": reductions(outcomes),
     }
