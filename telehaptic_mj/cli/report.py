@@ -35,8 +35,8 @@ cases) the whole report takes about half a minute.
 rest), as in the thesis's figures; a longer case goes back and forth, a shorter one stops
 part-way along the curve.
 
-exit codes: 0 ok, 2 bad option, 3 a case went unstable (the report is still written,
-the case marked failed).
+exit codes: 0 ok, 1 internal error, 2 bad option, 3 a case went unstable or is suspect
+(physically implausible; the report is still written, the case marked), 130 interrupted.
 """
 MAX_OPEN_LOOP = 300.0
 """[s] Longest open-loop run: its MuJoCo arrays hold every 1 ms step (~0.1 kB each)."""
@@ -102,4 +102,9 @@ def main(args: argparse.Namespace) -> int:
     failed = [o for o in data.outcomes.values() if o.failed]
     for o in failed:
         print(f"telehaptic report: case {o.key}: {o.result.failure}", file=sys.stderr)
-    return failed[0].result.failure.exit_code if failed else 0
+    suspect = [o for o in data.outcomes.values() if o.suspect]
+    for o in suspect:
+        print(f"telehaptic report: case {o.key}: suspect: {o.suspect}", file=sys.stderr)
+    if failed:
+        return failed[0].result.failure.exit_code
+    return 3 if suspect else 0

@@ -44,8 +44,14 @@ cases:  1        free space (the trainer traces the curve's path in the air)
 its end: the default 12 s run is one pass. A longer run goes back and forth (a 0.5 s rest
 at each turn); a shorter one stops part-way along the curve.
 
-exit codes: 0 ok, 2 bad input (one line says what), 3 a run went unstable (the JSON is
-still written, marked failed).
+A run that stays finite but is physically implausible is marked "suspect" (the JSON's
+"status" and "suspect" fields; a line on stderr says why): the slave's tip leaves the
+device's workspace, the tip error exceeds the span of the curve's path, or the tip error
+sits in a sustained limit cycle (telehaptic_mj.sim.plausibility).
+
+exit codes: 0 ok, 1 internal error, 2 bad input (one line says what), 3 a run went
+unstable or is suspect (the JSON is still written, marked "failed" or "suspect"), 130
+interrupted.
 """
 EPILOG = """\
 examples:
@@ -159,7 +165,8 @@ def format_table(report: dict[str, Any]) -> str:
     for key, c in report["cases"].items():
         rel = c["relative_tracking_error"]
         joint = c["rms_joint_error_rad"]
-        flag = "  FAILED: " + c["failure"] if c["status"] != "ok" else ""
+        flag = ("  FAILED: " + c["failure"] if c["status"] == "failed"
+                else "  SUSPECT (stderr says why)" if c["status"] == "suspect" else "")
         if c.get("chatter_free") is False:
             flag += "  CHATTERS"
         k = c.get("rendered_stiffness_n_per_mm")
@@ -245,8 +252,11 @@ def main(args: argparse.Namespace) -> int:
         for path in record_cases(outcomes, args.rrd):
             print(f"wrote {path}", file=out)
     failed = [o for o in outcomes if o.failed]
+    for o in failed:
+        print(f"telehaptic run: case {o.key}: {o.result.failure}", file=sys.stderr)
+    suspect = [o for o in outcomes if o.suspect]
+    for o in suspect:
+        print(f"telehaptic run: case {o.key}: suspect: {o.suspect}", file=sys.stderr)
     if failed:
-        for o in failed:
-            print(f"telehaptic run: case {o.key}: {o.result.failure}", file=sys.stderr)
         return failed[0].result.failure.exit_code
-    return 0
+    return 3 if suspect else 0

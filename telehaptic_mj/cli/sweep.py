@@ -23,11 +23,14 @@ trainer moves, x the thesis's: one pass over the curve in 11 s between 0.5 s res
 part-way along the curve.
 
 Each point is one run (one case, one seed, one value of every parameter); the table has a
-row per point: the point, status (ok / failed), error (why it failed), wall time, and the
-metrics of 'telehaptic run'. A failed point is kept as a failed row and the sweep goes on.
+row per point: the point, status (ok / failed / suspect), error (why it failed or is
+suspect), wall time, and the metrics of 'telehaptic run'. A failed point is kept as a
+failed row and the sweep goes on. "suspect": the run stayed finite but is physically
+implausible (the tip leaves the workspace, the tip error exceeds the span of the curve's
+path, or it sits in a limit cycle; telehaptic_mj.sim.plausibility).
 
-exit codes: 0 every point ok, 2 bad input (one line says what), 3 some point failed (the
-table is still written).
+exit codes: 0 every point ok, 1 internal error, 2 bad input (one line says what), 3 some
+point failed or is suspect (the table is still written), 130 interrupted.
 
 examples:
   telehaptic sweep --case 3 --param contact_k=0.3,0.6,1.2 --param lam=0.95,0.98 \\
@@ -140,12 +143,17 @@ def main(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     write_csv(rows, args.out)
-    failed = [r for r in rows if r["status"] != "ok"]
+    failed = [r for r in rows if r["status"] == "failed"]
+    suspect = [r for r in rows if r["status"] == "suspect"]
     wall = sum(r["wall_s"] for r in rows)
+    n_ok = n - len(failed) - len(suspect)
     print(
-        f"{n} points on {jobs} process{'es' if jobs > 1 else ''}: {n - len(failed)} ok, "
-        f"{len(failed)} failed ({wall:.1f} s of run time); wrote {args.out}"
+        f"{n} points on {jobs} process{'es' if jobs > 1 else ''}: {n_ok} ok, "
+        f"{len(failed)} failed, {len(suspect)} suspect ({wall:.1f} s of run time); "
+        f"wrote {args.out}"
     )
     for r in failed:
         print(f"telehaptic sweep: point {r['index']} failed: {r['error']}", file=sys.stderr)
-    return 3 if failed else 0
+    for r in suspect:
+        print(f"telehaptic sweep: point {r['index']} suspect: {r['error']}", file=sys.stderr)
+    return 3 if failed or suspect else 0

@@ -435,7 +435,7 @@ def case_rows(data: ReportData) -> list[list[str]]:
     for key, c in data.cases["cases"].items():
         rel = c["relative_tracking_error"]
         vals = [np.nan if r is None else r for r in rel]
-        status = "" if c["status"] == "ok" else " (FAILED)"
+        status = "" if c["status"] == "ok" else f" ({c['status'].upper()})"
         rows.append([
             key, c["title"] + status, *(percent(r) for r in vals), percent(float(np.mean(vals))),
             number(c["rms_tip_error_mm"], ".3g"), number(c["max_tip_error_mm"], ".3g"),

@@ -11,6 +11,7 @@ from telehaptic_mj import __version__
 from telehaptic_mj.sim.cases import CASES, case_config
 from telehaptic_mj.sim.loop import RunResult, simulate
 from telehaptic_mj.sim.metrics import case_metrics, reduction, summarize
+from telehaptic_mj.sim.plausibility import check_run
 from telehaptic_mj.sim.probe import ProbeResult, probe_stiffness
 from telehaptic_mj.world.curves import Curve
 
@@ -34,10 +35,31 @@ class CaseOutcome:
     summary: dict[str, Any]
     probe: ProbeResult | None = None
     """The case's controller probed for its rendered stiffness (free space, master held)."""
+    suspect: str | None = None
+    """Why a run that did not fail is physically implausible
+    (:mod:`telehaptic_mj.sim.plausibility`), naming the seed when several ran; None: it is
+    plausible."""
 
     @property
     def failed(self) -> bool:
         return self.result.failure is not None
+
+    @property
+    def status(self) -> str:
+        """"failed" (the watchdog stopped it), "suspect" or "ok"."""
+        return "failed" if self.failed else ("suspect" if self.suspect else "ok")
+
+
+def suspect_reason(result: RunResult) -> str | None:
+    """The first plausibility finding over a run's seeds, or None (a failed run is the
+    watchdog's: not judged)."""
+    if result.failure is not None:
+        return None
+    seeds = result.config.seeds
+    for seed, why in zip(seeds, check_run(result), strict=True):
+        if why is not None:
+            return f"seed {seed}: {why}" if len(seeds) > 1 else why
+    return None
 
 
 def run_cases(
@@ -55,7 +77,8 @@ def run_cases(
         cb = None if progress is None else (lambda i, n, k=key: progress(f"case {k}", i, n))
         result = simulate(config, cb)
         pr = probe_stiffness(config, stiff_hand=False) if probe else None
-        out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr))
+        out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
+                               suspect_reason(result)))
     return out
 
 
@@ -138,8 +161,9 @@ def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
         curve = r.config.curve if r.config.curve is not None else r.config.path_curve
         cases[o.key] = {
             "title": CASES[o.key].title,
-            "status": "failed" if o.failed else "ok",
+            "status": o.status,
             "failure": None if r.failure is None else str(r.failure),
+            "suspect": o.suspect,
             "curve": None if r.config.curve is None else curve.name,
             "path": curve.name,
             "compensation": r.config.compensation,
@@ -155,7 +179,8 @@ def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
             cases[o.key]["within_stiffness_budget"] = p["within_budget"]
     return {
         "telehaptic_mj": __version__,
-        "status": "failed" if any(o.failed for o in outcomes) else "ok",
+        "status": ("failed" if any(o.failed for o in outcomes)
+                   else "suspect" if any(o.suspect for o in outcomes) else "ok"),
         "settings": _settings(outcomes[0]) if outcomes else {},
         "over_seeds": OVER_SEEDS,
         "cases": cases,

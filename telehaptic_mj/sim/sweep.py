@@ -4,8 +4,9 @@
   run configuration is built once before the first run, so a bad grid costs no simulation;
 * :func:`point_config` — the :class:`telehaptic_mj.sim.config.RunConfig` of one point;
 * :func:`run_point` — one run (one simulation, ``nthread = 1``) as a flat row: the point
-  (index, case, seed, parameters), ``status`` ("ok" or "failed"), ``error`` (the
-  failure's one-line message, empty when ok), its wall time and its metrics
+  (index, case, seed, parameters), ``status`` ("ok", "failed", or "suspect": finite but
+  physically implausible, :mod:`telehaptic_mj.sim.plausibility`), ``error`` (the
+  failure's or the suspicion's one-line reason, empty when ok), its wall time and its metrics
   (:func:`telehaptic_mj.sim.metrics.case_metrics` + ``summarize``); a point that goes
   unstable or raises is a failed row and the sweep goes on;
 * :func:`run_sweep` — every point, on ``jobs`` processes.
@@ -32,6 +33,7 @@ from typing import Any
 from telehaptic_mj.errors import OptionError, TelehapticError
 from telehaptic_mj.sim.cases import CASES, case_config, curve_pair
 from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.sim.experiment import suspect_reason
 from telehaptic_mj.sim.grid import MAX_POINTS, PARAMS, SweepPoint, SweepSpec, flatten
 from telehaptic_mj.sim.loop import simulate
 from telehaptic_mj.sim.metrics import case_metrics, summarize
@@ -117,8 +119,9 @@ def run_point(
         result = simulate(config)
         metrics = flatten(summarize(case_metrics(result)))
         failure = result.failure
-        row["status"] = "ok" if failure is None else "failed"
-        row["error"] = "" if failure is None else str(failure)
+        suspect = suspect_reason(result)
+        row["status"] = "failed" if failure is not None else "suspect" if suspect else "ok"
+        row["error"] = str(failure) if failure is not None else suspect or ""
         row["steps"] = result.trace.steps_done
     except TelehapticError as exc:
         row.update(status="failed", error=str(exc), steps=0)
