@@ -73,10 +73,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--case", type=options.case_key, metavar="K",
                        help="one case (the list above)")
-    which.add_argument("--all", action="store_true", help="cases 1-4 and the four baselines")
+    which.add_argument("--all", action="store_true",
+                       help="cases 1-4 and the four baselines; on a --curve that allows only "
+                            "some (a tube that would pinch), the others are skipped with the "
+                            "reason, a line each on stderr and under 'skipped' in the JSON")
     p.add_argument("--curve", type=options.path, metavar="PATH",
                    help="a curve file (assets/curves/README.md); spheres or tori, the other "
-                        "is built on the same path (default: the thesis's cubic)")
+                        "is built on the same path when a chosen case needs it (default: the "
+                        "thesis's cubic)")
     p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP)
     p.add_argument("--speed", type=options.speed, default=1.0, metavar="X",
@@ -200,7 +204,7 @@ def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
     from telehaptic_mj.outputs.recording import record_cases
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
-    from telehaptic_mj.sim.cases import curve_pair
+    from telehaptic_mj.sim.cases import curves_for
     from telehaptic_mj.sim.experiment import report_dict, run_cases
     from telehaptic_mj.world.curve_files import load_curve
 
@@ -225,7 +229,11 @@ def main(args: argparse.Namespace) -> int:
             f"--duration {args.duration:g} s x {n_seeds} seeds: at most {options.MAX_SIMULATED:g} "
             "simulated seconds per run (the traces are held in memory); use fewer seeds"
         )
-    curves = curve_pair(load_curve(args.curve) if args.curve is not None else None)
+    curves, skipped = curves_for(keys, load_curve(args.curve) if args.curve is not None else None)
+    if skipped and not args.all:
+        key, why = next(iter(skipped.items()))
+        raise OptionError(f"--case {key} on --curve {args.curve}: {why}")
+    keys = tuple(k for k in keys if k not in skipped)
     overrides = _overrides(args)
     bar = Progress(enabled=not args.quiet)
     try:
@@ -233,7 +241,7 @@ def main(args: argparse.Namespace) -> int:
                              **overrides)
     finally:
         bar.close()
-    report = report_dict(outcomes)
+    report = report_dict(outcomes, skipped)
     # The JSON first: nothing after the runs may lose their numbers.
     wrote_json = args.json is not None and write_json("--json", args.json, report)
     if trace_path is not None:
@@ -251,6 +259,8 @@ def main(args: argparse.Namespace) -> int:
     if args.rrd is not None:
         for path in record_cases(outcomes, args.rrd):
             print(f"wrote {path}", file=out)
+    for key, why in skipped.items():
+        print(f"telehaptic run: case {key} skipped: {why}", file=sys.stderr)
     failed = [o for o in outcomes if o.failed]
     for o in failed:
         print(f"telehaptic run: case {o.key}: {o.result.failure}", file=sys.stderr)

@@ -11,14 +11,18 @@ best fixed-gain PD coupling within the budget (:data:`BEST_PD`); ``3frozen`` is 
 compensator with its model frozen at the prior (no adaptation); ``3w0`` is the
 thesis-literal filter started from w(0) = 0.
 
-A curve given by the user serves every case: a sphere curve is turned into the tube on its
-ride line for case 4, a tube into the sphere curve whose ride line is its path for cases
-2-3 (:func:`companion`), so both cases trace one motion.
+A curve given by the user serves every case it allows: a sphere curve is turned into the
+tube on its ride line for case 4, a tube into the sphere curve whose ride line is its path
+for cases 2-3 and the baselines (:func:`companion`), so both trace one motion. Only the
+companions the chosen cases use are built (:func:`curves_for`); a case whose companion
+cannot be built (a tube that would pinch on a zig-zag) is skipped, with the reason. Case 1
+traces the given curve's path in the air.
 """
 
 from __future__ import annotations
 
 import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -26,7 +30,7 @@ import numpy as np
 
 from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
-from telehaptic_mj.errors import OptionError
+from telehaptic_mj.errors import CurveFileError, OptionError
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.world.curve_files import builtin_curve, curve_from_dict
 from telehaptic_mj.world.curves import Curve
@@ -105,16 +109,57 @@ def companion(curve: Curve) -> Curve:
             "path": (curve.control_points - offset * normal).tolist(),
             "touch_normal": normal.tolist(),
         }
-    return curve_from_dict(data, source=f"{curve.source} (companion)")
+    return curve_from_dict(data, source=f"{curve.source}{COMPANION}")
+
+
+COMPANION = " (companion)"
+"""The suffix of a companion's ``source``: it was built, not given."""
+_SURFACE = {"spheres": "sphere", "tube": "torus"}
+"""A case's surface -> the primitive of the curve it runs on."""
+
+
+def is_companion(curve: Curve | None) -> bool:
+    """Whether ``curve`` was built by :func:`companion` rather than given."""
+    return curve is not None and curve.source.endswith(COMPANION)
 
 
 def curve_pair(curve: Curve | None = None) -> tuple[Curve, Curve]:
-    """(spheres, tube) on one path: the thesis's, or built around a user's curve."""
+    """(spheres, tube) on one path: the thesis's, or built around a user's curve (both
+    built; raises the companion's :class:`CurveFileError` if it cannot be)."""
     if curve is None:
         return builtin_curve(DEFAULT_CURVES[0]), builtin_curve(DEFAULT_CURVES[1])
     if curve.primitive == "sphere":
         return curve, companion(curve)
     return companion(curve), curve
+
+
+def curves_for(
+    keys: Sequence[str], curve: Curve | None = None
+) -> tuple[tuple[Curve | None, Curve | None], dict[str, str]]:
+    """The (spheres, tube) the cases ``keys`` use, built only if one of them uses it, and
+    per case that cannot run on this curve, why (its companion cannot be built: a tube
+    that would pinch, a sphere line out of reach).
+
+    Case 1 traces the given curve's path (the built-in spheres by default) and so always
+    runs; a missing surface is None in the pair."""
+    uses = {CASES[k].surface for k in keys}
+    if curve is None:
+        spheres = builtin_curve(DEFAULT_CURVES[0]) if uses & {"spheres", "none"} else None
+        tube = builtin_curve(DEFAULT_CURVES[1]) if "tube" in uses else None
+        return (spheres, tube), {}
+    given = "spheres" if curve.primitive == "sphere" else "tube"
+    other = "tube" if given == "spheres" else "spheres"
+    built: dict[str, Curve | None] = {given: curve, other: None}
+    why_not = None
+    if other in uses:
+        try:
+            built[other] = companion(curve)
+        except CurveFileError as exc:
+            kind = "tube of tori" if other == "tube" else "line of spheres"
+            why_not = (f"its {kind} on the path of {curve.name} cannot be built: "
+                       f"field '{exc.field}': {exc.problem}")
+    skipped = {k: why_not for k in keys if CASES[k].surface == other and why_not is not None}
+    return (built["spheres"], built["tube"]), skipped
 
 
 def case_config(
@@ -127,11 +172,16 @@ def case_config(
     spheres, tube = curves or curve_pair()
     base = RunConfig(compensation=case.compensation)
     if case.surface == "none":
-        base = dataclasses.replace(base, curve=None, path_curve=spheres)
-    elif case.surface == "spheres":
-        base = dataclasses.replace(base, curve=spheres)
+        # The given curve's path (not a companion's), so case 1 is the same run whichever
+        # other cases are built beside it.
+        path = tube if spheres is None or (is_companion(spheres) and tube is not None) else spheres
+        base = dataclasses.replace(base, curve=None, path_curve=path)
     else:
-        base = dataclasses.replace(base, curve=tube)
+        surface = spheres if case.surface == "spheres" else tube
+        if surface is None:
+            raise OptionError(f"case {key} runs on a {_SURFACE[case.surface]} curve, and none "
+                              "was built for it")
+        base = dataclasses.replace(base, curve=surface)
     config = dataclasses.replace(base, **overrides)
     if case.gains is not None:
         config = dataclasses.replace(config, gains=case.gains)

@@ -152,8 +152,11 @@ OVER_SEEDS = ("each seed is one simulation of a batch; every figure is the mean 
 """How the metrics of several seeds are combined into one row (metrics.summarize)."""
 
 
-def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
-    """The JSON document of ``telehaptic run``."""
+def report_dict(
+    outcomes: Sequence[CaseOutcome], skipped: dict[str, str] | None = None
+) -> dict[str, Any]:
+    """The JSON document of ``telehaptic run``; ``skipped``: the cases the curve does not
+    allow, and why (:func:`telehaptic_mj.sim.cases.curves_for`)."""
     cases = {}
     free = chatter(outcomes)
     for o in outcomes:
@@ -185,4 +188,5 @@ def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
         "over_seeds": OVER_SEEDS,
         "cases": cases,
         "reductions": reductions(outcomes),
+        "skipped": dict(skipped or {}),
     }

@@ -31,7 +31,7 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from telehaptic_mj.errors import OptionError, TelehapticError
-from telehaptic_mj.sim.cases import CASES, case_config, curve_pair
+from telehaptic_mj.sim.cases import CASES, case_config, curves_for
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.sim.experiment import suspect_reason
 from telehaptic_mj.sim.grid import MAX_POINTS, PARAMS, SweepPoint, SweepSpec, flatten
@@ -78,7 +78,7 @@ def make_spec(
         None if curve_path is None else str(curve_path),
         speed,
     )
-    curves = _curves(spec.curve_path)
+    curves = _curves(spec.curve_path, spec.cases)
     for point in spec.points():
         try:
             point_config(point, curves, duration, speed)
@@ -87,10 +87,17 @@ def make_spec(
     return spec
 
 
-@functools.lru_cache(maxsize=4)
-def _curves(curve_path: str | None) -> tuple[Curve, Curve]:
-    """The (spheres, tube) pair of a sweep, loaded once per process."""
-    return curve_pair(None if curve_path is None else load_curve(curve_path))
+@functools.lru_cache(maxsize=16)
+def _curves(
+    curve_path: str | None, cases: tuple[str, ...] = tuple(CASES)
+) -> tuple[Curve | None, Curve | None]:
+    """The (spheres, tube) the sweep's ``cases`` use (only those), loaded once per process
+    (:func:`telehaptic_mj.sim.cases.curves_for`); a case the curve does not allow is an
+    :class:`OptionError`."""
+    curves, skipped = curves_for(cases, None if curve_path is None else load_curve(curve_path))
+    for key, why in skipped.items():
+        raise OptionError(f"--case {key} on --curve {curve_path}: {why}")
+    return curves
 
 
 def point_config(
@@ -115,7 +122,7 @@ def run_point(
     t0 = time.perf_counter()
     metrics: dict[str, Any] = {}
     try:
-        config = point_config(point, _curves(curve_path), duration, speed)
+        config = point_config(point, _curves(curve_path, (point.case,)), duration, speed)
         result = simulate(config)
         metrics = flatten(summarize(case_metrics(result)))
         failure = result.failure

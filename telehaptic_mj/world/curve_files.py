@@ -155,6 +155,25 @@ def _vector3(source: str, fld: str, v: Any) -> np.ndarray:
     return out
 
 
+def path_normal(points: np.ndarray) -> np.ndarray:
+    """The default ``touch_normal`` of a torus file, shape (3,), unit: the normal of the
+    plane that best fits the control points ``points`` (n, 3) [m] (least squares), turned
+    toward the user (+z), or up (+y) for a plane that nearly contains z (a horizontal
+    tube), or +x for one that contains both. For points on a straight line, the direction
+    across the line nearest +z (or +y for a line along z)."""
+    centred = points - points.mean(axis=0)
+    _, sing, vt = np.linalg.svd(centred, full_matrices=False)
+    if sing.size < 2 or sing[1] <= 1e-9 * sing[0]:
+        along = vt[0]
+        for ref in ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)):
+            across = np.asarray(ref) - float(np.dot(ref, along)) * along
+            if np.linalg.norm(across) > 0.1:
+                return across / np.linalg.norm(across)
+    normal = vt[-1] if sing.size == 3 else np.cross(vt[0], vt[1])
+    axis = 2 if abs(normal[2]) >= 0.1 else 1 if abs(normal[1]) >= 0.1 else 0
+    return normal * (1.0 if normal[axis] > 0 else -1.0)
+
+
 def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
     """Check the fields of a parsed curve file and build the validated :class:`Curve`."""
     if not isinstance(data, dict):
@@ -220,6 +239,9 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
 
     if "touch_normal" in data:
         normal = _vector3(source, "touch_normal", data["touch_normal"])
+    elif primitive == "torus":
+        # A tube has no side; its normal is where the sphere companion's tip rides.
+        normal = path_normal(points)
     else:
         normal = np.array([0.0, 0.0, 1.0])
     norm = float(np.linalg.norm(normal))
