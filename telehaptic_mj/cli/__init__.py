@@ -66,6 +66,13 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: Sequence[str] | None = None) -> int:
     parser = build_parser()
+    argv = sys.argv[1:] if argv is None else list(argv)
+    for arg in argv:
+        # argparse drops a value of "--" (`--duration=--`) and hands the command a list.
+        name, sep, value = arg.partition("=")
+        if arg.startswith("--") and sep and value == "--":
+            print(f"telehaptic: error: argument {name}: '--' is not a value", file=sys.stderr)
+            return 2
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, a bad option: argparse's exit code

@@ -75,6 +75,14 @@ def check_output_path(option: str, path: Path) -> None:
     """Fail (exit 2) if the file ``path`` cannot be written: it is a folder, or something
     other than a regular file (a device, a FIFO, a socket), which an atomic write would
     replace. A symlink is followed: the file it points to is checked (and replaced)."""
+    try:
+        _check_output_path(option, path)
+    except OSError as exc:  # a name too long, a symlink loop, ...
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(f"{option} {path}: cannot be written ({why})") from None
+
+
+def _check_output_path(option: str, path: Path) -> None:
     if str(path) == "":
         raise OptionError(f"{option}: the file name is empty")
     if is_stdout(path):
@@ -96,6 +104,14 @@ def check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | Non
     """Fail (exit 2) if two outputs of one command, or an output and one of its inputs,
     are the same file (after following symlinks): the second write would destroy the
     first, or the input."""
+    try:
+        _check_distinct(outputs, inputs)
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(f"an output or input path cannot be used ({why})") from None
+
+
+def _check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | None]) -> None:
     seen: dict[Path, str] = {}
     for option, path in inputs.items():
         if path is not None:
@@ -111,6 +127,10 @@ def check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | Non
 
 def check_output_dir(option: str, folder: Path) -> None:
     """Fail (exit 2) if the folder ``folder`` cannot hold output files."""
-    if folder.exists() and not folder.is_dir():
-        raise OptionError(f"{option} {folder}: is a file, not a folder")
-    _check_folder(option, folder, folder)
+    try:
+        if folder.exists() and not folder.is_dir():
+            raise OptionError(f"{option} {folder}: is a file, not a folder")
+        _check_folder(option, folder, folder)
+    except OSError as exc:
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(f"{option} {folder}: cannot be used ({why})") from None

@@ -244,7 +244,8 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
         normal = path_normal(points)
     else:
         normal = np.array([0.0, 0.0, 1.0])
-    norm = float(np.linalg.norm(normal))
+    with np.errstate(all="ignore"):  # a huge vector overflows to inf: refused below
+        norm = float(np.linalg.norm(normal))
     if not norm >= 1e-9:
         raise CurveFileError(source, "touch_normal", "must not be the zero vector")
     if not math.isfinite(norm):
