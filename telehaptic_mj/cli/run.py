@@ -241,7 +241,8 @@ def main(args: argparse.Namespace) -> int:
                              **overrides)
     finally:
         bar.close()
-    report = report_dict(outcomes, skipped)
+    report = report_dict(outcomes)
+    report["skipped"] = dict(skipped)  # the cases the curve does not allow, and why
     # The JSON first: nothing after the runs may lose their numbers.
     wrote_json = args.json is not None and write_json("--json", args.json, report)
     if trace_path is not None:
