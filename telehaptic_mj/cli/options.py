@@ -1,7 +1,8 @@
 """Option parsers and help texts that several ``telehaptic`` commands share.
 
 * argparse types, every one finite and in a stated range with its unit: :func:`real`,
-  :func:`in_range` (a run parameter's range, shared with the sweep), :func:`integer`,
+  :func:`in_range` (a run parameter's range, shared with the sweep), :func:`number` and
+  :func:`positive` (no upper bound), :func:`integer`,
   :data:`duration`, :data:`speed`, :data:`forgetting_factor`, :data:`seed`, :data:`count`,
   :func:`case_key`, :func:`path` (not empty);
 * :data:`DURATION_HELP`, :data:`SPEED_HELP`, :data:`MAX_SIMULATED`.
@@ -39,8 +40,10 @@ def real(kind: str, low: float, high: float, unit: str = "", low_open: bool = Fa
     """An argparse type: a finite float in ``[low, high]`` (``(low, high]`` if
     ``low_open``); the message names ``kind``, the interval, its ``unit`` and ``why``."""
     bracket = "(" if low_open else "["
-    interval = f"{bracket}{low:g}, {high:g}] {unit}".rstrip()
-    words = f"{'>' if low_open else '>='} {low:g} and <= {high:g}"
+    top = f"{high:g}]" if math.isfinite(high) else "inf)"
+    interval = f"{bracket}{low:g}, {top} {unit}".rstrip()
+    words = f"{'>' if low_open else '>='} {low:g}" + (
+        f" and <= {high:g}" if math.isfinite(high) else "")
     tail = f"; {why}" if why else ""
 
     def parse(text: str) -> float:
@@ -56,6 +59,17 @@ def real(kind: str, low: float, high: float, unit: str = "", low_open: bool = Fa
         return value
 
     return parse
+
+
+def number(kind: str, strict: bool, unit: str = "") -> Callable[[str], float]:
+    """An argparse type: a finite float > 0 (``strict``) or >= 0, with no upper bound (for
+    an option whose range is not a run parameter's; prefer :func:`real` with a bound)."""
+    return real(kind, 0.0, math.inf, unit, low_open=strict)
+
+
+def positive(kind: str, unit: str = "") -> Callable[[str], float]:
+    """An argparse type: a finite float > 0 (:func:`number`)."""
+    return number(kind, strict=True, unit=unit)
 
 
 def in_range(kind: str, r: Range, factor: float = 1.0, unit: str | None = None
