@@ -85,8 +85,8 @@ LAMBDA = Range(
 )
 RHO = Range(
     "rho", "rad^2/(N m)^2", 0.0, 1.0, False,
-    "0 is the deadbeat law; at 1 the weighting on a torque of 0.1 N m already equals a "
-    "10 mrad error, i.e. the compensation is effectively off",
+    "0 is the deadbeat law; at 1 a compensation torque of 0.01 N m weighs as much as a "
+    "10 mrad error, so the compensation is held far below what the error asks for",
 )
 KP_SCALE = Range(
     "kp_scale", "x", 0.0, 100.0, False,
@@ -95,13 +95,13 @@ KP_SCALE = Range(
 )
 KD_SCALE = Range(
     "kd_scale", "x", 0.0, 100.0, False,
-    "0 removes the coupling's damping; 100x is far beyond what a 1 kHz loop with one "
-    "sample of delay keeps stable (the discrete damping limit)",
+    "0 removes the coupling's damping; 100x is kept to reach the unstable side of a "
+    "1 kHz loop with one sample of delay, which the watchdog and the checks report",
 )
 SPEED = Range(
     "speed", "x", 0.0, 10.0, True,
-    "x the thesis's trainer (a pass in 11 s); 10x is a pass in 1.1 s, a peak hand speed "
-    "of ~1 m/s on the thesis's curve, the order of a fast human reach",
+    "x the thesis's trainer (a pass in 11 s); 10x is a pass in 1.1 s, a minimum-jerk "
+    "peak of 1.875 L / 1.1 s = 0.26 m/s on the thesis's 155 mm curve: a brisk stroke",
 )
 PUSH_FORCE = Range(
     "push_force", "N", 0.0, 20.0, False,
@@ -132,7 +132,7 @@ TRAINEE_B = Range(
 TRAINEE_MASS = Range(
     "trainee_mass", "kg", 0.0, 10.0, True,
     "a hand on a stylus is ~0.5 kg (the default's fit), the arm's endpoint mass a few "
-    "kg; 10 kg is above any arm and keeps the contact's impedance in MuJoCo's range",
+    "kg (Tsuji et al. 1995); 10 kg is above any arm",
 )
 DELAY = Range(
     "delay", "ms", 0.0, 100.0, False,
@@ -141,8 +141,8 @@ DELAY = Range(
 )
 NOISE = Range(
     "noise", "mrad", 0.0, 10.0, False,
-    "joint-angle noise before the encoders; 10 mrad is ~1.4 mm at the tip of a 0.14 m "
-    "link, far more than any encoder or cable picks up",
+    "joint-angle noise before the encoders; 10 mrad is ~2 mm at the end of the 0.215 m "
+    "upper arm, far more than any encoder or cable picks up",
 )
 VELOCITY_CUTOFF = Range(
     "velocity_cutoff", "Hz", 0.0, 500.0, True,
