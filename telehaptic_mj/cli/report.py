@@ -5,7 +5,6 @@ from __future__ import annotations
 import argparse
 import sys
 import time
-from pathlib import Path
 
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_output_dir
@@ -37,8 +36,8 @@ cases) the whole report takes about half a minute.
 rest), as in the thesis's figures; a longer case goes back and forth, a shorter one stops
 part-way along the curve.
 
-exit codes: 0 ok, 2 bad option, 3 a case went unstable (the report is still written,
-the case marked failed).
+exit codes: 0 ok, 1 internal error, 2 bad option, 3 a case went unstable or is suspect
+(physically implausible; the report is still written, the case marked), 130 interrupted.
 """
 MAX_OPEN_LOOP = 300.0
 """[s] Longest open-loop run: its MuJoCo arrays hold every 1 ms step (~0.1 kB each)."""
@@ -49,12 +48,8 @@ examples:
 """
 
 
-def _open_loop_duration(text: str) -> float:
-    value = options.positive("open-loop duration")(text)
-    if value > MAX_OPEN_LOOP:
-        raise argparse.ArgumentTypeError(
-            f"open-loop duration must be at most {MAX_OPEN_LOOP:g} s, got {text}")
-    return value
+_open_loop_duration = options.real("open-loop duration", 0.0, MAX_OPEN_LOOP, "s", low_open=True,
+                                   why="its MuJoCo arrays hold every step")
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -65,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--out", type=Path, required=True, metavar="DIR",
+    p.add_argument("--out", type=options.path, required=True, metavar="DIR",
                    help="folder for the figures and report.md (created if missing)")
     p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP.replace("the run", "each case"))
@@ -108,4 +103,9 @@ def main(args: argparse.Namespace) -> int:
     failed = [o for o in data.outcomes.values() if o.failed]
     for o in failed:
         print(f"telehaptic report: case {o.key}: {o.result.failure}", file=sys.stderr)
-    return failed[0].result.failure.exit_code if failed else 0
+    suspect = [o for o in data.outcomes.values() if o.suspect]
+    for o in suspect:
+        print(f"telehaptic report: case {o.key}: suspect: {o.suspect}", file=sys.stderr)
+    if failed:
+        return failed[0].result.failure.exit_code
+    return 3 if suspect else 0

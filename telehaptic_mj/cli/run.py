@@ -5,15 +5,20 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import sys
-from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.cli.paths import (
+    check_distinct,
+    check_output_path,
+    check_suffix,
+    human,
+    write_json,
+)
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError, TelehapticError
-from telehaptic_mj.io import atomic_write_json
 from telehaptic_mj.outputs.text import number
+from telehaptic_mj.sim import ranges
 
 HELP = "run the thesis's cases headless and print (and save) their metrics"
 DESCRIPTION = """\
@@ -39,8 +44,14 @@ cases:  1        free space (the trainer traces the curve's path in the air)
 its end: the default 12 s run is one pass. A longer run goes back and forth (a 0.5 s rest
 at each turn); a shorter one stops part-way along the curve.
 
-exit codes: 0 ok, 2 bad input (one line says what), 3 a run went unstable (the JSON is
-still written, marked failed).
+A run that stays finite but is physically implausible is marked "suspect" (the JSON's
+"status" and "suspect" fields; a line on stderr says why): the slave's tip leaves the
+device's workspace, the tip error exceeds the span of the curve's path, or the tip error
+sits in a sustained limit cycle (telehaptic_mj.sim.plausibility).
+
+exit codes: 0 ok, 1 internal error, 2 bad input (one line says what), 3 a run went
+unstable or is suspect (the JSON is still written, marked "failed" or "suspect"), 130
+interrupted.
 """
 EPILOG = """\
 examples:
@@ -62,21 +73,27 @@ def register(sub: argparse._SubParsersAction) -> None:
     which = p.add_mutually_exclusive_group(required=True)
     which.add_argument("--case", type=options.case_key, metavar="K",
                        help="one case (the list above)")
-    which.add_argument("--all", action="store_true", help="cases 1-4 and the four baselines")
-    p.add_argument("--curve", type=Path, metavar="PATH",
+    which.add_argument("--all", action="store_true",
+                       help="cases 1-4 and the four baselines; on a --curve that allows only "
+                            "some (a tube that would pinch), the others are skipped with the "
+                            "reason, a line each on stderr and under 'skipped' in the JSON")
+    p.add_argument("--curve", type=options.path, metavar="PATH",
                    help="a curve file (assets/curves/README.md); spheres or tori, the other "
-                        "is built on the same path (default: the thesis's cubic)")
+                        "is built on the same path when a chosen case needs it (default: the "
+                        "thesis's cubic)")
     p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP)
     p.add_argument("--speed", type=options.speed, default=1.0, metavar="X",
                    help=options.SPEED_HELP)
     p.add_argument("--seed", type=options.seed, action="append", metavar="N",
-                   help="trainee seed; repeat to run several seeds as one batch (default 0)")
-    p.add_argument("--contact-k", type=options.number("contact stiffness", strict=False),
+                   help="trainee seed (default 0); repeat to run several seeds as one batch: "
+                        "each row is then the mean over the seeds (max and sat.: the worst "
+                        "seed), and the JSON says so ('over_seeds')")
+    p.add_argument("--contact-k", type=options.in_range("contact stiffness", ranges.CONTACT_K),
                    default=0.6,
                    metavar="N/mm",
                    help="surface stiffness K (default 0.6 N/mm, GHOST)")
-    p.add_argument("--contact-b", type=options.number("contact damping", strict=False),
+    p.add_argument("--contact-b", type=options.in_range("contact damping", ranges.CONTACT_B),
                    default=0.4,
                    metavar="N*s/mm",
                    help="surface damping B (default 0.4 N s/mm, GHOST as printed)")
@@ -86,19 +103,22 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--sensing", choices=("realistic", "ideal"), default="realistic",
                    help="what the controllers see: the device's encoders, velocity filter, "
                         "delay, DAC and friction (default), or the exact state (ideal)")
-    p.add_argument("--delay", type=options.number("delay", strict=False), default=0.0,
+    p.add_argument("--delay", type=options.in_range("delay", ranges.DELAY), default=0.0,
                    metavar="MS",
                    help="extra measurement delay [ms, whole steps] on top of the one sample "
                         "of computation (realistic sensing; default 0)")
-    p.add_argument("--noise", type=options.number("noise", strict=False), default=0.0,
+    p.add_argument("--noise", type=options.in_range("noise", ranges.NOISE, 1e-3, "rad"),
+                   default=0.0,
                    metavar="RAD",
                    help="white joint-angle noise before the encoders [rad] (default 0)")
     p.add_argument("--no-probe", action="store_true",
                    help="skip the stiffness probe of each case's controller (~1 s a case)")
-    p.add_argument("--json", type=Path, metavar="PATH", help="write the metrics as JSON")
-    p.add_argument("--rrd", type=Path, metavar="PATH",
+    p.add_argument("--json", type=options.path, metavar="PATH",
+                   help="write the metrics as JSON; '-' writes them to stdout, and the table "
+                        "and 'wrote' lines then go to stderr")
+    p.add_argument("--rrd", type=options.path, metavar="PATH",
                    help="write a Rerun recording: every case in this one file, side by side")
-    p.add_argument("--trace", type=Path, metavar="PATH",
+    p.add_argument("--trace", type=options.path, metavar="PATH",
                    help="write every step of every case as one .npz (SI units, a leading "
                         "case axis: tips, true and sensed angles, reference, torque command "
                         "and applied torque, hand forces, contact flags, surface, seeds; "
@@ -142,10 +162,15 @@ def format_table(report: dict[str, Any]) -> str:
         f" {'[%]':>6} {'[%]':>5} {'[%]':>5} {'[mNm]':>6} {'N/mm':>6} {'[xRT]':>6}"
     )
     lines = [head, "-" * len(head.splitlines()[0])]
+    seeds = report.get("settings", {}).get("seeds", [])
+    if len(seeds) > 1:
+        lines.insert(0, f"seeds {', '.join(map(str, seeds))}: each row is the mean over the "
+                        "seeds (max and sat.: the worst seed)")
     for key, c in report["cases"].items():
         rel = c["relative_tracking_error"]
         joint = c["rms_joint_error_rad"]
-        flag = "  FAILED: " + c["failure"] if c["status"] != "ok" else ""
+        flag = ("  FAILED: " + c["failure"] if c["status"] == "failed"
+                else "  SUSPECT (stderr says why)" if c["status"] == "suspect" else "")
         if c.get("chatter_free") is False:
             flag += "  CHATTERS"
         k = c.get("rendered_stiffness_n_per_mm")
@@ -178,32 +203,37 @@ def format_table(report: dict[str, Any]) -> str:
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
     from telehaptic_mj.outputs.recording import record_cases
-    from telehaptic_mj.outputs.tracefile import check_suffix, write_trace
-    from telehaptic_mj.sim.cases import curve_pair
+    from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
+    from telehaptic_mj.sim.cases import curves_for
     from telehaptic_mj.sim.experiment import report_dict, run_cases
     from telehaptic_mj.world.curve_files import load_curve
 
     keys = options.all_cases() if args.all else (args.case,)
     # Every check before the first step: a bad option must not cost a simulation.
+    check_suffix("--rrd", args.rrd, ".rrd", "a Rerun recording")
     if args.rrd is not None:
-        if args.rrd.suffix != ".rrd":
-            raise OptionError(f"--rrd {args.rrd}: the recording's name must end in .rrd")
         check_output_path("--rrd", args.rrd)
     if args.json is not None:
         check_output_path("--json", args.json)
     trace_path = getattr(args, "trace", None)
+    check_suffix("--trace", trace_path, SUFFIX, "a NumPy .npz archive")
     if trace_path is not None:
-        check_suffix(trace_path, "--trace")
         check_output_path("--trace", trace_path)
     check_distinct({"--json": args.json, "--rrd": args.rrd, "--trace": trace_path},
                    {"--curve": args.curve})
     n_seeds = len(args.seed or (0,))
+    if args.seed and len(set(args.seed)) != n_seeds:
+        raise OptionError(f"--seed: a seed appears twice in {args.seed}; each seed runs once")
     if args.duration * n_seeds > options.MAX_SIMULATED:
         raise OptionError(
             f"--duration {args.duration:g} s x {n_seeds} seeds: at most {options.MAX_SIMULATED:g} "
             "simulated seconds per run (the traces are held in memory); use fewer seeds"
         )
-    curves = curve_pair(load_curve(args.curve) if args.curve is not None else None)
+    curves, skipped = curves_for(keys, load_curve(args.curve) if args.curve is not None else None)
+    if skipped and not args.all:
+        key, why = next(iter(skipped.items()))
+        raise OptionError(f"--case {key} on --curve {args.curve}: {why}")
+    keys = tuple(k for k in keys if k not in skipped)
     overrides = _overrides(args)
     bar = Progress(enabled=not args.quiet)
     try:
@@ -212,30 +242,32 @@ def main(args: argparse.Namespace) -> int:
     finally:
         bar.close()
     report = report_dict(outcomes)
+    report["skipped"] = dict(skipped)  # the cases the curve does not allow, and why
     # The JSON first: nothing after the runs may lose their numbers.
-    if args.json is not None:
-        try:
-            atomic_write_json(args.json, report)
-        except OSError as exc:
-            why = exc.strerror or type(exc).__name__
-            raise TelehapticError(f"--json {args.json}: cannot write ({why})") from None
+    wrote_json = args.json is not None and write_json("--json", args.json, report)
     if trace_path is not None:
         try:
             write_trace(trace_path, outcomes)
         except OSError as exc:
             why = exc.strerror or type(exc).__name__
             raise TelehapticError(f"--trace {trace_path}: cannot write ({why})") from None
-    print(format_table(report))
-    if args.json is not None:
-        print(f"wrote {args.json}")
+    out = human(args.json)
+    print(format_table(report), file=out)
+    if wrote_json:
+        print(f"wrote {args.json}", file=out)
     if trace_path is not None:
-        print(f"wrote {trace_path}")
+        print(f"wrote {trace_path}", file=out)
     if args.rrd is not None:
         for path in record_cases(outcomes, args.rrd):
-            print(f"wrote {path}")
+            print(f"wrote {path}", file=out)
+    for key, why in skipped.items():
+        print(f"telehaptic run: case {key} skipped: {why}", file=sys.stderr)
     failed = [o for o in outcomes if o.failed]
+    for o in failed:
+        print(f"telehaptic run: case {o.key}: {o.result.failure}", file=sys.stderr)
+    suspect = [o for o in outcomes if o.suspect]
+    for o in suspect:
+        print(f"telehaptic run: case {o.key}: suspect: {o.suspect}", file=sys.stderr)
     if failed:
-        for o in failed:
-            print(f"telehaptic run: case {o.key}: {o.result.failure}", file=sys.stderr)
         return failed[0].result.failure.exit_code
-    return 0
+    return 3 if suspect else 0

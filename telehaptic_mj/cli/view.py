@@ -13,7 +13,7 @@ import socket
 import sys
 from pathlib import Path
 
-from telehaptic_mj.cli.options import integer
+from telehaptic_mj.cli import options
 from telehaptic_mj.errors import InputError
 from telehaptic_mj.outputs.viewer import BIND, GRPC_PORT, WEB_PORT, open_viewer, web_viewer_url
 
@@ -31,7 +31,8 @@ gRPC server on --grpc-port (default 9876), both listening on 127.0.0.1 only. Ope
 address it prints in a browser on this machine, or forward both ports from another one
 (ssh -L 9090:localhost:9090 -L 9876:localhost:9876). Ctrl-C stops the servers.
 
-exit codes: 0 viewer closed, 2 no such file / not a recording / no display / a port in use.
+exit codes: 0 viewer closed, 2 no such file / a directory / not a recording / no display /
+a port in use.
 """
 EPILOG = """\
 examples:
@@ -43,7 +44,7 @@ examples:
 
 def port(text: str) -> int:
     """A TCP port: an integer in 1..65535."""
-    value = integer("port", 1)(text)
+    value = options.integer("port", 1)(text)
     if value > 65535:
         raise argparse.ArgumentTypeError(f"port must be at most 65535, got {text}")
     return value
@@ -70,7 +71,7 @@ def register(sub: argparse._SubParsersAction) -> None:
         epilog=EPILOG,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("path", type=Path, metavar="PATH", help="a .rrd recording")
+    p.add_argument("path", type=options.path, metavar="PATH", help="a .rrd recording")
     p.add_argument(
         "--web",
         action="store_true",
@@ -116,16 +117,25 @@ def no_display_message(path: Path) -> str:
 
 def main(args: argparse.Namespace) -> int:
     path: Path = args.path
-    if not path.is_file():
+    if path.is_dir():
+        raise InputError(f"{path}: is a directory, not a recording (a .rrd file)")
+    if not path.exists():
         raise InputError(f"{path}: no such file")
-    if not args.web and not display_available():
-        print(no_display_message(path), file=sys.stderr)
-        return 2
+    if not path.is_file():
+        raise InputError(f"{path}: not a regular file, so not a recording (a .rrd file)")
+    # The file is checked before the display: a wrong file is the first thing to fix.
     # Rerun is imported on use (telehaptic_mj.cli's docstring).
     from telehaptic_mj.outputs import recording
 
-    recording.check_recording(path)
+    try:
+        recording.check_recording(path)
+    except InputError as exc:
+        detail = str(exc).removeprefix(f"{path}: ")
+        raise InputError(f"{path}: not a recording ({detail})") from None
     if not args.web:
+        if not display_available():
+            print(no_display_message(path), file=sys.stderr)
+            return 2
         return open_viewer(path)
     if args.port == args.grpc_port:
         raise InputError(f"--port and --grpc-port must differ, both are {args.port}")

@@ -4,8 +4,9 @@
   run configuration is built once before the first run, so a bad grid costs no simulation;
 * :func:`point_config` — the :class:`telehaptic_mj.sim.config.RunConfig` of one point;
 * :func:`run_point` — one run (one simulation, ``nthread = 1``) as a flat row: the point
-  (index, case, seed, parameters), ``status`` ("ok" or "failed"), ``error`` (the
-  failure's one-line message, empty when ok), its wall time and its metrics
+  (index, case, seed, parameters), ``status`` ("ok", "failed", or "suspect": finite but
+  physically implausible, :mod:`telehaptic_mj.sim.plausibility`), ``error`` (the
+  failure's or the suspicion's one-line reason, empty when ok), its wall time and its metrics
   (:func:`telehaptic_mj.sim.metrics.case_metrics` + ``summarize``); a point that goes
   unstable or raises is a failed row and the sweep goes on;
 * :func:`run_sweep` — every point, on ``jobs`` processes.
@@ -30,8 +31,9 @@ from collections.abc import Callable, Iterable, Sequence
 from typing import Any
 
 from telehaptic_mj.errors import OptionError, TelehapticError
-from telehaptic_mj.sim.cases import CASES, case_config, curve_pair
+from telehaptic_mj.sim.cases import CASES, case_config, curves_for
 from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.sim.experiment import suspect_reason
 from telehaptic_mj.sim.grid import MAX_POINTS, PARAMS, SweepPoint, SweepSpec, flatten
 from telehaptic_mj.sim.loop import simulate
 from telehaptic_mj.sim.metrics import case_metrics, summarize
@@ -76,7 +78,7 @@ def make_spec(
         None if curve_path is None else str(curve_path),
         speed,
     )
-    curves = _curves(spec.curve_path)
+    curves = _curves(spec.curve_path, spec.cases)
     for point in spec.points():
         try:
             point_config(point, curves, duration, speed)
@@ -85,10 +87,17 @@ def make_spec(
     return spec
 
 
-@functools.lru_cache(maxsize=4)
-def _curves(curve_path: str | None) -> tuple[Curve, Curve]:
-    """The (spheres, tube) pair of a sweep, loaded once per process."""
-    return curve_pair(None if curve_path is None else load_curve(curve_path))
+@functools.lru_cache(maxsize=16)
+def _curves(
+    curve_path: str | None, cases: tuple[str, ...] = tuple(CASES)
+) -> tuple[Curve | None, Curve | None]:
+    """The (spheres, tube) the sweep's ``cases`` use (only those), loaded once per process
+    (:func:`telehaptic_mj.sim.cases.curves_for`); a case the curve does not allow is an
+    :class:`OptionError`."""
+    curves, skipped = curves_for(cases, None if curve_path is None else load_curve(curve_path))
+    for key, why in skipped.items():
+        raise OptionError(f"--case {key} on --curve {curve_path}: {why}")
+    return curves
 
 
 def point_config(
@@ -113,12 +122,13 @@ def run_point(
     t0 = time.perf_counter()
     metrics: dict[str, Any] = {}
     try:
-        config = point_config(point, _curves(curve_path), duration, speed)
+        config = point_config(point, _curves(curve_path, (point.case,)), duration, speed)
         result = simulate(config)
         metrics = flatten(summarize(case_metrics(result)))
         failure = result.failure
-        row["status"] = "ok" if failure is None else "failed"
-        row["error"] = "" if failure is None else str(failure)
+        suspect = suspect_reason(result)
+        row["status"] = "failed" if failure is not None else "suspect" if suspect else "ok"
+        row["error"] = str(failure) if failure is not None else suspect or ""
         row["steps"] = result.trace.steps_done
     except TelehapticError as exc:
         row.update(status="failed", error=str(exc), steps=0)

@@ -85,6 +85,11 @@ def load_curve(path: str | Path) -> Curve:
         raise CurveFileError(
             path, "(file)", f"not valid JSON: {exc.msg} at line {exc.lineno} column {exc.colno}"
         ) from None
+    except ValueError:
+        # Python refuses integers of more than 4300 digits (sys.get_int_max_str_digits).
+        raise CurveFileError(
+            path, "(file)", "not a curve file: a number has thousands of digits"
+        ) from None
     return curve_from_dict(data, source=str(path))
 
 
@@ -148,6 +153,25 @@ def _vector3(source: str, fld: str, v: Any) -> np.ndarray:
     if not np.all(np.isfinite(out)):
         raise CurveFileError(source, fld, f"must be finite, got {_show(v)}")
     return out
+
+
+def path_normal(points: np.ndarray) -> np.ndarray:
+    """The default ``touch_normal`` of a torus file, shape (3,), unit: the normal of the
+    plane that best fits the control points ``points`` (n, 3) [m] (least squares), turned
+    toward the user (+z), or up (+y) for a plane that nearly contains z (a horizontal
+    tube), or +x for one that contains both. For points on a straight line, the direction
+    across the line nearest +z (or +y for a line along z)."""
+    centred = points - points.mean(axis=0)
+    _, sing, vt = np.linalg.svd(centred, full_matrices=False)
+    if sing.size < 2 or sing[1] <= 1e-9 * sing[0]:
+        along = vt[0]
+        for ref in ((0.0, 0.0, 1.0), (0.0, 1.0, 0.0)):
+            across = np.asarray(ref) - float(np.dot(ref, along)) * along
+            if np.linalg.norm(across) > 0.1:
+                return across / np.linalg.norm(across)
+    normal = vt[-1] if sing.size == 3 else np.cross(vt[0], vt[1])
+    axis = 2 if abs(normal[2]) >= 0.1 else 1 if abs(normal[1]) >= 0.1 else 0
+    return normal * (1.0 if normal[axis] > 0 else -1.0)
 
 
 def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
@@ -215,9 +239,13 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
 
     if "touch_normal" in data:
         normal = _vector3(source, "touch_normal", data["touch_normal"])
+    elif primitive == "torus":
+        # A tube has no side; its normal is where the sphere companion's tip rides.
+        normal = path_normal(points)
     else:
         normal = np.array([0.0, 0.0, 1.0])
-    norm = float(np.linalg.norm(normal))
+    with np.errstate(all="ignore"):  # a huge vector overflows to inf: refused below
+        norm = float(np.linalg.norm(normal))
     if not norm >= 1e-9:
         raise CurveFileError(source, "touch_normal", "must not be the zero vector")
     if not math.isfinite(norm):
