@@ -154,7 +154,7 @@ def _rls_correction_kernel(
     p_max: float,
     b1_max: np.ndarray,
     b1_lo: np.ndarray,
-    rho: float,
+    rho: np.ndarray,
     k_avail: np.ndarray,
     b1_min: float,
     update: bool,
@@ -166,7 +166,8 @@ def _rls_correction_kernel(
     """One step of :class:`RLSCompensation` for every simulation and joint (its
     docstring for the equations). ``hist`` (n_sim, 3, 4) holds e(t-1), e(t-2), d(t-1),
     d(t-2); d(t-1) gets tau_env(t-1) added here, its servo and correction parts were stored
-    by :meth:`RLSCompensation.applied`. ``q`` is the filters' state (``BatchRLS.q``)."""
+    by :meth:`RLSCompensation.applied`. ``q`` is the filters' state (``BatchRLS.q``);
+    ``rho`` (n_sim,) and ``k_avail`` (n_sim, 3) are per simulation."""
     n_sim = error.shape[0]
     n = q.shape[2] - 1
     for a in range(n_sim):
@@ -199,9 +200,9 @@ def _rls_correction_kernel(
             if update and disturbance:
                 pred += e_buf[a, j]
             b1 = th[2, n]
-            if act and b1 < -b1_min and k_avail[j] > 0.0:
+            if act and b1 < -b1_min and k_avail[a, j] > 0.0:
                 # The weighting that keeps the gain |b1| / (b1^2 + r) within k_avail.
-                r = max(rho, -b1 / k_avail[j] - b1 * b1)
+                r = max(rho[a], -b1 / k_avail[a, j] - b1 * b1)
                 tau_out[a, j] = -b1 * pred / (b1 * b1 + r)
             else:
                 tau_out[a, j] = 0.0
@@ -266,13 +267,18 @@ class RLSCompensation(Compensator):
         theta0: np.ndarray | None = None,
         k_avail: np.ndarray | None = None,
         dead_zone: np.ndarray | None = None,
+        rho: np.ndarray | None = None,
     ) -> None:
-        """``k_avail`` (3,) [N m/rad]: the stiffness the correction may add per joint
-        (:attr:`RLSSettings.budget`); None: no cap. ``dead_zone`` (3,) [rad]: the filters'
-        dead zone per joint (:attr:`RLSSettings.dead_zone` encoder counts); None: none."""
+        """``k_avail`` (3,) or (n_sim, 3) [N m/rad]: the stiffness the correction may add
+        per joint (:attr:`RLSSettings.budget`), for every simulation or per simulation;
+        None: no cap. ``dead_zone`` (3,) [rad]: the filters' dead zone per joint
+        (:attr:`RLSSettings.dead_zone` encoder counts); None: none. ``rho`` (n_sim,): the
+        control weighting per simulation (None: ``settings.rho`` for all)."""
         super().__init__(n_sim)
         s = settings or RLSSettings()
-        self.k_avail = np.full(3, np.inf) if k_avail is None else np.asarray(k_avail, float)
+        k = np.full(3, np.inf) if k_avail is None else np.asarray(k_avail, float)
+        self.k_avail = np.ascontiguousarray(np.broadcast_to(k, (n_sim, 3)))
+        self.rho = np.full(n_sim, s.rho) if rho is None else np.asarray(rho, float).reshape(n_sim)
         self.dead_zone = np.zeros(3) if dead_zone is None else np.asarray(dead_zone, float)
         self.settings = s
         self.rls = BatchRLS(n_sim, 3, 4, lam=s.lam, p0=s.p0, p_max=s.p_max, theta0=theta0)
@@ -297,7 +303,7 @@ class RLSCompensation(Compensator):
         self._steps += 1
         _rls_correction_kernel(
             self.rls.q, self._work, self._e, self._phi, error, tau_env, tau_servo,
-            self._hist, st.lam, self._p_max, self._b1_max, self._b1_lo, st.rho, self.k_avail,
+            self._hist, st.lam, self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
             st.b1_min,
             update, self._steps > st.warmup, st.disturbance, self.dead_zone, self.tau,
         )

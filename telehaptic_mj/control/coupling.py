@@ -14,6 +14,7 @@
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -45,15 +46,21 @@ class SlaveController:
     def __init__(
         self,
         slave: DeviceParams,
-        gains: CouplingGains,
+        gains: CouplingGains | Sequence[CouplingGains],
         compensator: Compensator,
         n_sim: int,
         torque_quantum: np.ndarray | None = None,
     ) -> None:
-        """``torque_quantum`` (3,) [N m]: the DAC's step per joint (None or 0: exact)."""
+        """``gains``: one coupling for every simulation, or one per simulation (a batch
+        whose rows differ in their gains); ``torque_quantum`` (3,) [N m]: the DAC's step
+        per joint (None or 0: exact)."""
         self.params = slave
-        self.kp = np.asarray(gains.kp, dtype=float)
-        self.kd = np.asarray(gains.kd, dtype=float)
+        rows = [gains] * n_sim if isinstance(gains, CouplingGains) else list(gains)
+        if len(rows) != n_sim:
+            raise OptionError(f"{len(rows)} couplings for a batch of {n_sim} simulations")
+        self.kp = np.array([g.kp for g in rows], dtype=float).reshape(n_sim, 3)
+        """[N m/rad] per simulation and joint, (n_sim, 3)."""
+        self.kd = np.array([g.kd for g in rows], dtype=float).reshape(n_sim, 3)
         self.limit = slave.torque_limit_array
         self.compensator = compensator
         self.c2, self.c3 = closedform.gravity_coefficients(slave)
@@ -96,12 +103,13 @@ def _servo_kernel(
     error: np.ndarray,
     tau_servo: np.ndarray,
 ) -> None:
-    """e = theta_ref - theta and tau_servo = Kp e + Kd (dtheta_ref - dtheta), (n_sim, 3)."""
+    """e = theta_ref - theta and tau_servo = Kp e + Kd (dtheta_ref - dtheta), (n_sim, 3);
+    the gains ``kp``, ``kd`` are per simulation and joint, (n_sim, 3)."""
     for a in range(theta.shape[0]):
         for j in range(3):
             e = theta_ref[a, j] - theta[a, j]
             error[a, j] = e
-            tau_servo[a, j] = kp[j] * e + kd[j] * (dtheta_ref[a, j] - dtheta[a, j])
+            tau_servo[a, j] = kp[a, j] * e + kd[a, j] * (dtheta_ref[a, j] - dtheta[a, j])
 
 
 @njit(cache=True)

@@ -12,6 +12,8 @@ The loop (:mod:`telehaptic_mj.sim.loop`), the closed-form replay
 
 from __future__ import annotations
 
+import dataclasses
+from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Protocol
 
@@ -31,7 +33,7 @@ from telehaptic_mj.control.sensing import (
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.sim.config import ROW_FIELDS, RunConfig, shared_part
 from telehaptic_mj.world.hands import TraineeHand, TrainerHand
 from telehaptic_mj.world.scene import HandMass, Scene, build_scene, set_pose
 
@@ -58,7 +60,8 @@ class SlaveHand(Protocol):
 
 @dataclass
 class Actors:
-    """Everything a run steps, for ``n_sim = len(config.seeds)`` simulations of one scene."""
+    """Everything a run steps, for ``n_sim`` simulations of one scene: one per seed of
+    ``config``, or one per configuration of ``rows``."""
 
     config: RunConfig
     scene: Scene
@@ -72,6 +75,14 @@ class Actors:
     """The tips' start point (3,) [m] on the path."""
     trainer: MasterHand
     trainee: SlaveHand
+    rows: tuple[RunConfig, ...] = ()
+    """The configuration of each simulation (one seed each): they differ from ``config``
+    only in :data:`telehaptic_mj.sim.config.ROW_FIELDS`. Empty: ``config`` once per seed."""
+
+    def __post_init__(self) -> None:
+        if not self.rows:
+            self.rows = tuple(dataclasses.replace(self.config, seeds=(s,))
+                              for s in self.config.seeds)
 
     def rls_prior(self) -> np.ndarray | None:
         """The RLS filters' start, (n_sim, 3, 4), or None (``RLSSettings.prior`` off): the
@@ -94,14 +105,17 @@ class Actors:
         slave = self.scene.slave.params
         comp_cls = COMPENSATORS[c.compensation]
         if comp_cls is RLSCompensation:
-            k_max = c.rls.budget * slave.max_stiffness * levers(slave) ** 2
+            lever2 = levers(slave) ** 2
+            k_avail = np.array([r.rls.budget * slave.max_stiffness * lever2
+                                - np.asarray(r.gains.kp) for r in self.rows])
             comp = RLSCompensation(
-                self.n_sim, c.rls, self.rls_prior(), k_avail=k_max - np.asarray(c.gains.kp),
+                self.n_sim, c.rls, self.rls_prior(), k_avail=k_avail,
                 dead_zone=c.rls.dead_zone * encoder_quantum(slave, self.profiles[1]),
+                rho=np.array([r.rls.rho for r in self.rows]),
             )
         else:
             comp = comp_cls(self.n_sim)
-        return SlaveController(slave, c.gains, comp, self.n_sim,
+        return SlaveController(slave, [r.gains for r in self.rows], comp, self.n_sim,
                                torque_quantum(slave, self.profiles[1]))
 
     def sensor_chains(
@@ -110,7 +124,7 @@ class Actors:
         """Fresh sensor chains of the master and the slave, writing their sensed angles to
         ``theta_master``, ``theta_slave`` (n_sim, 3) (views into the loop's log row). Both
         draw their noise from one generator per seed, in that order."""
-        rngs = [np.random.default_rng([seed, 1]) for seed in self.config.seeds]
+        rngs = [np.random.default_rng([r.seeds[0], 1]) for r in self.rows]
         mp, sp = self.scene.master.params, self.scene.slave.params
         n, h, steps = self.n_sim, self.h, self.n_steps
         return (SensorChain(mp, self.profiles[0], n, h, rngs, steps, theta_master),
@@ -136,10 +150,25 @@ def _across(curve: object, tan: np.ndarray) -> np.ndarray:
     return across / np.maximum(norm, 1e-12)
 
 
-def build_actors(config: RunConfig, scene: Scene | None = None) -> Actors:
+def build_actors(
+    config: RunConfig, scene: Scene | None = None, rows: Sequence[RunConfig] | None = None
+) -> Actors:
     """The actors of ``config``. ``scene`` reuses a compiled scene instead of building one;
-    it must have been built for the same curve, contact and hand masses."""
+    it must have been built for the same curve, contact and hand masses. ``rows``: one
+    configuration per simulation, each with one seed, differing from ``config`` only in
+    :data:`telehaptic_mj.sim.config.ROW_FIELDS` (None: ``config`` once per seed); each row
+    steps as it would alone."""
     c = config
+    if rows is None:
+        rows = tuple(dataclasses.replace(c, seeds=(s,)) for s in c.seeds)
+    rows = tuple(rows)
+    shared = shared_part(c)
+    for k, r in enumerate(rows):
+        if len(r.seeds) != 1 or shared_part(r) != shared:
+            raise OptionError(
+                f"batch row {k}: a row has one seed and differs from the batch only in "
+                f"{', '.join(ROW_FIELDS)}"
+            )
     scene = scene or build_scene(
         c.curve,
         contact=c.contact,
@@ -170,22 +199,22 @@ def build_actors(config: RunConfig, scene: Scene | None = None) -> Actors:
     # path's tangent, so the same on the way back; a push's sign is drawn anyway).
     across = _across(path_curve, trainer.tangent)
     # Each simulation draws its trainee from its own seed, so a row's numbers do not
-    # depend on which other seeds share the batch.
-    rows = [
+    # depend on which other rows share the batch.
+    hands = [
         TraineeHand.draw(
-            np.random.default_rng(seed), n_steps, 1, h, c.behaviour, c.trainee, across
+            np.random.default_rng(r.seeds[0]), n_steps, 1, h, r.behaviour, r.trainee, across
         )
-        for seed in c.seeds
+        for r in rows
     ]
-    wander = np.concatenate([r.wander for r in rows], axis=1)
-    push = np.concatenate([r.push for r in rows], axis=1)
+    wander = np.concatenate([t.wander for t in hands], axis=1)
+    push = np.concatenate([t.push for t in hands], axis=1)
     if c.curve is None:
         # Free space holds nothing to explore: the trainee goes along passively (the
         # wander and pushes are exploration of a felt curve).
         wander[...] = 0.0
         push[...] = 0.0
-    trainee = TraineeHand(wander, push, c.trainee, c.behaviour, h)
+    trainee = TraineeHand(wander, push, [r.trainee for r in rows], c.behaviour, h)
     return Actors(
-        config=c, scene=scene, profiles=profiles, h=h, n_steps=n_steps, n_sim=len(c.seeds),
-        start=path_curve.start_point(TIP_RADIUS), trainer=trainer, trainee=trainee,
+        config=c, scene=scene, profiles=profiles, h=h, n_steps=n_steps, n_sim=len(rows),
+        start=path_curve.start_point(TIP_RADIUS), trainer=trainer, trainee=trainee, rows=rows,
     )

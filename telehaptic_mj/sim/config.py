@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass, field
 
 import numpy as np
@@ -75,3 +76,40 @@ class RunConfig:
             hold_start=DEFAULT_HOLD if self.hold is None else self.hold,
             hold_turn=self.turn_hold,
         )
+
+
+ROW_FIELDS = (
+    "seeds",
+    "gains.kp",
+    "gains.kd",
+    "rls.rho",
+    "rls.budget",
+    "trainee.stiffness",
+    "trainee.damping",
+    "behaviour.wander_std",
+    "behaviour.wander_time",
+    "behaviour.push_rate",
+    "behaviour.push_force",
+    "behaviour.push_time",
+)
+"""The fields in which the simulations of one batch (rows of one ``mujoco.batch``) may
+differ: the seed, the coupling's gains, the correction's weighting and budget, the
+trainee's stiffness, damping and drawn behaviour. Everything else is shared by the rows:
+what changes the compiled model (the curve, the contact's K and B, the hands' masses),
+the trainer's plan and the sensing (one plan and one sensor profile per batch), and the
+filters' forgetting factor."""
+
+
+def shared_part(config: RunConfig) -> RunConfig:
+    """``config`` with its :data:`ROW_FIELDS` at their defaults: configurations whose shared
+    parts are equal can run as rows of one batch."""
+    base = RunConfig()
+    out = config
+    for path in ROW_FIELDS:
+        head, _, leaf = path.partition(".")
+        if not leaf:
+            out = dataclasses.replace(out, **{head: getattr(base, head)})
+            continue
+        part = dataclasses.replace(getattr(out, head), **{leaf: getattr(getattr(base, head), leaf)})
+        out = dataclasses.replace(out, **{head: part})
+    return out

@@ -176,25 +176,43 @@ class Watchdog:
         self.curve = curve
 
     def check(self, step: int, qvel: np.ndarray, tips: np.ndarray) -> SimulationUnstable | None:
-        """``qvel`` (n_sim, nv) [rad/s], ``tips`` (n_sim, 2, 3) [m] at ``step``."""
-        if not np.isfinite(qvel).all() or not np.isfinite(tips).all():
-            return SimulationUnstable(step, "state", "is not finite (NaN or inf)" + _mujoco_says())
-        speed = float(np.abs(qvel).max())
-        if speed > MAX_JOINT_SPEED:
-            return SimulationUnstable(
-                step,
-                "joint speed",
-                f"{speed:.3g} rad/s exceeds {MAX_JOINT_SPEED:g} rad/s" + _mujoco_says(),
-            )
+        """``qvel`` (n_sim, nv) [rad/s], ``tips`` (n_sim, 2, 3) [m] at ``step``: the first
+        simulation's failure (:meth:`check_rows`), or None."""
+        failed = self.check_rows(step, qvel, tips)
+        return failed[0][1] if failed else None
+
+    def check_rows(
+        self, step: int, qvel: np.ndarray, tips: np.ndarray, skip: np.ndarray | None = None
+    ) -> list[tuple[int, SimulationUnstable]]:
+        """(simulation, failure) of every simulation that is unstable at ``step``, in order,
+        each judged on its own state (a non-finite state, then the joint speed, then the
+        penetration); ``skip`` (n_sim,) bool: simulations not to judge (already failed)."""
+        finite = np.isfinite(qvel).all(axis=1) & np.isfinite(tips).all(axis=(1, 2))
+        speed = np.abs(qvel).max(axis=1)
         if self.curve is not None:
-            depth = float(self.curve.penetration(tips.reshape(-1, 3)).max())
-            if depth > MAX_PENETRATION:
-                return SimulationUnstable(
-                    step,
-                    "contact penetration",
-                    f"{1e3 * depth:.3g} mm exceeds {1e3 * MAX_PENETRATION:g} mm",
-                )
-        return None
+            n = tips.shape[0]
+            with np.errstate(invalid="ignore"):
+                depth = self.curve.penetration(tips.reshape(-1, 3)).reshape(n, -1).max(axis=1)
+        else:
+            depth = np.zeros(len(speed))
+        bad = ~finite | (speed > MAX_JOINT_SPEED) | (depth > MAX_PENETRATION)
+        if skip is not None:
+            bad &= ~skip
+        out = []
+        for a in np.flatnonzero(bad):
+            if not finite[a]:
+                out.append((int(a), SimulationUnstable(
+                    step, "state", "is not finite (NaN or inf)" + _mujoco_says())))
+            elif speed[a] > MAX_JOINT_SPEED:
+                out.append((int(a), SimulationUnstable(
+                    step, "joint speed",
+                    f"{float(speed[a]):.3g} rad/s exceeds {MAX_JOINT_SPEED:g} rad/s"
+                    + _mujoco_says())))
+            else:
+                out.append((int(a), SimulationUnstable(
+                    step, "contact penetration",
+                    f"{1e3 * float(depth[a]):.3g} mm exceeds {1e3 * MAX_PENETRATION:g} mm")))
+        return out
 
 
 @dataclass
@@ -241,6 +259,16 @@ class Trace:
         }
         return Trace(**kw, steps_done=n)
 
+    def row(self, sim: int, n: int) -> Trace:
+        """Simulation ``sim``'s first ``n`` steps, as a trace of one simulation (views)."""
+        kw = {
+            k: (v[:n] if k == "time" else v[:n, sim : sim + 1])
+            for k, v in self.__dict__.items()
+            if k != "steps_done" and v is not None
+        }
+        kw.setdefault("rls_coefficients", None)
+        return Trace(**kw, steps_done=n)
+
 
 @dataclass
 class RunResult:
@@ -251,6 +279,22 @@ class RunResult:
     """Seconds spent in the loop after its first step (the first includes numba's
     compilation the first time a process runs a loop)."""
     failure: SimulationUnstable | None = None
+    """The first failure (the earliest step; the lowest simulation at that step)."""
+    row_failures: tuple[SimulationUnstable | None, ...] = ()
+    """Per simulation, its failure or None (empty: no simulation failed)."""
+    row_steps: tuple[int, ...] = ()
+    """Per simulation, the steps it ran (empty: every one ran the trace's steps)."""
+    rows: tuple[RunConfig, ...] = ()
+    """Per simulation, its configuration (:attr:`telehaptic_mj.sim.actors.Actors.rows`)."""
+
+    def row(self, sim: int) -> RunResult:
+        """Simulation ``sim`` as a result of its own: its configuration, its steps, its
+        failure (the batch's wall time)."""
+        n = self.row_steps[sim] if self.row_steps else self.trace.steps_done
+        fail = self.row_failures[sim] if self.row_failures else None
+        config = self.rows[sim] if self.rows else self.config
+        return RunResult(config=config, scene=self.scene, trace=self.trace.row(sim, n),
+                         wall_time=self.wall_time, failure=fail, rows=(config,))
 
     @property
     def realtime_factor(self) -> float:
@@ -294,8 +338,14 @@ class TelehapticLoop:
     def __init__(self, actors: Actors) -> None:
         self.actors = actors
 
-    def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
-        """Run every simulation to the end, or until one goes unstable."""
+    def run(
+        self, progress: Callable[[int, int], None] | None = None, keep_going: bool = False
+    ) -> RunResult:
+        """Run every simulation to the end, or until one goes unstable. ``keep_going``: a
+        simulation that goes unstable stops alone (it is no longer stepped, so its
+        batch-mates step exactly as they would without it) and the others go on to the
+        end; :attr:`RunResult.row_failures` and :attr:`RunResult.row_steps` say which
+        stopped where."""
         act = self.actors
         sc, c = act.scene, act.config
         m = sc.model
@@ -367,6 +417,10 @@ class TelehapticLoop:
         coef = np.zeros((0, 3, 4)) if coef is None else coef
 
         failure: SimulationUnstable | None = None
+        row_fail: list[SimulationUnstable | None] = [None] * n
+        row_steps = [steps] * n
+        stopped = np.zeros(n, dtype=bool)
+        live: np.ndarray | None = None  # the simulations still stepped; None: all
         every = max(steps // 100, 1)
         watchdog = Watchdog(c.curve)
         last_mujoco_warning()  # forget warnings from before this run
@@ -395,14 +449,22 @@ class TelehapticLoop:
             _log_kernel(row, log[i], tau_s, ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
             # 4. Step.
             try:
-                batch.step(stage=stage_vel)
+                batch.step(ids=live, stage=stage_vel)
             except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
-                failure = SimulationUnstable(i + 1, "MuJoCo state", str(exc))
-                break
-            if i % WATCH_EVERY == 0:
-                failure = watchdog.check(i + 1, qvel_b, site_xpos[:, tips])
-                if failure is not None:
+                failed = [(int(a), SimulationUnstable(i + 1, "MuJoCo state", batch.error(int(a))))
+                          for a in exc.ids]
+            else:
+                failed = (watchdog.check_rows(i + 1, qvel_b, site_xpos[:, tips], stopped)
+                          if i % WATCH_EVERY == 0 else [])
+            if failed:
+                failure = failure or failed[0][1]
+                if not keep_going:
                     break
+                for a, why in failed:
+                    row_fail[a], row_steps[a], stopped[a] = why, i + 1, True
+                if stopped.all():
+                    break
+                live = np.flatnonzero(~stopped).astype(np.int32)
             if progress is not None and i % every == 0:
                 progress(i, steps)
             if i == 0:
@@ -410,11 +472,17 @@ class TelehapticLoop:
         else:
             i = steps
         wall = time.perf_counter() - t0
-        done = steps if failure is None else i + 1
+        done = steps if failure is None or keep_going else i + 1
+        if keep_going:
+            done = max(row_steps)
         tr = _trace_from_log(log[:done], layout, np.arange(done) * h)
         if progress is not None:
             progress(steps, steps)
-        return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure)
+        result = RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
+                           rows=act.rows)
+        if keep_going and failure is not None:
+            result.row_failures, result.row_steps = tuple(row_fail), tuple(row_steps)
+        return result
 
 
 def _row_layout(nq: int, history_width: int) -> dict:

@@ -21,6 +21,7 @@ preallocated outputs; the random parts are drawn once, before the run.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -47,8 +48,8 @@ def _impedance_kernel(
 
 @njit(cache=True)
 def _trainee_kernel(
-    k: float,
-    b: float,
+    k: np.ndarray,
+    b: np.ndarray,
     wander: np.ndarray,
     push: np.ndarray,
     v: np.ndarray,
@@ -59,16 +60,16 @@ def _trainee_kernel(
     press: np.ndarray,
     out: np.ndarray,
 ) -> None:
-    """out = K w - B v + p + c for (n_sim, 3): the trainee's wander, damping, pushes and
-    contour-following press ``c``, which follows press_force * (-f_env / |f_env|) while the
-    felt force |f_env| exceeds ``threshold`` (0 otherwise) with the first-order lag
-    c += press_alpha (target - c)."""
+    """out = K w - B v + p + c for (n_sim, 3), with K ``k`` and B ``b`` per simulation
+    (n_sim,): the trainee's wander, damping, pushes and contour-following press ``c``,
+    which follows press_force * (-f_env / |f_env|) while the felt force |f_env| exceeds
+    ``threshold`` (0 otherwise) with the first-order lag c += press_alpha (target - c)."""
     for a in range(v.shape[0]):
         mag = np.sqrt(f_env[a, 0] ** 2 + f_env[a, 1] ** 2 + f_env[a, 2] ** 2)
         scale = -press_force / mag if mag > threshold else 0.0
         for c in range(3):
             press[a, c] += press_alpha * (scale * f_env[a, c] - press[a, c])
-            out[a, c] = k * wander[a, c] - b * v[a, c] + push[a, c] + press[a, c]
+            out[a, c] = k[a] * wander[a, c] - b[a] * v[a, c] + push[a, c] + press[a, c]
 
 
 @dataclass(frozen=True)
@@ -290,21 +291,29 @@ class TraineeHand:
     Force on the tip: F = K w(t) - B v_tip + p(t), with w the wander offset of the intent
     from the stylus (the trainee goes with the guidance) and p the push pulses; both are
     drawn up front: ``wander`` and ``push`` of shape (n_steps, n_sim, 3) [m], [N].
+    ``impedance`` is the hand of every simulation, or one per simulation (a batch whose
+    rows differ in the trainee's stiffness and damping; the mass is the scene's).
     """
 
     def __init__(
         self,
         wander: np.ndarray,
         push: np.ndarray,
-        impedance: HandImpedance,
+        impedance: HandImpedance | Sequence[HandImpedance],
         behaviour: TraineeBehaviour | None = None,
         timestep: float = 0.001,
     ) -> None:
         b = behaviour or TraineeBehaviour()
         self.wander = wander
         self.push = push
-        self.k = impedance.stiffness
-        self.b = impedance.damping
+        n_sim = wander.shape[1]
+        rows = [impedance] * n_sim if isinstance(impedance, HandImpedance) else list(impedance)
+        if len(rows) != n_sim:
+            raise OptionError(f"{len(rows)} trainee hands for a batch of {n_sim} simulations")
+        self.k = np.array([r.stiffness for r in rows], dtype=float)
+        """[N/m] per simulation, (n_sim,)."""
+        self.b = np.array([r.damping for r in rows], dtype=float)
+        """[N s/m] per simulation, (n_sim,)."""
         self.press_force = b.press_force
         self.press_alpha = 1.0 - np.exp(-timestep / b.press_time)
         self.press_threshold = b.press_threshold
