@@ -4,7 +4,7 @@ Claims: the bare run of the benchmark retraces the loop's trajectory exactly (so
 the same contacts), the command reports every number beside its target and writes them as
 JSON; a sweep runs the product grid, checks every value before running, keeps a failing
 point as a failed row and goes on, gives the same rows on one process or two, and an
-interrupted sweep leaves the previous table. Runs are 1.1-1.2 s (valid with holds of up to
+interrupted sweep writes its finished points. Runs are 1.1-1.2 s (valid with holds of up to
 0.5 s at each end) to keep the file fast.
 """
 
@@ -285,7 +285,7 @@ class _InterruptAfterFirst:
         pass
 
 
-def test_interrupted_sweep_exits_130_and_leaves_the_previous_table(
+def test_interrupted_sweep_exits_130_writing_finished_points_and_the_rest_incomplete(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
     import telehaptic_mj.cli.sweep as cli_sweep
@@ -295,8 +295,11 @@ def test_interrupted_sweep_exits_130_and_leaves_the_previous_table(
     monkeypatch.setattr(cli_sweep, "Progress", _InterruptAfterFirst)
     rc = _call(["sweep", *GRID, "--jobs", "1", "--out", str(out)])
     assert rc == 130
-    assert capsys.readouterr().err.splitlines() == ["telehaptic sweep: interrupted"]
-    assert out.read_text() == "previous,table\n1,2\n"
+    err = capsys.readouterr().err.splitlines()
+    assert len(err) == 1 and err[0].startswith("telehaptic sweep: interrupted; wrote")
+    rows = _read(out.read_text())
+    # trainee_mass changes the model: two batches, (0, 2) and (1, 3); the first finished.
+    assert [r["status"] for r in rows] == ["ok", "incomplete", "failed", "incomplete"]
     assert [p.name for p in tmp_path.iterdir()] == ["grid.csv"]
 
 

@@ -24,11 +24,23 @@ trainer moves, x the thesis's: one pass over the curve in 11 s between 0.5 s res
 part-way along the curve.
 
 Each point is one run (one case, one seed, one value of every parameter); the table has a
-row per point: the point, status (ok / failed), error (why it failed), wall time, and the
+row per point: the point, the run settings (speed, duration_s, curve, curve_sha256),
+status (ok / failed / incomplete), error (why it failed), steps, wall time, and the
 metrics of 'telehaptic run'. A failed point is kept as a failed row and the sweep goes on.
 
-exit codes: 0 every point ok, 2 bad input (one line says what), 3 some point failed (the
-table is still written).
+Points that share a scene run together in one batch of simulations (mujoco.batch): the
+seeds and kp_scale, kd_scale, rho, budget, push_force, push_rate, wander_std, trainee_k,
+trainee_b may differ within a batch; every other parameter's values start batches of their
+own. A row is the same, bit for bit, as the point run alone. The batches run on --jobs
+processes, or on a Ray cluster with --cluster (the extra: pip install '.[cluster]').
+
+Ctrl-C writes the points finished so far to --out, the others as rows with status
+'incomplete', and exits 130; the same command with --resume runs only those. The table is
+also rewritten as batches finish (at most every few seconds), so a killed sweep keeps
+most of its work.
+
+exit codes: 0 every point ok, 2 bad input (one line says what; also a --resume table of
+another sweep), 3 some point failed (the table is still written), 130 interrupted.
 
 examples:
   telehaptic sweep --case 3 --param contact_k=0.3,0.6,1.2 --param lam=0.95,0.98 \\
@@ -114,14 +126,40 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help="worker processes (default: the CPUs available)",
     )
+    p.add_argument(
+        "--cluster",
+        metavar="ADDRESS",
+        help="run the batches on a Ray cluster: HOST:PORT of a running one (ray start "
+        "--head prints it), or 'local' for a private instance on this machine with --jobs "
+        "CPUs; every node needs this package's version installed",
+    )
     p.add_argument("--out", type=Path, required=True, metavar="PATH", help="the CSV table")
+    p.add_argument(
+        "--resume",
+        action="store_true",
+        help="--out is an interrupted table of this same sweep: run only its incomplete "
+        "points (a table of another sweep is refused)",
+    )
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
 
+CHECKPOINT_EVERY = 5.0
+"""[s] Least time between two rewrites of the table while the sweep runs."""
+
+
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.sim.sweep import make_spec, run_sweep
+    import time
+
+    from telehaptic_mj.sim.sweep import (
+        SweepInterrupted,
+        bare_batch_rate,
+        make_spec,
+        plan_batches,
+        resume_rows,
+        run_sweep,
+    )
 
     if args.out.suffix.lower() != ".csv":
         raise OptionError(f"--out {args.out}: the table is CSV; its name must end in .csv")
@@ -132,20 +170,64 @@ def main(args: argparse.Namespace) -> int:
         raise OptionError("--speed and --param speed=...: give the trainer's speed once")
     speed = 1.0 if args.speed is None else args.speed
     spec = make_spec(args.case, params, args.seeds, args.duration, args.curve, speed)
+    finished = resume_rows(spec, args.out) if args.resume else {}
     n = len(spec.points())
     jobs = min(args.jobs or default_jobs(), n)
+    backend = None
+    if args.cluster is not None:
+        from telehaptic_mj.sim.cluster import LOCAL, RayBackend
+
+        cpus = (args.jobs or default_jobs()) if args.cluster == LOCAL else None
+        backend = RayBackend(args.cluster, cpus)
+        jobs = backend.workers
     bar = Progress(enabled=not args.quiet)
+    last = [time.monotonic() - CHECKPOINT_EVERY]
+
+    def checkpoint(rows: list[dict]) -> None:
+        if time.monotonic() - last[0] >= CHECKPOINT_EVERY:
+            write_csv(rows, args.out)
+            last[0] = time.monotonic()
+
+    t0 = time.perf_counter()
     try:
-        rows = run_sweep(spec, jobs, lambda done, total: bar.update("sweep", done, total))
+        rows = run_sweep(
+            spec, jobs, lambda done, total: bar.update("sweep", done, total),
+            backend=backend, finished=finished, checkpoint=checkpoint,
+        )
+    except SweepInterrupted as stop:
+        bar.close()
+        write_csv(stop.rows, args.out)
+        left = sum(r["status"] == "incomplete" for r in stop.rows)
+        print(
+            f"telehaptic sweep: interrupted; wrote {args.out} with {n - left} of {n} points "
+            f"finished and {left} marked incomplete; the same command with --resume runs them",
+            file=sys.stderr,
+        )
+        return 130
     finally:
         bar.close()
+    wall = time.perf_counter() - t0
     write_csv(rows, args.out)
-    failed = [r for r in rows if r["status"] != "ok"]
-    wall = sum(r["wall_s"] for r in rows)
+    failed = [r for r in rows if r["status"] not in ("ok",)]
+    ran = [r for r in rows if r["index"] not in finished]
+    where = (f"on the cluster ({jobs} CPUs)" if args.cluster is not None
+             else f"on {jobs} process{'es' if jobs > 1 else ''}")
     print(
-        f"{n} points on {jobs} process{'es' if jobs > 1 else ''}: {n - len(failed)} ok, "
-        f"{len(failed)} failed ({wall:.1f} s of run time); wrote {args.out}"
+        f"{n} points {where}: {n - len(failed)} ok, {len(failed)} failed"
+        f"{f' ({len(finished)} kept from {args.out})' if finished else ''}; wrote {args.out}"
     )
+    if ran:
+        simulated = sum(int(r["steps"]) for r in ran) * 1e-3  # the loop's 1 ms steps
+        batches = plan_batches([p for p in spec.points() if p.index not in finished], jobs,
+                               spec.duration)
+        size = max(len(b) for b in batches)
+        bare = bare_batch_rate(spec, size, jobs)
+        print(
+            f"rate: {simulated / wall:.1f} simulated s per wall s in aggregate "
+            f"({len(ran)} runs in {len(batches)} batches of up to {size}, {wall:.1f} s); "
+            f"bare batched stepping of the same scene, {size} simulations on {jobs} "
+            f"thread{'s' if jobs > 1 else ''}: {bare:.1f} ({simulated / wall / bare:.0%})"
+        )
     for r in failed:
         print(f"telehaptic sweep: point {r['index']} failed: {r['error']}", file=sys.stderr)
     return 3 if failed else 0
