@@ -13,6 +13,7 @@ file is read from the same path on every node. Ray is imported only here, on use
 from __future__ import annotations
 
 import importlib.util
+import logging
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -43,6 +44,9 @@ class RayBackend:
         import ray
 
         self.ray = ray
+        # Ray's own notices (token set-up, start-up) would add lines to the command's
+        # output; its errors still come out as exceptions.
+        logging.getLogger("ray").setLevel(logging.ERROR)
         kwargs: dict[str, Any] = dict(
             include_dashboard=False, log_to_driver=False, configure_logging=False)
         try:
