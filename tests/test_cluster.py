@@ -3,7 +3,8 @@
 Claims: a sweep through a local Ray instance writes the in-process sweep's CSV bit for bit
 (timing cells aside), a failed point included, and prints the same summary; Ctrl-C during
 it writes the finished points and marks the rest incomplete, exits 130 with one line and
-leaves no Ray instance running; without Ray, --cluster is refused with one line.
+leaves no Ray instance running; without Ray, or with an address that is malformed or
+where nothing answers, --cluster is refused with one line.
 Each test starts its own local instance (a few seconds on two cores): the grid is small.
 """
 
@@ -105,4 +106,19 @@ def test_without_ray_the_cluster_option_is_refused_with_one_line(
     assert _call(["sweep", *GRID, "--cluster", "local", "--out", str(out)]) == 2
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1 and "[cluster]" in err
+    assert not out.exists()
+
+
+@pytest.mark.parametrize(
+    ("address", "words"),
+    [("nohost", "HOST:PORT"), ("127.0.0.1:0", "HOST:PORT"), ("127.0.0.1:x", "HOST:PORT"),
+     ("127.0.0.1:1", "no Ray head answers")],
+)
+def test_a_bad_or_silent_cluster_address_is_refused_with_one_line(
+    tmp_path: Path, capsys: pytest.CaptureFixture[str], address: str, words: str
+) -> None:
+    out = tmp_path / "s.csv"
+    assert _call(["sweep", *GRID, "--cluster", address, "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert len(err.splitlines()) == 1 and words in err and f"--cluster {address}" in err
     assert not out.exists()

@@ -217,11 +217,11 @@ def main(args: argparse.Namespace) -> int:
         f"{f' ({len(finished)} kept from {args.out})' if finished else ''}; wrote {args.out}"
     )
     if ran:
-        simulated = sum(int(r["steps"]) for r in ran) * 1e-3  # the loop's 1 ms steps
         batches = plan_batches([p for p in spec.points() if p.index not in finished], jobs,
                                spec.duration)
         size = max(len(b) for b in batches)
-        bare = bare_batch_rate(spec, size, jobs)
+        bare, h = bare_batch_rate(spec, size, jobs)
+        simulated = sum(int(r["steps"]) for r in ran) * h
         print(
             f"rate: {simulated / wall:.1f} simulated s per wall s in aggregate "
             f"({len(ran)} runs in {len(batches)} batches of up to {size}, {wall:.1f} s); "

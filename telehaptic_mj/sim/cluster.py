@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import importlib.util
 import logging
+import socket
 from collections.abc import Callable, Iterator, Sequence
 from typing import Any
 
@@ -28,6 +29,32 @@ def ray_available() -> bool:
     return importlib.util.find_spec("ray") is not None
 
 
+CONNECT_TIMEOUT = 5.0
+"""[s] How long the head's address may take to answer before the sweep gives up (Ray
+itself would retry for minutes, printing a warning every few seconds)."""
+
+
+def check_address(address: str) -> tuple[str, int]:
+    """``HOST:PORT`` of a running Ray head, checked to answer (raises :class:`OptionError`
+    with one line otherwise)."""
+    host, sep, port_text = address.rpartition(":")
+    where = f"--cluster {address}"
+    if not sep or not host or not port_text.isdigit() or not 0 < int(port_text) < 65536:
+        raise OptionError(
+            f"{where}: expected HOST:PORT of a Ray head (ray start --head prints it, port "
+            f"6379 by default) or '{LOCAL}'")
+    port = int(port_text)
+    try:
+        with socket.create_connection((host, port), timeout=CONNECT_TIMEOUT):
+            pass
+    except OSError as exc:
+        reason = exc.strerror or type(exc).__name__
+        raise OptionError(
+            f"{where}: no Ray head answers there ({reason}); start one with ray start "
+            "--head") from None
+    return host, port
+
+
 class RayBackend:
     """Batches as Ray tasks, one CPU each; ``workers`` is the cluster's CPU count.
 
@@ -37,6 +64,8 @@ class RayBackend:
     """
 
     def __init__(self, address: str, jobs: int | None = None) -> None:
+        if address != LOCAL:
+            check_address(address)
         if not ray_available():
             raise OptionError(
                 "--cluster: Ray is not installed; install the extra: pip install "

@@ -378,9 +378,9 @@ def run_sweep(
     try:
         for k, out in backend.run(run_batch, tasks):
             if isinstance(out, BaseException):
+                # run_batch catches every error of a run: what comes out is a lost worker
+                # (killed, out of memory, its node gone), the same row on every backend.
                 why = "worker process died before finishing"
-                if not isinstance(out, concurrent.futures.process.BrokenProcessPool):
-                    why = f"worker failed: {type(out).__name__}: {out}"
                 out = [make_row(p, settings, "failed", why) for p in batches[k]]
             for row in out:
                 rows[row["index"]] = row
@@ -457,8 +457,9 @@ def resume_rows(spec: SweepSpec, path: str | os.PathLike[str]) -> dict[int, dict
 
 def bare_batch_rate(
     spec: SweepSpec, n_sim: int, nthread: int, seconds: float = 1.0
-) -> float:
-    """Simulated seconds per wall second of the sweep's first point's scene stepped bare:
+) -> tuple[float, float]:
+    """(rate, time step [s]): the rate in simulated seconds per wall second of the sweep's
+    first point's scene stepped bare:
     ``n_sim`` copies in one ``mujoco.batch`` on ``nthread`` threads, each replaying the
     controls and hand forces the loop applied in a run of ``seconds`` (at most the sweep's
     duration) from the same initial state, so they make the loop's contacts. The only
@@ -492,4 +493,5 @@ def bare_batch_rate(
         b_xfrc[:, hs, :3] = hand[i, 1]
         batch.step(stage=stage)
     wall = time.perf_counter() - t0
-    return n_sim * steps * float(model.opt.timestep) / max(wall, 1e-12)
+    h = float(model.opt.timestep)
+    return n_sim * steps * h / max(wall, 1e-12), h
