@@ -107,22 +107,24 @@ def test_points_of_one_scene_share_a_batch_and_each_scene_has_its_own() -> None:
 # --- a batch equals its points run alone -------------------------------------------------------
 
 # Case 3 (RLS, in contact) on a 10 g trainee hand: rows differ in seed, gains, RLS
-# weighting and budget and the trainee's stiffness, damping and pushes. trainee_b = 500 N s/m
-# on 10 g is an explicit damper far past h B / m < 2: that row goes unstable in a few steps.
+# forgetting, weighting and budget and the trainee's stiffness, damping and pushes.
+# trainee_b = 500 N s/m on 10 g is an explicit damper far past h B / m < 2: that row goes
+# unstable in a few steps.
 ROWS = [
     {"seed": 0},
     {"seed": 1, "kp_scale": 2.0, "kd_scale": 0.5},
-    {"seed": 2, "rho": 1e-6, "budget": 0.5},
+    {"seed": 2, "rho": 1e-6, "budget": 0.5, "lam": 0.95},
     {"seed": 0, "trainee_k": 300.0, "push_force": 3.0, "wander_std": 2.0},
     {"seed": 3, "trainee_b": 500.0},
     {"seed": 4, "push_rate": 1.0, "trainee_b": 20.0},
 ]
 
 
-NAMES = ("kp_scale", "kd_scale", "rho", "budget", "trainee_k", "push_force", "wander_std",
-         "trainee_b", "push_rate")
-DEFAULTS = {"kp_scale": 1.0, "kd_scale": 1.0, "rho": 1e-9, "budget": 0.9, "trainee_k": 135.0,
-            "push_force": 1.2, "wander_std": 1.0, "trainee_b": 6.45, "push_rate": 0.25}
+NAMES = ("kp_scale", "kd_scale", "lam", "rho", "budget", "trainee_k", "push_force",
+         "wander_std", "trainee_b", "push_rate")
+DEFAULTS = {"kp_scale": 1.0, "kd_scale": 1.0, "lam": 0.98, "rho": 1e-9, "budget": 0.9,
+            "trainee_k": 135.0, "push_force": 1.2, "wander_std": 1.0, "trainee_b": 6.45,
+            "push_rate": 0.25}
 """The run's defaults in the parameters' units (README's sweep table)."""
 
 
@@ -245,3 +247,13 @@ def test_resume_without_a_table_exits_2(tmp_path: Path, capsys: pytest.CaptureFi
     assert _call(["sweep", "--case", "1", "--quiet", "--out", str(out), "--resume"]) == 2
     err = capsys.readouterr().err
     assert len(err.splitlines()) == 1 and "nothing to resume" in err
+
+
+def test_the_help_names_exactly_the_parameters_that_share_a_batch() -> None:
+    from telehaptic_mj.cli.sweep import EPILOG
+
+    text = " ".join(EPILOG.split())
+    start = text.index("Points that share a scene")
+    paragraph = text[start : text.index("may differ within a batch", start)]
+    named = {name for name in PARAMS if f" {name}," in paragraph or f" {name} " in paragraph}
+    assert named == set(ROW_PARAMS)

@@ -29,10 +29,11 @@ status (ok / failed / incomplete), error (why it failed), steps, wall time, and 
 metrics of 'telehaptic run'. A failed point is kept as a failed row and the sweep goes on.
 
 Points that share a scene run together in one batch of simulations (mujoco.batch): the
-seeds and kp_scale, kd_scale, rho, budget, push_force, push_rate, wander_std, trainee_k,
-trainee_b may differ within a batch; every other parameter's values start batches of their
-own. A row is the same, bit for bit, as the point run alone. The batches run on --jobs
-processes, or on a Ray cluster with --cluster (the extra: pip install '.[cluster]').
+seeds and kp_scale, kd_scale, lam, rho, budget, push_force, push_rate, wander_std,
+trainee_k, trainee_b may differ within a batch; every other parameter's values start
+batches of their own. A row is the same, bit for bit, as the point run alone. The
+batches run on --jobs processes, or on a Ray cluster with --cluster (the extra: pip
+install '.[cluster]').
 
 Ctrl-C writes the points finished so far to --out, the others as rows with status
 'incomplete', and exits 130; the same command with --resume runs only those. The table is
@@ -47,6 +48,9 @@ examples:
       --seeds 0,1,2 --jobs 2 --out sweep.csv --duration 4
   telehaptic sweep --case 2,3,4 --param kp_scale=0.5,1,2 --out gains.csv
   telehaptic sweep --case 2,3 --param speed=0.5,1,2 --duration 60 --out speed.csv
+  telehaptic sweep --case 2,3 --param speed=0.5,1,2 --duration 60 --out speed.csv --resume
+  telehaptic sweep --case 3 --seeds 0,1,2,3,4,5,6,7 --param kp_scale=0.5,1,2 --cluster HEAD:6379 \\
+      --out big.csv
 """
 
 

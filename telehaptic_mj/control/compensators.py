@@ -150,7 +150,7 @@ def _rls_correction_kernel(
     tau_env: np.ndarray,
     tau_servo: np.ndarray,
     hist: np.ndarray,
-    lam: float,
+    lam: np.ndarray,
     p_max: float,
     b1_max: np.ndarray,
     b1_lo: np.ndarray,
@@ -167,7 +167,7 @@ def _rls_correction_kernel(
     docstring for the equations). ``hist`` (n_sim, 3, 4) holds e(t-1), e(t-2), d(t-1),
     d(t-2); d(t-1) gets tau_env(t-1) added here, its servo and correction parts were stored
     by :meth:`RLSCompensation.applied`. ``q`` is the filters' state (``BatchRLS.q``);
-    ``rho`` (n_sim,) and ``k_avail`` (n_sim, 3) are per simulation."""
+    ``lam`` (n_sim,), ``rho`` (n_sim,) and ``k_avail`` (n_sim, 3) are per simulation."""
     n_sim = error.shape[0]
     n = q.shape[2] - 1
     for a in range(n_sim):
@@ -268,17 +268,20 @@ class RLSCompensation(Compensator):
         k_avail: np.ndarray | None = None,
         dead_zone: np.ndarray | None = None,
         rho: np.ndarray | None = None,
+        lam: np.ndarray | None = None,
     ) -> None:
         """``k_avail`` (3,) or (n_sim, 3) [N m/rad]: the stiffness the correction may add
         per joint (:attr:`RLSSettings.budget`), for every simulation or per simulation;
         None: no cap. ``dead_zone`` (3,) [rad]: the filters' dead zone per joint
-        (:attr:`RLSSettings.dead_zone` encoder counts); None: none. ``rho`` (n_sim,): the
-        control weighting per simulation (None: ``settings.rho`` for all)."""
+        (:attr:`RLSSettings.dead_zone` encoder counts); None: none. ``rho`` (n_sim,) and
+        ``lam`` (n_sim,): the control weighting and the forgetting factor per simulation
+        (None: ``settings.rho``, ``settings.lam`` for all)."""
         super().__init__(n_sim)
         s = settings or RLSSettings()
         k = np.full(3, np.inf) if k_avail is None else np.asarray(k_avail, float)
         self.k_avail = np.ascontiguousarray(np.broadcast_to(k, (n_sim, 3)))
         self.rho = np.full(n_sim, s.rho) if rho is None else np.asarray(rho, float).reshape(n_sim)
+        self.lam = np.full(n_sim, s.lam) if lam is None else np.asarray(lam, float).reshape(n_sim)
         self.dead_zone = np.zeros(3) if dead_zone is None else np.asarray(dead_zone, float)
         self.settings = s
         self.rls = BatchRLS(n_sim, 3, 4, lam=s.lam, p0=s.p0, p_max=s.p_max, theta0=theta0)
@@ -303,7 +306,7 @@ class RLSCompensation(Compensator):
         self._steps += 1
         _rls_correction_kernel(
             self.rls.q, self._work, self._e, self._phi, error, tau_env, tau_servo,
-            self._hist, st.lam, self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
+            self._hist, self.lam, self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
             st.b1_min,
             update, self._steps > st.warmup, st.disturbance, self.dead_zone, self.tau,
         )

@@ -27,7 +27,7 @@ def rls_update_kernel(
     q: np.ndarray,
     phi: np.ndarray,
     y: np.ndarray,
-    lam: float,
+    lam: np.ndarray,
     p_max: float,
     w: np.ndarray,
     e_out: np.ndarray,
@@ -39,7 +39,8 @@ def rls_update_kernel(
     the P block scaled by 1/lambda_t and the loss by lambda_t (:class:`BatchRLS` for the
     equations).
 
-    lambda_t = lambda while trace(P) <= lambda p_max, else 1 (``p_max`` <= 0: no guard).
+    lambda_t = lambda while trace(P) <= lambda p_max, else 1 (``p_max`` <= 0: no guard);
+    ``lam`` (n_sim,) is lambda per simulation.
     ``w`` (n+1,) is a work buffer; ``e_out`` (n_sim, n_ch) receives the a-priori errors.
     ``dead_zone`` (n_ch,): a channel whose a-priori error is within it is not updated (a
     dead zone, Peterson and Narendra, "Bounded error adaptive control", IEEE Trans.
@@ -59,8 +60,9 @@ def rls_update_kernel(
     """
     n_sim, n_ch, n1, _ = q.shape
     n = n1 - 1
-    inv_lam = 1.0 / lam
     for a in range(n_sim):
+        lam_a = lam[a]
+        inv_lam = 1.0 / lam_a
         for c in range(n_ch):
             qq = q[a, c]
             forget = True
@@ -68,13 +70,13 @@ def rls_update_kernel(
                 trace = 0.0
                 for i in range(n):
                     trace += qq[i, i]
-                forget = trace <= lam * p_max
+                forget = trace <= lam_a * p_max
             for i in range(n1):
                 acc = 0.0
                 for j in range(n):
                     acc += qq[i, j] * phi[a, c, j]
                 w[i] = acc
-            den = lam if forget else 1.0
+            den = lam_a if forget else 1.0
             for j in range(n):
                 den += phi[a, c, j] * w[j]
             w[n] -= y[a, c]
@@ -90,7 +92,7 @@ def rls_update_kernel(
                 for i in range(n):
                     for j in range(n):
                         qq[i, j] *= inv_lam
-                qq[n, n] *= lam
+                qq[n, n] *= lam_a
 
 
 def _check_positive_int(name: str, value: object) -> int:
@@ -193,6 +195,7 @@ class BatchRLS:
         self.n_ch = _check_positive_int("n_ch", n_ch)
         self.n_par = n = _check_positive_int("n_par", n_par)
         self.lam = _check_lam(lam)
+        self._lam = np.full(n_sim, self.lam)  # the compiled step takes lambda per simulation
         self.p0 = _check_positive("p0", p0)
         self.p_max = None if p_max is None else _check_positive("p_max", p_max)
         batch = (self.n_sim, self.n_ch)
@@ -239,7 +242,7 @@ class BatchRLS:
             internal buffer, overwritten by the next update: copy it to keep it.
         """
         rls_update_kernel(
-            self._q, phi, y, self.lam, -1.0 if self.p_max is None else self.p_max,
+            self._q, phi, y, self._lam, -1.0 if self.p_max is None else self.p_max,
             self._work, self._e, self._dead_zone,
         )
         return self._e

@@ -112,6 +112,7 @@ class Actors:
                 self.n_sim, c.rls, self.rls_prior(), k_avail=k_avail,
                 dead_zone=c.rls.dead_zone * encoder_quantum(slave, self.profiles[1]),
                 rho=np.array([r.rls.rho for r in self.rows]),
+                lam=np.array([r.rls.lam for r in self.rows]),
             )
         else:
             comp = comp_cls(self.n_sim)

@@ -82,6 +82,7 @@ ROW_FIELDS = (
     "seeds",
     "gains.kp",
     "gains.kd",
+    "rls.lam",
     "rls.rho",
     "rls.budget",
     "trainee.stiffness",
@@ -93,11 +94,11 @@ ROW_FIELDS = (
     "behaviour.push_time",
 )
 """The fields in which the simulations of one batch (rows of one ``mujoco.batch``) may
-differ: the seed, the coupling's gains, the correction's weighting and budget, the
-trainee's stiffness, damping and drawn behaviour. Everything else is shared by the rows:
-what changes the compiled model (the curve, the contact's K and B, the hands' masses),
-the trainer's plan and the sensing (one plan and one sensor profile per batch), and the
-filters' forgetting factor."""
+differ: the seed, the coupling's gains, the filters' forgetting factor, the correction's
+weighting and budget, the trainee's stiffness, damping and drawn behaviour. Everything
+else is shared by the rows: what changes the compiled model (the curve, the contact's K
+and B, the hands' masses), the trainer's plan and the sensing (one plan and one sensor
+profile per batch)."""
 
 
 def shared_part(config: RunConfig) -> RunConfig:

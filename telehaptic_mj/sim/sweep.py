@@ -40,13 +40,13 @@ from telehaptic_mj.world.curve_files import load_curve
 from telehaptic_mj.world.curves import Curve
 
 ROW_PARAMS = frozenset(
-    {"kp_scale", "kd_scale", "rho", "budget", "push_force", "push_rate", "wander_std",
+    {"kp_scale", "kd_scale", "lam", "rho", "budget", "push_force", "push_rate", "wander_std",
      "trainee_k", "trainee_b"}
 )
 """The sweep parameters whose values may differ between the rows of one batch (they set
 only :data:`telehaptic_mj.sim.config.ROW_FIELDS`). The others — the contact's K and B and
-the trainee's mass (the compiled model), the trainer's speed (its plan), the sensing, the
-forgetting factor — start a batch of their own per value."""
+the trainee's mass (the compiled model), the trainer's speed (its plan), the sensing —
+start a batch of their own per value."""
 MAX_BATCH = 16
 """Most simulations in one batch: enough to amortise the loop's per-step Python calls."""
 LOG_BUDGET = 256e6
