@@ -1,0 +1,463 @@
+"""Making curve files for a lesson: a line graph from a function or from data.
+
+* :func:`compile_expression` — a safe evaluator of ``y = f(x)`` text: a whitelisted walk
+  over Python's syntax tree (numbers, ``x``, ``pi``/``e``/``tau``, + - * / % **, and a
+  list of numpy functions); anything else is refused with one line;
+* :func:`read_csv_points` — x, y columns from a CSV file, every problem one line naming
+  the file and the line;
+* :func:`fit_points`, :func:`scale_points` — data units to metres in the workspace;
+* :func:`graph_curve` — graph points (x, y) [m] to a curve file's data (spheres or a
+  tube whose tip ride line is the graph), checked by
+  :func:`telehaptic_mj.world.curve_files.curve_from_dict` exactly as ``load_curve`` checks
+  a file, plus the primitives' spacing;
+* :func:`axis_curves` — the tactile x and y axes (optionally dotted at the tick marks)
+  as separate, lower sphere curves, one file each.
+
+The graph lies in a vertical plane facing the user (the built-in curves' layout): the tip
+rides on the plane z = ``plane_z``; spheres sit behind it so their tops carry the tip there.
+"""
+
+from __future__ import annotations
+
+import ast
+import csv
+import math
+from collections.abc import Callable
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.errors import CurveFileError, InputError
+from telehaptic_mj.world.curve_files import MAX_CONTROL_POINTS, MIN_CONTROL_POINTS, curve_from_dict
+from telehaptic_mj.world.curves import Curve
+
+FUNCTIONS: dict[str, Callable[..., np.ndarray]] = {
+    "sin": np.sin, "cos": np.cos, "tan": np.tan,
+    "arcsin": np.arcsin, "arccos": np.arccos, "arctan": np.arctan,
+    "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
+    "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh,
+    "exp": np.exp, "log": np.log, "log10": np.log10, "log2": np.log2,
+    "sqrt": np.sqrt, "abs": np.abs, "sign": np.sign, "floor": np.floor, "ceil": np.ceil,
+    "minimum": np.minimum, "maximum": np.maximum, "hypot": np.hypot, "arctan2": np.arctan2,
+}
+"""The functions an expression may call (numpy ufuncs, elementwise)."""
+CONSTANTS = {"pi": math.pi, "e": math.e, "tau": math.tau}
+VARIABLE = "x"
+MAX_EXPRESSION_LENGTH = 500
+MAX_NODES = 300
+"""An expression of more syntax nodes than this is not a formula a teacher types."""
+MAX_EXPONENT = 64.0
+"""|constant exponent| above this is refused: x**1000 is a typo, and an integer power
+tower (9**9**9) would make Python compute a number of millions of digits."""
+CONTROL_STEP = 0.0025
+"""[m] Spacing in x of the control points sampled from a function: the cubic spline then
+stays within ~1e-7 m of a smooth graph of the workspace's size (the round-trip test)."""
+SPHERE_RADIUS = 0.004
+"""[m] Default sphere radius (the built-in curves' 8 mm bumps)."""
+SPHERE_SPACING = 0.0041
+"""[m] Default sphere spacing (the built-ins': a continuous raised line, 0.27 mm dips)."""
+TORUS_MAJOR = TIP_RADIUS + 0.0003 + 0.002
+"""[m] Default tube ring radius: the 4 mm tip, 0.3 mm clearance, a 2 mm wall."""
+TORUS_MINOR = 0.002
+TORUS_SPACING = 0.0026
+"""[m] Default ring spacing: neighbouring 4 mm thick walls overlap (closed wall)."""
+FIT_WIDTH = 0.12
+FIT_HEIGHT = 0.06
+"""[m] The box ``--fit`` maps the data into, centred on the origin (the built-in sine's
+size: inside both devices' reach with margin)."""
+AXIS_RADIUS = 0.0015
+"""[m] Sphere radius of the tactile axes: 3 mm bumps, finer than the graph's 8 mm."""
+AXIS_DROP = 0.003
+"""[m] How much lower than the graph the axes' tops are (the tip rides on the axes
+3 mm behind the graph's ride plane): the student feels the graph stand out of them."""
+AXIS_SPACING = 0.0028
+"""[m] Spacing of a continuous axis's spheres (< their 3 mm diameter: no gap)."""
+
+
+# --- the expression evaluator -------------------------------------------------------------
+
+_BINARY = {
+    ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply,
+    ast.Div: np.divide, ast.Mod: np.mod, ast.Pow: np.power,
+}
+_UNARY = {ast.UAdd: np.positive, ast.USub: np.negative}
+_REFUSED = {
+    ast.Attribute: "attribute access ('.') is not allowed",
+    ast.Lambda: "lambda is not allowed",
+    ast.ListComp: "comprehensions are not allowed",
+    ast.SetComp: "comprehensions are not allowed",
+    ast.DictComp: "comprehensions are not allowed",
+    ast.GeneratorExp: "comprehensions are not allowed",
+    ast.Subscript: "indexing ('[]') is not allowed",
+    ast.Compare: "comparisons are not allowed",
+    ast.BoolOp: "'and' / 'or' are not allowed",
+    ast.IfExp: "'if ... else' is not allowed",
+    ast.NamedExpr: "':=' is not allowed",
+    ast.Starred: "'*' unpacking is not allowed",
+}
+
+
+class ExpressionError(InputError):
+    """An expression is refused: the message quotes it and says why. Exit code 2."""
+
+    def __init__(self, text: str, problem: str) -> None:
+        shown = text if len(text) <= 60 else text[:57] + "..."
+        super().__init__(f"expression {shown!r}: {problem}")
+
+
+def compile_expression(text: str) -> Callable[[np.ndarray], np.ndarray]:
+    """Check ``text`` (a formula in ``x``) and return ``f(x)`` over float arrays.
+
+    Only these are accepted: int/float literals, the name ``x``, :data:`CONSTANTS`, the
+    operators + - * / % ** and unary + -, and calls of :data:`FUNCTIONS` with positional
+    arguments. A constant exponent beyond :data:`MAX_EXPONENT` is refused. Nothing is
+    passed to ``eval``: the tree is walked and each node mapped to a numpy operation, so
+    the text cannot reach a Python object the list does not name. Raises
+    :class:`ExpressionError` (one line) on anything else.
+    """
+    if not isinstance(text, str) or not text.strip():
+        raise ExpressionError(str(text), "is empty")
+    if len(text) > MAX_EXPRESSION_LENGTH:
+        raise ExpressionError(text, f"longer than {MAX_EXPRESSION_LENGTH} characters")
+    try:
+        tree = ast.parse(text.strip(), mode="eval")
+    except SyntaxError as exc:
+        raise ExpressionError(text, f"not a formula ({exc.msg})") from None
+    except (RecursionError, MemoryError, ValueError):
+        raise ExpressionError(text, "nested too deeply") from None
+    nodes = list(ast.walk(tree))
+    if len(nodes) > MAX_NODES:
+        raise ExpressionError(text, f"more than {MAX_NODES} terms")
+    called = {id(n.func) for n in nodes if isinstance(n, ast.Call)}
+    # The constructs refused outright first, so the message names them (not the call
+    # that contains them).
+    for node in nodes:
+        for kind, why in _REFUSED.items():
+            if isinstance(node, kind):
+                raise ExpressionError(text, why)
+    for node in nodes:
+        _check_node(text, node, called)
+    body = tree.body
+
+    def f(x: np.ndarray) -> np.ndarray:
+        x = np.asarray(x, dtype=float)
+        with np.errstate(all="ignore"):
+            y = _eval(body, x)
+        return np.broadcast_to(np.asarray(y, dtype=float), x.shape).copy()
+
+    return f
+
+
+def _check_node(text: str, node: ast.AST, called: set[int]) -> None:
+    """Refuse ``node`` unless the module's whitelist allows it (``called``: ids of the
+    nodes that are the function of a call)."""
+    if isinstance(node, (ast.Expression, ast.Load, ast.operator, ast.unaryop)):
+        if isinstance(node, ast.operator) and type(node) not in _BINARY:
+            raise ExpressionError(text, f"operator {type(node).__name__} is not allowed")
+        if isinstance(node, ast.unaryop) and type(node) not in _UNARY:
+            raise ExpressionError(text, f"operator {type(node).__name__} is not allowed")
+        return
+    if isinstance(node, ast.Constant):
+        v = node.value
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ExpressionError(text, f"only numbers are allowed, got {v!r}")
+        if isinstance(v, int) and abs(v) > 10**15:
+            raise ExpressionError(text, f"the number {v} is too large")
+        return
+    if isinstance(node, ast.Name):
+        if id(node) in called:
+            return  # the Call's own check names what is allowed
+        if node.id in FUNCTIONS:
+            raise ExpressionError(text, f"{node.id!r} is a function: call it, {node.id}(...)")
+        if node.id != VARIABLE and node.id not in CONSTANTS:
+            raise ExpressionError(
+                text, f"unknown name {node.id!r}; use x, {', '.join(CONSTANTS)}"
+            )
+        return
+    if isinstance(node, ast.BinOp):
+        if isinstance(node.op, ast.Pow):
+            p = _constant_value(node.right)
+            if p is not None and not abs(p) <= MAX_EXPONENT:
+                raise ExpressionError(
+                    text, f"exponent {p:g} is too large (at most {MAX_EXPONENT:g} in size)"
+                )
+        return
+    if isinstance(node, ast.UnaryOp):
+        return
+    if isinstance(node, ast.Call):
+        if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
+            name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
+            raise ExpressionError(
+                text, f"calling {name!r} is not allowed; functions: {', '.join(sorted(FUNCTIONS))}"
+            )
+        if node.keywords:
+            raise ExpressionError(text, "keyword arguments are not allowed")
+        nargs = FUNCTIONS[node.func.id].nin
+        if len(node.args) != nargs:
+            raise ExpressionError(
+                text, f"{node.func.id} takes {nargs} argument(s), got {len(node.args)}"
+            )
+        return
+    raise ExpressionError(text, f"{type(node).__name__} is not allowed")
+
+
+def _constant_value(node: ast.AST) -> float | None:
+    """The value of a subtree without ``x`` (float arithmetic: no huge integers), or None."""
+    if any(isinstance(n, ast.Name) and n.id == VARIABLE for n in ast.walk(node)):
+        return None
+    if any(isinstance(n, ast.Call) for n in ast.walk(node)):
+        return None
+    with np.errstate(all="ignore"):
+        return float(np.ravel(_eval(node, np.zeros(1)))[0])
+
+
+def _eval(node: ast.AST, x: np.ndarray) -> Any:
+    """Evaluate a checked node over ``x``; every number is a float64 (no integer powers)."""
+    if isinstance(node, ast.Constant):
+        return np.float64(node.value)
+    if isinstance(node, ast.Name):
+        return x if node.id == VARIABLE else np.float64(CONSTANTS[node.id])
+    if isinstance(node, ast.BinOp):
+        return _BINARY[type(node.op)](_eval(node.left, x), _eval(node.right, x))
+    if isinstance(node, ast.UnaryOp):
+        return _UNARY[type(node.op)](_eval(node.operand, x))
+    if isinstance(node, ast.Call):
+        return FUNCTIONS[node.func.id](*(_eval(a, x) for a in node.args))
+    raise AssertionError(f"unchecked node {type(node).__name__}")  # _check_node refuses it
+
+
+def sample_function(
+    text: str, x_range: tuple[float, float], step: float = CONTROL_STEP
+) -> np.ndarray:
+    """Graph points (n, 2) [m] of ``y = text`` at ``x`` every ~``step`` [m] over ``x_range``.
+
+    Raises :class:`ExpressionError` if the range is empty or the function is not finite
+    (or not real) somewhere on it.
+    """
+    f = compile_expression(text)
+    a, b = (float(v) for v in x_range)
+    if not (math.isfinite(a) and math.isfinite(b) and b > a):
+        raise ExpressionError(text, f"x range {a:g}:{b:g} must have its start below its end")
+    n = min(max(MIN_CONTROL_POINTS, int(math.ceil((b - a) / step)) + 1), MAX_CONTROL_POINTS)
+    x = np.linspace(a, b, n)
+    y = f(x)
+    bad = np.flatnonzero(~np.isfinite(y))
+    if bad.size:
+        raise ExpressionError(text, f"is not finite at x = {x[bad[0]]:g} m")
+    return np.stack([x, y], axis=1)
+
+
+# --- data files ---------------------------------------------------------------------------
+
+
+def read_csv_points(path: str | Path) -> np.ndarray:
+    """x, y rows (n, 2) in data units from a CSV file.
+
+    The first two columns are read; a first row that is not numbers is a header; blank
+    lines are skipped; x must increase strictly (a line graph is a function of x). Raises
+    :class:`InputError` naming the file and the line.
+    """
+    path = Path(path)
+    try:
+        text = path.read_text(encoding="utf-8-sig")
+    except FileNotFoundError:
+        raise InputError(f"{path}: no such file") from None
+    except IsADirectoryError:
+        raise InputError(f"{path}: is a folder, not a CSV file") from None
+    except UnicodeDecodeError as exc:
+        raise InputError(f"{path}: not UTF-8 text ({exc.reason})") from None
+    except OSError as exc:
+        raise InputError(f"{path}: cannot be read ({exc.strerror})") from None
+    rows: list[tuple[float, float]] = []
+    try:
+        lines = list(csv.reader(text.splitlines()))
+    except csv.Error as exc:
+        raise InputError(f"{path}: not CSV ({exc})") from None
+    for lineno, cells in enumerate(lines, start=1):
+        cells = [c.strip() for c in cells]
+        if not any(cells):
+            continue
+        if len(cells) < 2:
+            raise InputError(f"{path}: line {lineno}: needs two columns x, y, got {len(cells)}")
+        try:
+            x, y = float(cells[0]), float(cells[1])
+        except ValueError:
+            if not rows and lineno == next(i for i, c in enumerate(lines, 1) if any(c)):
+                continue  # the header
+            raise InputError(
+                f"{path}: line {lineno}: {cells[0]!r}, {cells[1]!r} are not two numbers"
+            ) from None
+        if not (math.isfinite(x) and math.isfinite(y)):
+            raise InputError(f"{path}: line {lineno}: x and y must be finite")
+        if rows and not x > rows[-1][0]:
+            raise InputError(
+                f"{path}: line {lineno}: x = {x:g} does not increase (previous {rows[-1][0]:g}); "
+                "sort the rows by x"
+            )
+        rows.append((x, y))
+        if len(rows) > MAX_CONTROL_POINTS:
+            raise InputError(f"{path}: more than {MAX_CONTROL_POINTS} points")
+    if len(rows) < MIN_CONTROL_POINTS:
+        raise InputError(f"{path}: needs at least {MIN_CONTROL_POINTS} points, got {len(rows)}")
+    return np.array(rows)
+
+
+def scale_points(points: np.ndarray, scale: float, offset: tuple[float, float] = (0.0, 0.0)
+                 ) -> np.ndarray:
+    """Data (n, 2) to metres: ``scale`` [m per data unit] times the data, plus ``offset`` [m]."""
+    return np.asarray(points, dtype=float) * scale + np.asarray(offset, dtype=float)
+
+
+def fit_points(points: np.ndarray, width: float = FIT_WIDTH, height: float = FIT_HEIGHT
+               ) -> tuple[np.ndarray, Callable[[np.ndarray], np.ndarray]]:
+    """Data (n, 2) mapped into a box ``width`` x ``height`` [m] centred on the origin.
+
+    x and y are scaled separately (as a plot's axes are); a flat graph stays on y = 0.
+    Returns the points [m] and the map (k, 2) data -> metres (for the axes).
+    """
+    p = np.asarray(points, dtype=float)
+    lo, hi = p.min(axis=0), p.max(axis=0)
+    span = hi - lo
+    mid = 0.5 * (lo + hi)
+    k = np.array([width / span[0], height / span[1] if span[1] > 0 else 0.0])
+
+    def to_m(q: np.ndarray) -> np.ndarray:
+        return (np.asarray(q, dtype=float) - mid) * k
+
+    return to_m(p), to_m
+
+
+# --- curve data ---------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Primitives:
+    """What the graph is made of. Lengths in [m]."""
+
+    primitive: str = "sphere"
+    radius: float = SPHERE_RADIUS
+    major_radius: float = TORUS_MAJOR
+    minor_radius: float = TORUS_MINOR
+    spacing: float | None = None
+    """Arc length between neighbouring primitives; None: the default for the primitive."""
+
+    def default_spacing(self) -> float:
+        return SPHERE_SPACING if self.primitive == "sphere" else TORUS_SPACING
+
+
+def _path_length(points3: np.ndarray) -> float:
+    return float(np.linalg.norm(np.diff(points3, axis=0), axis=1).sum())
+
+
+def graph_curve(
+    graph: np.ndarray,
+    name: str,
+    prim: Primitives = Primitives(),
+    plane_z: float = 0.0,
+    description: str = "",
+    source: str = "<authoring>",
+) -> tuple[dict[str, Any], Curve]:
+    """The curve-file data and the checked curve of a line graph.
+
+    ``graph`` (n, 2) [m]: the points (x, y) the tip's centre should ride through, on the
+    plane z = ``plane_z``. Spheres sit radius + tip radius behind that plane (touch normal
+    +z) so the tip riding on their tops traces the graph; a tube's path is the graph
+    itself. The count places primitives every ``spacing`` or closer (equal arc length).
+    Checked exactly as ``load_curve`` checks a file (same one-line
+    :class:`CurveFileError`, named after ``source``), and the spacing must leave no gap:
+    at most a sphere's diameter, or a torus's wall thickness 2 r.
+    """
+    g = np.asarray(graph, dtype=float)
+    spacing = prim.default_spacing() if prim.spacing is None else float(prim.spacing)
+    if prim.primitive == "sphere":
+        gap_limit, what = 2.0 * prim.radius, "the spheres' diameter"
+        size = {"radius": prim.radius}
+        depth = prim.radius + TIP_RADIUS
+    elif prim.primitive == "torus":
+        gap_limit, what = 2.0 * prim.minor_radius, "the tori's wall thickness 2 r"
+        size = {"major_radius": prim.major_radius, "minor_radius": prim.minor_radius}
+        depth = 0.0
+    else:
+        raise CurveFileError(source, "primitive", f"unknown primitive {prim.primitive!r}")
+    if not (math.isfinite(spacing) and spacing > 0):
+        raise CurveFileError(source, "count", f"spacing must be > 0, got {spacing:g} m")
+    if spacing > gap_limit:
+        raise CurveFileError(
+            source, "count",
+            f"spacing {1e3 * spacing:.3g} mm exceeds {what} {1e3 * gap_limit:.3g} mm: the line "
+            "would have gaps",
+        )
+    points3 = np.column_stack([g[:, 0], g[:, 1], np.full(len(g), plane_z - depth)])
+    count = int(math.ceil(_path_length(points3) / spacing)) + 1
+    data: dict[str, Any] = {
+        "name": name,
+        "description": description,
+        "primitive": prim.primitive,
+        "count": count,
+        "size": size,
+        "touch_normal": [0.0, 0.0, 1.0],
+        "path": [[round(float(v), 9) for v in p] for p in points3],
+    }
+    curve = curve_from_dict(data, source=source)
+    if curve.spacing > gap_limit:  # the arc is longer than the chords' sum
+        raise CurveFileError(
+            source, "count", f"spacing {1e3 * curve.spacing:.3g} mm exceeds {what}"
+        )
+    return data, curve
+
+
+def axis_curves(
+    x_span: tuple[float, float],
+    y_span: tuple[float, float],
+    origin: tuple[float, float],
+    name: str,
+    ticks: tuple[float, float] | None = None,
+    plane_z: float = 0.0,
+    source: str = "<authoring>",
+) -> dict[str, tuple[dict[str, Any], Curve]]:
+    """The tactile x and y axes as two sphere curves, ``{"xaxis": ..., "yaxis": ...}``.
+
+    Each axis is a straight line of small spheres (:data:`AXIS_RADIUS`) through the
+    graph's ``origin`` (x0, y0) [m], spanning ``x_span`` / ``y_span`` [m], its tops
+    :data:`AXIS_DROP` lower than the graph's ride plane. Without ``ticks`` the spheres
+    touch (a continuous line); with ``ticks`` (dx, dy) [m] there is one sphere per tick
+    mark, the spans widened to whole ticks from the origin: a dotted axis whose dots are
+    the ticks, one of them on the origin. The file format holds one curve, so each axis
+    is its own file; they are checked like any curve file.
+    """
+    out: dict[str, tuple[dict[str, Any], Curve]] = {}
+    z = plane_z - AXIS_DROP - AXIS_RADIUS - TIP_RADIUS
+    for k, key in enumerate(("xaxis", "yaxis")):
+        lo, hi = (x_span, y_span)[k]
+        o = origin[k]
+        if ticks is not None:
+            step = float(ticks[k])
+            if not (math.isfinite(step) and step > 0):
+                raise CurveFileError(source, "ticks", f"tick step must be > 0, got {step:g} m")
+            lo = o + math.floor((lo - o) / step + 1e-9) * step
+            hi = o + math.ceil((hi - o) / step - 1e-9) * step
+            count = int(round((hi - lo) / step)) + 1
+        else:
+            count = int(math.ceil((hi - lo) / AXIS_SPACING)) + 1
+        if count < 2 or not hi > lo:
+            raise CurveFileError(source, "path", f"the {key} has no length")
+        t = np.linspace(lo, hi, MIN_CONTROL_POINTS)
+        pts = np.zeros((MIN_CONTROL_POINTS, 3))
+        pts[:, k] = t
+        pts[:, 1 - k] = origin[1 - k]
+        pts[:, 2] = z
+        data = {
+            "name": f"{name}_{key}",
+            "description": f"tactile {'x' if k == 0 else 'y'} axis of {name}"
+            + (f", one bump per tick every {1e3 * ticks[k]:.4g} mm" if ticks else ""),
+            "primitive": "sphere",
+            "count": count,
+            "size": {"radius": AXIS_RADIUS},
+            "touch_normal": [0.0, 0.0, 1.0],
+            "path": [[round(float(v), 9) for v in p] for p in pts],
+        }
+        out[key] = (data, curve_from_dict(data, source=f"{source} ({key})"))
+    return out
