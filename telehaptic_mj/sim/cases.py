@@ -30,6 +30,7 @@ from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.world.curve_files import builtin_curve, curve_from_dict
 from telehaptic_mj.world.curves import Curve
+from telehaptic_mj.world.field import FieldParams
 
 
 @dataclass(frozen=True)
@@ -43,6 +44,8 @@ class Case:
     """The coupling this case uses instead of the run's (a baseline's gains)."""
     rls: tuple[tuple[str, Any], ...] = ()
     """RLSSettings fields this case sets on top of the run's."""
+    field: FieldParams | None = None
+    """The attractive field this case renders on the slave (:mod:`telehaptic_mj.world.field`)."""
 
 
 BEST_PD = CouplingGains(kp=(77.38, 77.38, 48.38), kd=(2.4, 2.4, 1.8))
@@ -60,10 +63,18 @@ CASES: dict[str, Case] = {
                     rls=(("adapt", False),)),
     "3w0": Case("3w0", "spheres, RLS from w(0) = 0", "spheres", "rls",
                 rls=(("prior", False),)),
+    # The thesis's other solution (Sections 1.2, 5.4): case 3 plus an attractive field
+    # toward the ride line; the field's 0.5 N/mm comes out of the RLS correction's share
+    # of the stiffness budget (0.9 - 0.5 / 1.86 of K_max), so the sum stays within it.
+    "3field": Case("3field", "spheres, RLS, magnetic field", "spheres", "rls",
+                   rls=(("budget", 0.9 - FieldParams().stiffness / 1860.0),),
+                   field=FieldParams()),
 }
 BASELINES = ("3ff", "3pd", "3frozen", "3w0")
 """The non-adaptive (and thesis-literal) comparisons run beside case 3."""
-THESIS_CASES = tuple(k for k in CASES if k not in BASELINES)
+EXTENSIONS = ("3field",)
+"""Cases beyond the thesis's four and their baselines."""
+THESIS_CASES = tuple(k for k in CASES if k not in BASELINES + EXTENSIONS)
 """The thesis's four cases."""
 DEFAULT_CURVES = ("cubic_spheres", "cubic_tori")
 """The thesis's curves: Figure 5.1 (39 spheres) and Figure 5.11 (60 tori)."""
@@ -137,4 +148,6 @@ def case_config(
         config = dataclasses.replace(config, gains=case.gains)
     if case.rls:
         config = dataclasses.replace(config, rls=dataclasses.replace(config.rls, **dict(case.rls)))
+    if case.field is not None:
+        config = dataclasses.replace(config, field=case.field)
     return config

@@ -11,6 +11,7 @@ from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.control.sensing import Sensing
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.contact import ContactParams
+from telehaptic_mj.world.field import FieldParams
 from telehaptic_mj.world.hands import HandImpedance, TraineeBehaviour, TrainerPlan
 
 DEFAULT_HOLD = 0.5
@@ -48,6 +49,9 @@ class RunConfig:
     turn_hold: float = 0.5
     """Rest [s] at each end of the path before the trainer traces it back."""
     nthread: int = 0
+    field: FieldParams | None = None
+    """An attractive field the slave renders toward the curve's ride line
+    (:mod:`telehaptic_mj.world.field`); None: none."""
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.duration) or self.duration <= 0:

@@ -24,6 +24,7 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.sim.actors import Actors, build_actors
 from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.world.field import FieldRenderer
 from telehaptic_mj.world.scene import Scene, last_mujoco_warning
 
 WATCH_EVERY = 10
@@ -365,6 +366,8 @@ class TelehapticLoop:
         )
         coef = ctl.compensator.coefficients()
         coef = np.zeros((0, 3, 4)) if coef is None else coef
+        field = None if c.field is None else FieldRenderer(
+            c.field, c.curve, sp, n, torque_quantum(sp, act.profiles[1]))
 
         failure: SimulationUnstable | None = None
         every = max(steps // 100, 1)
@@ -388,6 +391,8 @@ class TelehapticLoop:
             ik(tip_ref, th_ref)
             _rate_kernel(th_ref, th_ref_prev, h, i > 0, alpha_ref, dth_ref)
             tau_s = ctl.command(th_ref, dth_ref, sense_s.theta, sense_s.dtheta, sense_s.tau_env)
+            if field is not None:  # the attractive field, rendered by the slave's motors
+                field.add_torque(sense_s.theta, sense_s.dtheta, tau_s)
             # 3. Apply (and the master's gravity compensation).
             _apply_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m, act_s,
                           hand_m, hand_s, ctrl, xfrc, tau_m)
