@@ -96,6 +96,8 @@ class RideLine:
         n = max(int(math.ceil(curve.length / RIDE_SPACING)) + 1, 2)
         s = np.linspace(0.0, curve.length, n)
         self.points = np.ascontiguousarray(curve.ride_point_at(s, tip_radius))
+        self.step = float(s[1] - s[0])
+        """[m] Arc length between neighbouring points."""
         normal = np.asarray(curve.touch_normal, dtype=float)
         # Only a raised line has a side the tip rides on; in a tube the ribbon is the line.
         # ``ribbon`` False: distances to the line itself (how far off the path a tip is).
@@ -109,8 +111,20 @@ class RideLine:
         w = np.empty_like(x)
         d = np.empty(len(x))
         t = np.empty_like(x)
-        _nearest_kernel(self.points, self.normal, x, w, d, t, np.full(len(x), -1), 0, np.inf)
+        _nearest_kernel(self.points, self.normal, x, w, d, t, np.full(len(x), -1), 0, np.inf,
+                        np.empty(len(x)))
         return w, d, t
+
+    def locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+        """:meth:`nearest` and the arc length [m] (n,) of the nearest point."""
+        x = np.ascontiguousarray(x, dtype=float).reshape(-1, 3)
+        w = np.empty_like(x)
+        d = np.empty(len(x))
+        t = np.empty_like(x)
+        seg = np.full(len(x), -1)
+        u = np.empty(len(x))
+        _nearest_kernel(self.points, self.normal, x, w, d, t, seg, 0, np.inf, u)
+        return w, d, t, (seg + u) * self.step
 
 
 @njit(cache=True)
@@ -134,7 +148,7 @@ def _segment_distance2(q: np.ndarray, i: int, x: np.ndarray, a: int) -> tuple[fl
 @njit(cache=True)
 def _nearest_kernel(
     q: np.ndarray, normal: np.ndarray, x: np.ndarray, w_out: np.ndarray, d_out: np.ndarray,
-    t_out: np.ndarray, hint: np.ndarray, window: int, capture: float,
+    t_out: np.ndarray, hint: np.ndarray, window: int, capture: float, u_out: np.ndarray,
 ) -> None:
     """Nearest point of the polyline ``q`` (k, 3) to each x (n, 3), exact per segment;
     then the component along -``normal`` (into the spheres) is dropped: the distance to
@@ -144,7 +158,8 @@ def _nearest_kernel(
     looks ``window`` segments either side of it, and the whole polyline when there is no
     hint, when the best segment is at the window's edge (the tip moved along more than
     the window) or when the point is at least ``capture`` [m] from it (another part of the
-    line may be nearer). ``hint`` is updated.
+    line may be nearer). ``hint`` is updated, and ``u_out`` (n,) gets the nearest point's
+    place in its segment (0 to 1).
     """
     k = q.shape[0] - 1  # segments
     for a in range(x.shape[0]):
@@ -164,6 +179,7 @@ def _nearest_kernel(
                 if dd < best:
                     best, bi, bu = dd, i, u
         hint[a] = bi
+        u_out[a] = bu
         ex = q[bi + 1, 0] - q[bi, 0]
         ey = q[bi + 1, 1] - q[bi, 1]
         ez = q[bi + 1, 2] - q[bi, 2]
@@ -298,6 +314,7 @@ class FieldRenderer:
         """The last step's field force [N], (n_sim, 3)."""
         self.hint = np.full(n_sim, -1, dtype=np.int64)
         """The polyline segment nearest to each tip last step (-1: search all)."""
+        self.u = np.zeros(n_sim)
 
     def add_torque(self, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray) -> None:
         """Add the field's J^T F to ``tau`` (n_sim, 3) [N m] in place, saturated and
@@ -305,7 +322,7 @@ class FieldRenderer:
         p = self.params
         _render_kernel(self.l1, self.l2, theta, dtheta, self.tip, self.vel)
         _nearest_kernel(self.line.points, self.line.normal, self.tip, self.w, self.d, self.t,
-                        self.hint, SEARCH_WINDOW, p.capture)
+                        self.hint, SEARCH_WINDOW, p.capture, self.u)
         _force_kernel(p.stiffness, p.capture, p.damping, p.max_damping_force, self.w, self.d,
                       self.t, self.vel, self.force)
         _add_torque_kernel(self.l1, self.l2, theta, self.force, self.limit, self.quantum, tau)

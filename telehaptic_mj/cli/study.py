@@ -1,0 +1,109 @@
+"""``telehaptic study``: the thesis's user study (Figure 5.15) with simulated trainees."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+from telehaptic_mj.cli import options
+from telehaptic_mj.cli.paths import check_output_path
+
+_HELP = "the thesis's user study (Figure 5.15) with simulated trainees exploring alone"
+_DESCRIPTION = """\
+The protocol of Section 5.4: the trainer guides the trainee to the start of the curve and
+releases the guidance; the trainee explores alone to the end, may lose the curve and
+search for it. Two seeded populations (experienced haptic explorers, novices), N users
+each, the same users on three conditions: the sphere curve, its tube of tori, and the
+sphere curve with the magnetic field. Per group and condition it prints the mean and
+spread over users of the time to complete, the completion rate, the number and duration
+of losses of the curve, the RMS path deviation and the DTW shape error, and how much
+shorter the mean time is than on the spheres, beside the thesis's 19 % and 25 % (its
+tube against its spheres).
+
+The trainee model (sim/study.py) is small and its parameters are assumptions: the
+numbers show what such a model does, not what students do. --sweep NAME reruns the study
+with one trainee parameter halved and doubled for both groups (speed, drift, heading,
+reaction, memory, press) to show what the result is sensitive to.
+
+A user's simulation is a point mass on the analytic primitives at 1 kHz (no MuJoCo):
+the guidance released, the master is out of the loop. About 1 s of computing per
+simulated user-second and condition on one core."""
+
+SWEEPABLE = ("speed", "drift", "heading", "reaction", "memory", "press")
+
+
+def register(subparsers: argparse._SubParsersAction) -> None:
+    p = subparsers.add_parser(
+        "study", help=_HELP, description=_DESCRIPTION,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
+    p.add_argument("--users", type=options.integer("users", 1), default=8, metavar="N",
+                   help="users per group (default 8, the thesis's 3 + 5)")
+    p.add_argument("--seed", type=options.seed, default=0, metavar="N",
+                   help="first user's seed (default 0)")
+    p.add_argument("--time-limit", type=options.positive("time limit"), default=90.0,
+                   metavar="S", help="a user not done by then is censored (default 90 s)")
+    p.add_argument("--curve", type=Path, metavar="PATH",
+                   help="a sphere or tube curve file (its companion is built; default the "
+                        "thesis's cubic)")
+    p.add_argument("--sweep", choices=SWEEPABLE, metavar="NAME",
+                   help=f"also run with NAME x0.5 and x2 ({', '.join(SWEEPABLE)})")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write every number as JSON")
+    p.set_defaults(func=run)
+
+
+def _table(summary: dict, reductions: dict, thesis: tuple[float, float]) -> str:
+    head = ("group", "condition", "completed", "time [s]", "losses", "lost [s]",
+            "deviation [mm]", "DTW [mm]", "time vs spheres")
+    rows = [head]
+    for group, by_cond in summary.items():
+        for cond, s in by_cond.items():
+            red = "" if cond == "spheres" else f"{reductions[group][cond]:+.0f} % shorter"
+            rows.append((
+                group, cond, f"{100 * s['completed']:.0f} %",
+                f"{s['time_mean']:.1f} ± {s['time_std']:.1f}",
+                f"{s['losses_mean']:.1f} ± {s['losses_std']:.1f}",
+                f"{s['loss_time_mean']:.1f} ± {s['loss_time_std']:.1f}",
+                f"{s['rms_deviation_mean']:.2f} ± {s['rms_deviation_std']:.2f}",
+                f"{s['dtw_mean']:.2f} ± {s['dtw_std']:.2f}",
+                red,
+            ))
+    widths = [max(len(r[i]) for r in rows) for i in range(len(head))]
+    lines = ["  ".join(c.ljust(w) for c, w in zip(r, widths, strict=True)).rstrip()
+             for r in rows]
+    lines.insert(1, "  ".join("-" * w for w in widths))
+    lines.append(f"thesis (Figure 5.15): the tube's average time {thesis[0]:g} % and "
+                 f"{thesis[1]:g} % shorter than the spheres' (its two groups)")
+    return "\n".join(lines)
+
+
+def run(args: argparse.Namespace) -> int:
+    from telehaptic_mj.io import atomic_write_json
+    from telehaptic_mj.sim import study
+    from telehaptic_mj.sim.cases import curve_pair
+    from telehaptic_mj.world.curve_files import load_curve
+
+    if args.json is not None:
+        check_output_path("--json", args.json)
+    spheres, tube = curve_pair(None if args.curve is None else load_curve(args.curve))
+    out: dict = {"users": args.users, "seed": args.seed, "time_limit_s": args.time_limit,
+                 "thesis_reductions_percent": list(study.THESIS_REDUCTIONS),
+                 "populations": {k: vars(v) for k, v in study.POPULATIONS.items()}}
+    summary = study.run_study(spheres, tube, args.users, args.seed, time_limit=args.time_limit)
+    red = study.reductions(summary)
+    out.update(summary=summary, reductions_percent=red)
+    print(_table(summary, red, study.THESIS_REDUCTIONS))
+    if args.sweep is not None:
+        out["sweep"] = {"parameter": args.sweep, "runs": {}}
+        for factor in (0.5, 2.0):
+            pops = {k: study.with_parameter(v, args.sweep, factor)
+                    for k, v in study.POPULATIONS.items()}
+            s = study.run_study(spheres, tube, args.users, args.seed, pops, args.time_limit)
+            r = study.reductions(s)
+            out["sweep"]["runs"][f"x{factor:g}"] = {"summary": s, "reductions_percent": r}
+            print(f"\n{args.sweep} x{factor:g}:")
+            print(_table(s, r, study.THESIS_REDUCTIONS))
+    if args.json is not None:
+        atomic_write_json(args.json, out)
+        print(f"wrote {args.json}")
+    return 0
