@@ -181,6 +181,10 @@ def test_the_field_is_passive_in_an_energy_probe(curve, line) -> None:
     e2 = _energy_run(line, curve, damping=P.damping, device_b=0.3, steps=3000, dt=1e-4,
                      hold=True)
     assert e2[-1] < e2[0] and e2.max() < 1.01 * e2[0]
+    # ...and the hold is what makes the condition needed: with no damping at all the held
+    # spring gains energy (the probe can tell).
+    e3 = _energy_run(line, curve, damping=0.0, device_b=0.0, steps=3000, dt=1e-4, hold=True)
+    assert e3[-1] > 1.002 * e3[0]
 
 
 def test_case_3field_keeps_the_tip_nearer_the_path_than_case_3() -> None:

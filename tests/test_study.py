@@ -79,8 +79,10 @@ def test_dtw_of_a_path_is_zero_to_itself_and_the_offset_to_a_parallel_copy() -> 
     assert study.dtw_distance(warped, a) < 0.5 * spacing
 
 
-def test_the_command_prints_the_table_beside_the_thesis(capsys) -> None:
-    assert main(["study", "--users", "1", "--time-limit", "1"]) == 0
+def test_the_command_prints_the_table_beside_the_thesis(capsys, tmp_path) -> None:
+    png = tmp_path / "fig515.png"
+    assert main(["study", "--users", "1", "--time-limit", "1", "--figure", str(png)]) == 0
     out = capsys.readouterr().out
     for word in ("experienced", "novice", "spheres", "tube", "field", "19 %", "25 %"):
         assert word in out
+    assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -6,7 +6,8 @@ import argparse
 from pathlib import Path
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_output_path
+from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.errors import OptionError
 
 _HELP = "the thesis's user study (Figure 5.15) with simulated trainees exploring alone"
 _DESCRIPTION = """\
@@ -49,6 +50,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--sweep", choices=SWEEPABLE, metavar="NAME",
                    help=f"also run with NAME x0.5 and x2 ({', '.join(SWEEPABLE)})")
     p.add_argument("--json", type=Path, metavar="PATH", help="write every number as JSON")
+    p.add_argument("--figure", type=Path, metavar="PNG",
+                   help="write Figure 5.15 redrawn (ours beside the thesis's) as PNG")
     p.set_defaults(func=run)
 
 
@@ -85,6 +88,11 @@ def run(args: argparse.Namespace) -> int:
 
     if args.json is not None:
         check_output_path("--json", args.json)
+    if args.figure is not None:
+        if args.figure.suffix.lower() != ".png":
+            raise OptionError(f"--figure {args.figure}: the figure's name must end in .png")
+        check_output_path("--figure", args.figure)
+    check_distinct({"--json": args.json, "--figure": args.figure}, {"--curve": args.curve})
     spheres, tube = curve_pair(None if args.curve is None else load_curve(args.curve))
     out: dict = {"users": args.users, "seed": args.seed, "time_limit_s": args.time_limit,
                  "thesis_reductions_percent": list(study.THESIS_REDUCTIONS),
@@ -93,6 +101,12 @@ def run(args: argparse.Namespace) -> int:
     red = study.reductions(summary)
     out.update(summary=summary, reductions_percent=red)
     print(_table(summary, red, study.THESIS_REDUCTIONS))
+    if args.figure is not None:
+        from telehaptic_mj.io import atomic_write_bytes
+        from telehaptic_mj.outputs.study_figure import study_figure
+
+        atomic_write_bytes(args.figure, study_figure(summary, red, study.THESIS_REDUCTIONS))
+        print(f"wrote {args.figure}")
     if args.sweep is not None:
         out["sweep"] = {"parameter": args.sweep, "runs": {}}
         for factor in (0.5, 2.0):
