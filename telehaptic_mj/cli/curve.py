@@ -160,6 +160,7 @@ def run(args: argparse.Namespace) -> int:
         written += [(axis_paths[k], d, c) for k, (d, c) in axes.items()]
     for path, d, c in written:
         atomic_write_json(path, d)
-        print(f"wrote {path}: {c.count} {c.primitive}s, path {1e3 * c.length:.1f} mm, "
+        kind = "spheres" if c.primitive == "sphere" else "tori"
+        print(f"wrote {path}: {c.count} {kind}, path {1e3 * c.length:.1f} mm, "
               f"spacing {1e3 * c.spacing:.2f} mm")
     return 0
