@@ -26,6 +26,7 @@ import numpy as np
 
 from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.devices.params import PHANTOM_15
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.world.curve_files import builtin_curve, curve_from_dict
@@ -67,7 +68,7 @@ CASES: dict[str, Case] = {
     # toward the ride line; the field's 0.5 N/mm comes out of the RLS correction's share
     # of the stiffness budget (0.9 - 0.5 / 1.86 of K_max), so the sum stays within it.
     "3field": Case("3field", "spheres, RLS, magnetic field", "spheres", "rls",
-                   rls=(("budget", 0.9 - FieldParams().stiffness / 1860.0),),
+                   rls=(("budget", 0.9 - FieldParams().stiffness / PHANTOM_15.max_stiffness),),
                    field=FieldParams()),
 }
 BASELINES = ("3ff", "3pd", "3frozen", "3w0")
