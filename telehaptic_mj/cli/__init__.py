@@ -22,7 +22,9 @@ from collections.abc import Sequence
 from telehaptic_mj import __version__
 from telehaptic_mj.errors import TelehapticError
 
-_SUBCOMMANDS = ("run", "analyze", "report", "view", "bench", "sweep", "zwidth")
+_SUBCOMMANDS = (
+    "run", "analyze", "report", "view", "bench", "sweep", "zwidth", "curve", "sonify", "study",
+)
 """Subcommand modules, in the order --help lists them."""
 
 

@@ -74,8 +74,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     which.add_argument("--case", type=options.case_key, metavar="K",
                        help="one case (the list above)")
     which.add_argument("--all", action="store_true",
-                       help="cases 1-4 and the four baselines; on a --curve that allows only "
-                            "some (a tube that would pinch), the others are skipped with the "
+                       help="every case: 1-4, the four baselines and 3field (the magnetic "
+                            "field); on a --curve that allows only some (a tube that would pinch), the others are skipped with the "
                             "reason, a line each on stderr and under 'skipped' in the JSON")
     p.add_argument("--curve", type=options.path, metavar="PATH",
                    help="a curve file (assets/curves/README.md); spheres or tori, the other "
