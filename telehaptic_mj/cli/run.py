@@ -75,8 +75,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                        help="one case (the list above)")
     which.add_argument("--all", action="store_true",
                        help="every case: 1-4, the four baselines and 3field (the magnetic "
-                            "field); on a --curve that allows only some (a tube that would pinch), the others are skipped with the "
-                            "reason, a line each on stderr and under 'skipped' in the JSON")
+                            "field); on a --curve that allows only some (a tube that would "
+                            "pinch), the others are skipped with the reason, a line each on "
+                            "stderr and under 'skipped' in the JSON")
     p.add_argument("--curve", type=options.path, metavar="PATH",
                    help="a curve file (assets/curves/README.md); spheres or tori, the other "
                         "is built on the same path when a chosen case needs it (default: the "
