@@ -93,8 +93,10 @@ class Scene:
 
     model: mujoco.MjModel
     root: mjcf.RootElement
-    master: DeviceIndex
-    slave: DeviceIndex
+    master: DeviceIndex | None
+    """None in a one-device scene of the slave (``build_scene(roles=...)``)."""
+    slave: DeviceIndex | None
+    """None in a one-device scene of the master."""
     curve: object | None
     curve_geoms: np.ndarray
     """Geom ids of the curve's primitives."""
@@ -105,9 +107,11 @@ class Scene:
 
     def set_joint_friction(self, master: np.ndarray, slave: np.ndarray) -> None:
         """Coulomb friction torques [N m] of each device's theta1..3, shape (3,) each
-        (MuJoCo's ``frictionloss``; :func:`telehaptic_mj.control.sensing.joint_friction`)."""
+        (MuJoCo's ``frictionloss``; :func:`telehaptic_mj.control.sensing.joint_friction`);
+        a device the scene does not hold is skipped."""
         for idx, torques in zip(self.devices, (master, slave), strict=True):
-            self.model.dof_frictionloss[idx.theta_dof] = torques
+            if idx is not None:
+                self.model.dof_frictionloss[idx.theta_dof] = torques
 
 
 def _attach_device(
@@ -145,32 +149,41 @@ def build_scene(
     contact: ContactParams | None = None,
     trainer_hand: HandMass | None = None,
     trainee_hand: HandMass | None = None,
+    roles: tuple[str, ...] = ROLES,
 ) -> Scene:
     """Compose and compile the scene.
 
     ``curve`` is a :class:`telehaptic_mj.world.curves.Curve` or ``None`` (free space, case 1).
-    ``contact`` sets the tips' spring-damper (default: the thesis's K and B).
+    ``contact`` sets the tips' spring-damper (default: the thesis's K and B). ``roles``
+    names the devices the scene holds: both (the default), or one (``("master",)`` or
+    ``("slave",)``) for one side of a networked link, each with its own copy of the curve.
     """
+    if not roles or any(r not in ROLES for r in roles) or len(set(roles)) != len(roles):
+        raise ValueError(f"roles must be a non-empty subset of {ROLES}, got {roles!r}")
     root = mjcf.RootElement(model="telehaptic")
     root.compiler.angle = "radian"
     root.option.timestep = 0.001
     root.option.gravity = [0.0, -master.gravity, 0.0]
     root.option.integrator = "implicitfast"
     root.visual.headlight.ambient = [0.4, 0.4, 0.4]
-    _attach_device(root, "master", master, trainer_hand)
-    _attach_device(root, "slave", slave, trainee_hand)
+    params = {"master": master, "slave": slave}
+    hands = {"master": trainer_hand, "slave": trainee_hand}
+    for role in ROLES:
+        if role in roles:
+            _attach_device(root, role, params[role], hands[role])
     n_curve = 0
     if curve is not None:
         n_curve = add_curve_geoms(root.worldbody, curve)
-    for role in ROLES:
+    for role in roles:
         # The net contact force on each tip [N] in the world frame, from the contacts alone
         # (qfrc_constraint also holds the joints' friction and limits).
         root.sensor.add("contact", name=f"{role}_contact_force", data="force", reduce="netforce",
                         num=1, geom1=root.find("geom", f"{role}/tip_geom"))
     model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
-    m_idx = _index(model, "master", master)
-    s_idx = _index(model, "slave", slave)
-    configure_tip_contacts(model, [m_idx.tip_geom, s_idx.tip_geom], contact or ContactParams())
+    m_idx = _index(model, "master", master) if "master" in roles else None
+    s_idx = _index(model, "slave", slave) if "slave" in roles else None
+    present = [i for i in (m_idx, s_idx) if i is not None]
+    configure_tip_contacts(model, [i.tip_geom for i in present], contact or ContactParams())
     world = model.geom_bodyid == 0
     curve_geoms = np.flatnonzero(world & (model.geom_conaffinity & 2 > 0))
     if curve_geoms.size != n_curve:

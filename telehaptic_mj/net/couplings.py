@@ -1,0 +1,292 @@
+"""How the two sides are coupled across the link, with each port's energy bookkeeping.
+
+* :class:`Inbox` — the newest state from the peer, per simulation (held between packets);
+* :class:`PortObserver` — the energy a device's port has put into and taken out of the link;
+* :class:`PositionCoupling` — the slave servos toward the master's (delayed) tip; the
+  master feels nothing (the thesis's coupling);
+* :class:`PositionForceCoupling` — as that, and the master feels the coupling's force on
+  the slave;
+* :class:`WaveCoupling` — wave variables (Niemeyer & Slotine) with drift correction;
+* :class:`PassivityCoupling` — the position–force coupling kept passive by the
+  time-domain passivity approach (observer + controller at each port);
+* :data:`COUPLINGS` — their names.
+
+All work in the tip frame over arrays (n_sim, 3) [m, m/s, N]. A port's power is counted
+positive *into* the link: P_m = -F_m . v_m at the master (F_m the link's force on the
+master), P_s = -F_s . v_s at the slave (F_s the link's force on the slave), with the
+sensed velocities (what a real observer has). The link (channel plus couplings) is passive
+when E = sum h (P_m + P_s) >= 0 at all times.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from telehaptic_mj.errors import OptionError
+
+
+@dataclass(frozen=True)
+class LinkSettings:
+    """The coupling and its parameters, and what a side does when its peer goes silent."""
+
+    coupling: str = "position"
+    wave_impedance: float = 10.0
+    """b [N s/m] of the wave variables."""
+    drift_gain: float = 2.0
+    """lambda [1/s]: how fast the wave slave's reference is pulled toward the master's
+    transmitted position (within the wave energy the channel allows)."""
+    force_scale: float = 1.0
+    """The master feels this times the coupling's force on the slave (1: power-preserving,
+    what passivity needs)."""
+    silence: float = 0.1
+    """[s] No new packet for this long: the peer is silent."""
+    ramp: float = 0.1
+    """[s] The time a silent peer's coupling force ramps down to zero over (and back up
+    when the peer returns)."""
+
+    def __post_init__(self) -> None:
+        if self.coupling not in COUPLINGS:
+            raise OptionError(
+                f"unknown coupling {self.coupling!r}; choose one of {', '.join(COUPLINGS)}"
+            )
+        for name in ("wave_impedance", "silence", "ramp"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
+                raise OptionError(f"link {name} must be > 0, got {getattr(self, name)!r}")
+        for name in ("drift_gain", "force_scale"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise OptionError(f"link {name} must be >= 0, got {getattr(self, name)!r}")
+
+
+class Inbox:
+    """The newest accepted state from the peer, (n_sim, ...), held until a newer one comes.
+
+    ``x``, ``v``, ``f``, ``w`` (n_sim, 3); ``e_port``, ``e_wave`` (n_sim,) [J]; ``seq``
+    (n_sim,) int (-1: nothing yet); ``timestamp`` (n_sim,) [s]."""
+
+    def __init__(self, n_sim: int, x0: np.ndarray) -> None:
+        self.x = np.broadcast_to(np.asarray(x0, dtype=float), (n_sim, 3)).copy()
+        self.v = np.zeros((n_sim, 3))
+        self.f = np.zeros((n_sim, 3))
+        self.w = np.zeros((n_sim, 3))
+        self.e_port = np.zeros(n_sim)
+        self.e_wave = np.zeros(n_sim)
+        self.seq = np.full(n_sim, -1, dtype=np.int64)
+        self.timestamp = np.full(n_sim, np.nan)
+
+    def take(self, a: int, reader: object) -> None:
+        """Copy simulation ``a``'s newest state from a :class:`telehaptic_mj.net.packet.Reader`."""
+        self.x[a] = reader.x
+        self.v[a] = reader.v
+        self.f[a] = reader.f
+        self.w[a] = reader.w
+        self.e_port[a] = reader.e_port
+        self.e_wave[a] = reader.e_wave
+        self.seq[a] = reader.seq
+        self.timestamp[a] = reader.timestamp
+
+
+class PortObserver:
+    """A port's energy into the link, split by sign (Ryu, Kwon & Hannaford 2004):
+    e_in = sum h max(P, 0), e_out = sum h max(-P, 0), (n_sim,) [J]."""
+
+    def __init__(self, n_sim: int) -> None:
+        self.e_in = np.zeros(n_sim)
+        self.e_out = np.zeros(n_sim)
+
+    def add(self, power_in: np.ndarray, h: float) -> None:
+        self.e_in += h * np.maximum(power_in, 0.0)
+        self.e_out += h * np.maximum(-power_in, 0.0)
+
+
+def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    return np.einsum("ij,ij->i", a, b)
+
+
+def passivity_control(
+    force: np.ndarray, v: np.ndarray, e_out: np.ndarray, budget: np.ndarray, h: float
+) -> np.ndarray:
+    """The time-domain passivity controller of one port (Hannaford & Ryu 2002): the force
+    the link puts on a device, (n_sim, 3), with a damping alpha v subtracted so that the
+    port's output energy never exceeds ``budget``, the energy the other port has put in
+    (as its latest packet says):
+
+        e_out + h (F - alpha v) . v <= budget,  alpha = max(0, e_out + h F.v - budget) / (h |v|^2).
+
+    As the bound holds at the previous step, the excess is at most h F.v, so the damping
+    force |alpha v| never exceeds F's component along v: the controller never pushes harder
+    than the coupling did."""
+    p_out = _dot(force, v)
+    excess = e_out + h * np.maximum(p_out, 0.0) - budget
+    vv = _dot(v, v)
+    alpha = np.where((excess > 0.0) & (vv > 0.0), excess / (h * np.maximum(vv, 1e-300)), 0.0)
+    # Excess beyond this step's own output (the budget arrives late) cannot be taken back
+    # now: the force along v goes to zero, no further.
+    alpha = np.minimum(alpha, np.maximum(p_out, 0.0) / np.maximum(vv, 1e-300))
+    return force - alpha[:, None] * v
+
+
+def limit_wave(
+    w: np.ndarray, e_used: np.ndarray, budget: np.ndarray, h: float
+) -> np.ndarray:
+    """A received wave (n_sim, 3), scaled so that the wave energy taken out of the channel,
+    ``e_used`` + h |w|^2 / 2, never exceeds ``budget``, the wave energy the sender has put
+    in so far (its latest packet's ``e_wave``); ``e_used`` (n_sim,) is updated in place.
+    Holding a wave over lost packets, jitter and the drift correction can then only use
+    energy the sender gave (a passivity observer on the channel)."""
+    need = 0.5 * h * _dot(w, w)
+    room = np.maximum(budget - e_used, 0.0)
+    scale = np.where(need > room, np.sqrt(room / np.maximum(need, 1e-300)), 1.0)
+    w = w * scale[:, None]
+    e_used += 0.5 * h * _dot(w, w)
+    return w
+
+
+class Coupling:
+    """One coupling's two halves. The master half gives the link's force on the master;
+    the slave half gives the slave's reference and corrects the link's force on the slave.
+    Both fill ``out_f``, ``out_w``, ``out_e_port``, ``out_e_wave`` for their next packet."""
+
+    name = ""
+    bilateral = False
+    reference_rate = True
+    """Whether the slave's servo damps toward the reference's rate (its Kd term on
+    dtheta_ref) or toward rest."""
+
+    def __init__(self, settings: LinkSettings, n_sim: int, h: float, x0: np.ndarray) -> None:
+        self.s, self.h, self.n = settings, h, n_sim
+        self.port_m = PortObserver(n_sim)
+        self.port_s = PortObserver(n_sim)
+        self.out_f = np.zeros((n_sim, 3))
+        self.out_w = np.zeros((n_sim, 3))
+        self.out_e_port = np.zeros(n_sim)
+        self.out_e_wave = np.zeros(n_sim)
+        self.x_ref = np.broadcast_to(np.asarray(x0, dtype=float), (n_sim, 3)).copy()
+
+    # -- master side
+    def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
+        """The link's force on the master tip [N] (n_sim, 3)."""
+        return np.zeros((self.n, 3))
+
+    def master_sent(self, force: np.ndarray, v_m: np.ndarray) -> None:
+        """Book the force the master really got (after a silence ramp) at velocity v_m."""
+        self.port_m.add(-_dot(force, v_m), self.h)
+        self.out_e_port[:] = self.port_m.e_in
+
+    # -- slave side
+    def slave_reference(self, x_s: np.ndarray, inbox: Inbox, stiffness: np.ndarray) -> np.ndarray:
+        """The slave tip's reference [m] (n_sim, 3); ``stiffness`` (n_sim, 3, 3) [N/m] is
+        the slave servo's stiffness at the tip (J^-T Kp J^-1)."""
+        self.x_ref[:] = inbox.x
+        return self.x_ref
+
+    def slave_force(self, force: np.ndarray, v_s: np.ndarray, inbox: Inbox) -> np.ndarray:
+        """The link's force on the slave tip after this coupling's own correction."""
+        return force
+
+    def slave_sent(self, force: np.ndarray, v_s: np.ndarray) -> None:
+        """Book the force the slave really got at velocity v_s; it is what a bilateral
+        master feels."""
+        self.port_s.add(-_dot(force, v_s), self.h)
+        self.out_f[:] = force
+        self.out_e_port[:] = self.port_s.e_in
+
+
+class PositionCoupling(Coupling):
+    """The slave's servo toward the master's latest tip position; nothing comes back."""
+
+    name = "position"
+
+
+class PositionForceCoupling(Coupling):
+    """The slave servos toward the master's tip; the master feels ``force_scale`` times the
+    coupling's force on the slave, reversed (F_m = -k_f F_s of the latest packet)."""
+
+    name = "position-force"
+    bilateral = True
+
+    def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
+        return -self.s.force_scale * inbox.f
+
+
+class PassivityCoupling(PositionForceCoupling):
+    """:class:`PositionForceCoupling` with a passivity observer and controller at each
+    port (Ryu, Kwon & Hannaford 2004, the delayed two-port): each side sends the energy
+    its port has put in (``e_port``); each limits its own port's output energy to what
+    the other's latest packet says came in (:func:`passivity_control`). Then
+    E_out_s(t) <= E_in_m(t - T1) and E_out_m(t) <= E_in_s(t - T2), so the link's energy
+    E_in_m + E_in_s - E_out_m - E_out_s stays >= 0 for any delay, jitter or loss."""
+
+    name = "tdpa"
+
+    def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
+        f = super().master_force(x_m, v_m, inbox)
+        return passivity_control(f, v_m, self.port_m.e_out, inbox.e_port, self.h)
+
+    def slave_force(self, force: np.ndarray, v_s: np.ndarray, inbox: Inbox) -> np.ndarray:
+        return passivity_control(force, v_s, self.port_s.e_out, inbox.e_port, self.h)
+
+
+class WaveCoupling(Coupling):
+    """Wave variables (Niemeyer & Slotine 1991, 2004), per tip axis, wave impedance b.
+
+    Master (velocity v_m in, force F out; v_w the wave received):
+        F = b v_m - sqrt(2b) v_w,  u = sqrt(2b) v_m - v_w  (sent),
+    the link's force on the master is -F. Slave (u received, F_s the link's force on the
+    slave at the previous step):
+        v_d = (sqrt(2b) u - F_s) / b,  x_d += h v_d,  v_w = u - sqrt(2/b) F_s  (sent),
+    so that at each port F . v = (u^2 - v_w^2) / 2: the channel only stores energy,
+    whatever its constant delay. The slave servos to x_d, its damping toward rest (a
+    damping D on v_d would feed back through F_s as v_d+ = -(D/b) v_d, unstable for the
+    servo's D > b). Drift correction: the received
+    u gets lambda sqrt(b/2) (x_m - x_d) added, x_m the master's position in the same packet.
+    Time-varying delay, held waves over lost packets and the drift correction could
+    create energy; :func:`limit_wave` on each received wave keeps the energy out of the
+    channel within what went in."""
+
+    name = "wave"
+    bilateral = True
+    reference_rate = False
+
+    def __init__(self, settings: LinkSettings, n_sim: int, h: float, x0: np.ndarray) -> None:
+        super().__init__(settings, n_sim, h, x0)
+        self.b = settings.wave_impedance
+        self.f_prev = np.zeros((n_sim, 3))
+        self.e_wave_sent = np.zeros(n_sim)
+        self.e_wave_used = np.zeros(n_sim)
+
+    def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
+        b, h = self.b, self.h
+        vw = limit_wave(inbox.w, self.e_wave_used, inbox.e_wave, h)
+        f = b * v_m - np.sqrt(2.0 * b) * vw
+        u = np.sqrt(2.0 * b) * v_m - vw
+        self.out_w[:] = u
+        self.e_wave_sent += 0.5 * h * _dot(u, u)
+        self.out_e_wave[:] = self.e_wave_sent
+        return -f
+
+    def slave_reference(self, x_s: np.ndarray, inbox: Inbox, stiffness: np.ndarray) -> np.ndarray:
+        b, h = self.b, self.h
+        fresh = inbox.seq >= 0
+        u = inbox.w + (self.s.drift_gain * np.sqrt(b / 2.0)) * np.where(
+            fresh[:, None], inbox.x - self.x_ref, 0.0)
+        u = limit_wave(u, self.e_wave_used, inbox.e_wave, h)
+        a = b * np.eye(3) + h * stiffness
+        v_d = np.linalg.solve(a, (np.sqrt(2.0 * b) * u - self.f_prev)[..., None])[..., 0]
+        self.x_ref += h * v_d
+        f_s = self.f_prev + h * np.einsum("sij,sj->si", stiffness, v_d)
+        vw = u - np.sqrt(2.0 / b) * f_s
+        self.out_w[:] = vw
+        self.e_wave_sent += 0.5 * h * _dot(vw, vw)
+        self.out_e_wave[:] = self.e_wave_sent
+        return self.x_ref
+
+    def slave_sent(self, force: np.ndarray, v_s: np.ndarray) -> None:
+        super().slave_sent(force, v_s)
+        self.f_prev[:] = force
+
+
+COUPLINGS = {c.name: c for c in (PositionCoupling, PositionForceCoupling, WaveCoupling,
+                                 PassivityCoupling)}
+"""The couplings by name."""
