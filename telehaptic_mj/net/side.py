@@ -20,6 +20,7 @@ from __future__ import annotations
 import mujoco
 import mujoco.batch
 import numpy as np
+from numba import njit
 
 from telehaptic_mj.control.sensing import torque_quantum
 from telehaptic_mj.devices import closedform
@@ -28,6 +29,21 @@ from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
 from telehaptic_mj.sim.actors import Actors
 from telehaptic_mj.sim.loop import Watchdog
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
+
+
+@njit(cache=True)
+def _jac_kernel(l1: float, l2: float, theta: np.ndarray, out: np.ndarray) -> None:
+    """The tip Jacobian of :func:`telehaptic_mj.devices.closedform.jac_tip` for (n, 3)
+    angles into ``out`` (n, 3, 3) [m/rad], compiled (a per-step numpy version costs more
+    than MuJoCo's step)."""
+    for a in range(theta.shape[0]):
+        s1, c1 = np.sin(theta[a, 0]), np.cos(theta[a, 0])
+        s2, c2 = np.sin(theta[a, 1]), np.cos(theta[a, 1])
+        s3, c3 = np.sin(theta[a, 2]), np.cos(theta[a, 2])
+        rho = l1 * c2 + l2 * s3
+        out[a, 0, 0], out[a, 0, 1], out[a, 0, 2] = c1 * rho, -l1 * s1 * s2, l2 * s1 * c3
+        out[a, 1, 0], out[a, 1, 1], out[a, 1, 2] = 0.0, l1 * c2, l2 * s3
+        out[a, 2, 0], out[a, 2, 1], out[a, 2, 2] = -s1 * rho, -l1 * c1 * s2, l2 * c1 * c3
 
 
 def _saturate_quantise(t: np.ndarray, limit: np.ndarray, quantum: np.ndarray) -> np.ndarray:
@@ -131,6 +147,11 @@ class _Side:
         self.v_sensed = np.zeros((self.n, 3))
         self.link_force = np.zeros((self.n, 3))
         """The link's force on this side's tip over the step [N] (after the silence ramp)."""
+        self.jac = np.zeros((self.n, 3, 3))
+        """The tip Jacobian at the sensed angles."""
+        self._jac_true = np.zeros((self.n, 3, 3))
+        self._lengths = (float(self.params.l1), float(self.params.l2))
+        self._fk = np.zeros((self.n, 3))
 
     def read(self, step: int) -> None:
         """Step 1: the true state at t = step h and the sensor chain's readings."""
@@ -141,11 +162,13 @@ class _Side:
         self.tip_prev[:] = self.tip
         # The contact sensor reports the force on the other geom: hence the minus.
         self.f_env[:] = -self.sensordata[:, self.force_cols]
-        tau_env = np.einsum("sji,sj->si", closedform.jac_tip(self.params, self.theta), self.f_env)
+        l1, l2 = self._lengths
+        _jac_kernel(l1, l2, self.theta, self._jac_true)
+        tau_env = np.einsum("sji,sj->si", self._jac_true, self.f_env)
         self.chain.read(step, self.theta, dtheta, tau_env)
         th = self.chain.theta
-        self.x_sensed[:] = closedform.fk(self.params, th)
-        self.jac = closedform.jac_tip(self.params, th)
+        closedform.fk_kernel(l1, l2, th, self.x_sensed)
+        _jac_kernel(l1, l2, th, self.jac)
         self.v_sensed[:] = np.einsum("sij,sj->si", self.jac, self.chain.dtheta)
 
     def apply_and_step(self, step: int) -> SimulationUnstable | None:
@@ -193,6 +216,7 @@ class SlaveSide(_Side):
         self.dtheta_ref = np.zeros((self.n, 3))
         self.alpha = self.chain.alpha
         self.kp = np.asarray(actors.config.gains.kp, dtype=float)
+        self._ik = closedform.IKKernel(self.params, self.n)
 
     def _tip_stiffness(self) -> np.ndarray:
         """The servo's stiffness at the tip, J^-T Kp J^-1 (n_sim, 3, 3) [N/m], at the sensed
@@ -206,7 +230,7 @@ class SlaveSide(_Side):
         r = self.silence.update(step, self.inbox.seq)
         c = self.coupling
         x_ref = c.slave_reference(self.x_sensed, self.inbox, self._tip_stiffness())
-        self.theta_ref[:] = closedform.ik(self.params, x_ref)
+        self._ik(x_ref, self.theta_ref)
         # The reference rate as the one-process loop makes it: the backward difference of
         # the reference angles through the sensors' low-pass filter.
         raw = (self.theta_ref - self.theta_ref_prev) / self.h if step > 0 else 0.0
@@ -221,8 +245,12 @@ class SlaveSide(_Side):
         tau = self.controller.command(self.theta_ref, self.dtheta_ref, ch.theta, ch.dtheta,
                                       ch.tau_env)
         grav = closedform.gravity(self.params, ch.theta)
-        f = closedform.tip_force(self.params, ch.theta, tau - grav)
-        f = np.nan_to_num(f)  # a singular pose: no force through the link this step
+        # The link's force at the tip, F = J^-T (tau - N); a singular pose gives none.
+        jt = np.swapaxes(self.jac, -1, -2)
+        singular = np.abs(np.linalg.det(jt)) < closedform.SINGULAR_DET
+        jt = np.where(singular[:, None, None], np.eye(3), jt)
+        f = np.linalg.solve(jt, (tau - grav)[..., None])[..., 0]
+        f[singular] = 0.0
         f2 = c.slave_force(f, self.v_sensed, self.inbox) * r[:, None]
         if f2 is f or (np.array_equal(f2, f) and np.all(r == 1.0)):
             self.tau[:] = tau  # the servo's own command, exactly as the one-process loop
