@@ -48,3 +48,13 @@ class SimulationUnstable(TelehapticError):
         self.step = step
         self.quantity = quantity
         super().__init__(f"unstable at step {step}: {quantity} {detail}")
+
+
+class PeerLost(TelehapticError):
+    """The other side of a networked link went silent or refused it. Exit code 3."""
+
+    exit_code = 3
+
+
+class HandshakeRefused(InputError):
+    """The two sides of a link were started with different configurations. Exit code 2."""

@@ -20,7 +20,7 @@ from collections.abc import Sequence
 from telehaptic_mj import __version__
 from telehaptic_mj.errors import TelehapticError
 
-_SUBCOMMANDS = ("run", "analyze", "report", "view", "bench", "sweep")
+_SUBCOMMANDS = ("run", "analyze", "report", "view", "bench", "sweep", "link")
 """Subcommand modules, in the order --help lists them."""
 
 

@@ -45,6 +45,9 @@ class LinkSettings:
     ramp: float = 0.1
     """[s] The time a silent peer's coupling force ramps down to zero over (and back up
     when the peer returns)."""
+    playout: float = 0.0
+    """[s] Each side's jitter buffer: a packet is used once it is this old (0: as soon as
+    it arrives, the newest wins)."""
 
     def __post_init__(self) -> None:
         if self.coupling not in COUPLINGS:
@@ -54,7 +57,7 @@ class LinkSettings:
         for name in ("wave_impedance", "silence", "ramp"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise OptionError(f"link {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("drift_gain", "force_scale"):
+        for name in ("drift_gain", "force_scale", "playout"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise OptionError(f"link {name} must be >= 0, got {getattr(self, name)!r}")
 

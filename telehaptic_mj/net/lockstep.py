@@ -92,8 +92,9 @@ def run_lockstep(
     m_side, s_side = MasterSide(act, settings), SlaveSide(act, settings)
     to_slave = Deliveries(forward.schedule(seeds, steps, h, 0, 0))
     to_master = Deliveries(backward.schedule(seeds, steps, h, 1, 1))
-    readers_m = [Reader(SLAVE_STATE) for _ in range(n)]
-    readers_s = [Reader(MASTER_STATE) for _ in range(n)]
+    playout = int(round(settings.playout / h))
+    readers_m = [Reader(SLAVE_STATE, playout=playout) for _ in range(n)]
+    readers_s = [Reader(MASTER_STATE, playout=playout) for _ in range(n)]
     sent_m: list[list[bytes | None]] = [[None] * steps for _ in range(n)]
     sent_s: list[list[bytes | None]] = [[None] * steps for _ in range(n)]
     arr = {k: np.zeros((steps, n, 3)) for k in _VEC}
@@ -158,6 +159,8 @@ def _deliver(deliveries: Deliveries, sent: list, readers: list[Reader], side: ob
             data = sent[a][k]
             if data is not None:
                 new |= readers[a].feed(data, now)
+        if readers[a].playout > 0:
+            new = readers[a].release(step)
         if new:
             side.inbox.take(a, readers[a])
 

@@ -12,7 +12,7 @@ offset  type   field
 ======  =====  ==========================================================================
 0       4s     magic ``b"THMJ"``
 4       B      version (:data:`VERSION`)
-5       B      kind: 1 hello, 2 master state, 3 slave state, 4 bye
+5       B      kind: 1 hello, 2 master state, 3 slave state, 4 bye, 5 tick
 6       H      payload length in bytes (the rest, less the CRC)
 8       I      sequence number (the sender's step; a packet's copies share it)
 ======  =====  ==========================================================================
@@ -32,8 +32,10 @@ offset  type    field
 132     I       CRC-32 of bytes 0..131
 ======  ======  =========================================================================
 
-A hello packet holds the sender's role (B: 0 master, 1 slave), the loop rate (I, Hz) and
-the SHA-256 of :func:`config_hash`'s text (32s), then the CRC.
+A bye packet (a side ends its run) and a tick (the lockstep clock over UDP: the sender
+has sent everything due up to step ``seq``) have no payload. A hello packet holds the
+sender's role (B: 0 master, 1 slave), the loop rate (I, Hz) and the SHA-256 of
+:func:`config_hash`'s text (32s), then the CRC.
 """
 
 from __future__ import annotations
@@ -49,8 +51,8 @@ import numpy as np
 
 MAGIC = b"THMJ"
 VERSION = 1
-HELLO, MASTER_STATE, SLAVE_STATE, BYE = 1, 2, 3, 4
-KINDS = (HELLO, MASTER_STATE, SLAVE_STATE, BYE)
+HELLO, MASTER_STATE, SLAVE_STATE, BYE, TICK = 1, 2, 3, 4, 5
+KINDS = (HELLO, MASTER_STATE, SLAVE_STATE, BYE, TICK)
 ROLE_CODES = {"master": 0, "slave": 1}
 
 HEADER = struct.Struct("<4sBBHI")
@@ -87,6 +89,11 @@ def encode_bye(seq: int) -> bytes:
     return _seal(HEADER.pack(MAGIC, VERSION, BYE, 0, seq))
 
 
+def encode_tick(step: int) -> bytes:
+    """The lockstep clock's mark: everything due at the peer up to ``step`` has been sent."""
+    return _seal(HEADER.pack(MAGIC, VERSION, TICK, 0, step))
+
+
 def config_hash(description: dict[str, Any]) -> bytes:
     """SHA-256 of a configuration's canonical JSON (sorted keys): what both sides compare
     in the handshake."""
@@ -121,6 +128,7 @@ class Counts:
     """A well-formed packet of a kind the reader does not expect here."""
     hello: int = 0
     bye: int = 0
+    ticks: int = 0
 
     def dropped(self) -> int:
         return (self.malformed + self.wrong_version + self.non_finite + self.duplicate
@@ -138,10 +146,16 @@ class Reader:
     whose timestamp lies further behind the reader's clock (a link that delays more than
     that is treated as silent). The newest state lives in ``seq``, ``timestamp``, ``x``,
     ``v``, ``f``, ``w``, ``e_port``, ``e_wave`` (``seq`` -1: none yet).
+
+    ``playout`` > 0 [steps] makes the reader a jitter buffer: valid packets wait, and
+    :meth:`release` at step j makes the newest one sent at or before j - ``playout`` the
+    state, so a jittered stream comes out as a regular one delayed by ``playout`` (with a
+    gap where packets were lost). A packet older than the state is out of order then.
     """
 
     expect: int
     max_age: float = 5.0
+    playout: int = 0
     counts: Counts = field(default_factory=Counts)
     seq: int = -1
     timestamp: float = float("nan")
@@ -153,7 +167,10 @@ class Reader:
     e_wave: float = 0.0
     hello_seen: Hello | None = None
     bye_seen: bool = False
+    tick: int = -1
+    """The newest lockstep tick from the peer."""
     _recent: set = field(default_factory=set)
+    _pending: dict = field(default_factory=dict)
 
     def feed(self, data: bytes, now: float) -> bool:
         """Take one datagram at the reader's time ``now`` [s]; True if it became the newest
@@ -174,7 +191,7 @@ class Reader:
             c.wrong_version += 1
             return False
         size = {HELLO: HELLO_BODY.size, MASTER_STATE: STATE_BODY.size,
-                SLAVE_STATE: STATE_BODY.size, BYE: 0}.get(kind)
+                SLAVE_STATE: STATE_BODY.size, BYE: 0, TICK: 0}.get(kind)
         if size is None or length != size or len(data) != HEADER.size + size + CRC.size:
             c.malformed += 1
             return False
@@ -195,6 +212,10 @@ class Reader:
             c.bye += 1
             self.bye_seen = True
             return False
+        if kind == TICK:
+            c.ticks += 1
+            self.tick = max(self.tick, seq)
+            return False
         if kind != self.expect:
             c.wrong_kind += 1
             return False
@@ -213,6 +234,26 @@ class Reader:
             c.stale += 1
             return False
         self._remember(seq)
+        c.accepted += 1
+        if self.playout > 0:
+            self._pending[seq] = vals
+            return False
+        self._set(seq, vals)
+        return True
+
+    def release(self, step: int) -> bool:
+        """With a playout delay: make the newest waiting packet sent at or before
+        ``step`` - ``playout`` the state (True if one did); older waiting ones are dropped."""
+        due = [s for s in self._pending if s <= step - self.playout]
+        if not due:
+            return False
+        seq = max(due)
+        self._set(seq, self._pending[seq])
+        for s in due:
+            del self._pending[s]
+        return True
+
+    def _set(self, seq: int, vals: tuple) -> None:
         self.seq = seq
         self.timestamp = vals[0]
         self.x[:] = vals[1:4]
@@ -220,8 +261,6 @@ class Reader:
         self.f[:] = vals[7:10]
         self.w[:] = vals[10:13]
         self.e_port, self.e_wave = vals[13], vals[14]
-        c.accepted += 1
-        return True
 
     def _remember(self, seq: int) -> None:
         # A window of recent sequence numbers tells a duplicate from a late original;

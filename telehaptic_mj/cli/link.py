@@ -1,0 +1,354 @@
+"""``telehaptic link``: the trainer and the trainee on two computers (a networked link)."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import tempfile
+import time
+from pathlib import Path
+from typing import Any
+
+from telehaptic_mj.cli import options
+from telehaptic_mj.cli.paths import check_output_path
+from telehaptic_mj.errors import OptionError, PeerLost
+
+HELP = "run the master and the slave as two processes over UDP, or sweep the link's delay"
+DESCRIPTION = """\
+The master PHANToM (the trainer) and the slave (the trainee) as two programs that talk over
+UDP, each with its own MuJoCo scene, its own copy of the curve and its own sensing; or both
+in one process in simulated time (`link sweep`).
+
+  link slave --listen PORT      the trainee's side: waits for the master's handshake
+  link master --peer HOST:PORT  the trainer's side
+  link run                      both on this machine (loopback), then a summary
+  link sweep                    every coupling against round-trip delay (lockstep)
+
+couplings:  position        the slave servos toward the master's delayed tip; the master
+                            feels nothing (the thesis's coupling)
+            position-force  as that, and the master feels the coupling's force on the slave
+            wave            wave variables (impedance --wave-b) with drift correction
+            tdpa            position-force kept passive by the time-domain passivity
+                            approach (an observer and a controller at each port)
+
+The channel: --delay is the round trip [ms], half each way; --jitter spreads each packet's
+delay uniformly by +- that fraction; --loss is the share lost, in bursts of --burst packets
+on average (a Gilbert-Elliott chain; 0: independent); --duplicate the share sent twice. Each
+sender shapes its own packets (seeded by --seed), and each side plays packets out at the
+longest one-way delay (a jitter buffer; --no-jitter-buffer: the newest as it comes).
+If the peer goes silent for --silence ms, the side's link force ramps to zero over --ramp
+ms and back once packets return; a peer silent for --peer-timeout s of wall time is lost:
+the side finishes the ramp and stops.
+
+Clocks: lockstep (simulated time, each side waits for the peer's step: exactly
+reproducible, the same numbers as one process) or paced (the wall clock at 1 kHz, as with a
+real device; the report gives the achieved rate and its jitter).
+
+exit codes: 0 ok, 2 bad input or a refused handshake's options, 3 a run went unstable or
+its peer was lost or refused (one line says which).
+"""
+EPILOG = """\
+examples:
+  telehaptic link run --coupling tdpa --delay 1000 --jitter 0.2 --loss 0.05
+  telehaptic link slave --listen 9500 --json out/slave.json &
+  telehaptic link master --peer 127.0.0.1:9500 --json out/master.json
+  telehaptic link sweep --duration 12 --json out/link_sweep.json
+"""
+
+
+def _common(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--case", type=options.case_key, default="3", metavar="K",
+                   help="the case whose curve, trainer and trainee the link runs (default 3)")
+    p.add_argument("--coupling", choices=("position", "position-force", "wave", "tdpa"),
+                   default="position", help="how the sides are coupled (default position)")
+    p.add_argument("--compensation", choices=("none", "rls", "case"), default="case",
+                   help="the slave's compensation: the case's (default; RLS for case 3), "
+                        "none, or rls")
+    p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
+                   help=options.DURATION_HELP)
+    p.add_argument("--seed", type=options.seed, default=0, metavar="N",
+                   help="trainee and channel seed (default 0)")
+    p.add_argument("--delay", type=options.number("delay", strict=False), default=0.0,
+                   metavar="MS", help="round-trip delay [ms], half each way (default 0)")
+    p.add_argument("--jitter", type=_fraction("jitter"), default=0.0, metavar="F",
+                   help="each packet's delay spread uniformly by +- F of it (default 0)")
+    p.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.0, metavar="F",
+                   help="share of packets lost (default 0)")
+    p.add_argument("--burst", type=options.number("burst", strict=False), default=0.0,
+                   metavar="N", help="mean burst of lost packets (> 1; 0: independent)")
+    p.add_argument("--duplicate", type=_fraction("duplicate"), default=0.0, metavar="F",
+                   help="share of packets sent twice (default 0)")
+    p.add_argument("--no-jitter-buffer", action="store_true",
+                   help="use the newest packet as it arrives (no playout delay)")
+    p.add_argument("--wave-b", type=options.positive("wave impedance"), default=10.0,
+                   metavar="NS/M", help="wave impedance b [N s/m] (default 10)")
+    p.add_argument("--silence", type=options.positive("silence"), default=100.0,
+                   metavar="MS", help="no packet for this long: the peer is silent (100)")
+    p.add_argument("--ramp", type=options.positive("ramp"), default=100.0, metavar="MS",
+                   help="the link force's ramp to zero when the peer is silent (100)")
+
+
+def _side_options(p: argparse.ArgumentParser) -> None:
+    _common(p)
+    p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
+                   help="simulated time in step with the peer, or the wall clock at 1 kHz")
+    p.add_argument("--peer-timeout", type=options.positive("peer timeout"), default=1.0,
+                   metavar="S", help="wall seconds of silence after which the peer is lost")
+    p.add_argument("--json", type=Path, metavar="PATH", help="write this side's report")
+    p.add_argument("--trace", type=Path, metavar="PATH",
+                   help="write this side's per-step tip, link force, reference, torques "
+                        "and ramp as .npz")
+
+
+def _fraction(kind: str, below_one: bool = False):
+    def parse(text: str) -> float:
+        v = options.number(kind, strict=False)(text)
+        if v > 1.0 or (below_one and v >= 1.0):
+            raise argparse.ArgumentTypeError(f"{kind} must be in [0, {'1)' if below_one else '1]'}"
+                                             f", got {text}")
+        return v
+    return parse
+
+
+def register(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("link", help=HELP, description=DESCRIPTION, epilog=EPILOG,
+                       formatter_class=argparse.RawDescriptionHelpFormatter)
+    which = p.add_subparsers(dest="link_command", metavar="SIDE", required=True)
+    m = which.add_parser("master", help="the trainer's side", description=DESCRIPTION,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    m.add_argument("--peer", required=True, metavar="HOST:PORT", help="the slave's address")
+    _side_options(m)
+    m.set_defaults(func=main_side, role="master")
+    s = which.add_parser("slave", help="the trainee's side", description=DESCRIPTION,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    s.add_argument("--listen", required=True, type=options.integer("port", 1), metavar="PORT",
+                   help="the UDP port to wait on")
+    s.add_argument("--bind", default="127.0.0.1", metavar="HOST",
+                   help="the address to listen on (default 127.0.0.1)")
+    _side_options(s)
+    s.set_defaults(func=main_side, role="slave")
+    r = which.add_parser("run", help="both sides on this machine over loopback UDP",
+                         description=DESCRIPTION,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    _common(r)
+    r.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep")
+    r.add_argument("--port", type=options.integer("port", 1), default=0, metavar="PORT",
+                   help="the slave's port (default: a free one)")
+    r.add_argument("--json", type=Path, metavar="PATH", help="write both sides' reports")
+    r.set_defaults(func=main_run)
+    w = which.add_parser("sweep", help="every coupling against round-trip delay, lockstep",
+                         description=DESCRIPTION,
+                         formatter_class=argparse.RawDescriptionHelpFormatter)
+    w.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
+                   help=options.DURATION_HELP)
+    w.add_argument("--seed", type=options.seed, default=0, metavar="N")
+    w.add_argument("--compensation", choices=("none", "rls"), default="none",
+                   help="the slave's compensation in every run (default none)")
+    w.add_argument("--delays", default="0,50,100,200,400,700,1000", metavar="MS,...",
+                   help="round-trip delays [ms] (default 0,50,100,200,400,700,1000)")
+    w.add_argument("--couplings", default="position,position-force,wave,tdpa",
+                   metavar="NAME,...", help="couplings to sweep (default: all four)")
+    w.add_argument("--jitter", type=_fraction("jitter"), default=0.2, metavar="F")
+    w.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.05,
+                   metavar="F")
+    w.add_argument("--burst", type=options.number("burst", strict=False), default=4.0,
+                   metavar="N")
+    w.add_argument("--json", type=Path, metavar="PATH", help="write the rows as JSON")
+    w.add_argument("--quiet", action="store_true", help="no line per run")
+    w.set_defaults(func=main_sweep)
+
+
+def _config(args: argparse.Namespace):
+    """The run's configuration, link settings and channel (one direction)."""
+    from telehaptic_mj.net.channel import ChannelModel
+    from telehaptic_mj.net.couplings import LinkSettings
+    from telehaptic_mj.sim.cases import case_config
+
+    over: dict[str, Any] = {"duration": args.duration, "seeds": (args.seed,)}
+    if args.compensation != "case":
+        over["compensation"] = args.compensation
+    config = case_config(args.case, **over)
+    if args.burst and args.burst <= 1.0:
+        raise OptionError(f"--burst {args.burst:g}: 0 (independent losses) or > 1 packets")
+    channel = ChannelModel(delay=args.delay / 2e3, jitter=args.jitter, loss=args.loss,
+                           burst=args.burst, duplicate=args.duplicate)
+    playout = 0.0 if args.no_jitter_buffer else channel.delay * (1.0 + channel.jitter)
+    settings = LinkSettings(coupling=args.coupling, wave_impedance=args.wave_b,
+                            silence=args.silence / 1e3, ramp=args.ramp / 1e3, playout=playout)
+    return config, settings, channel
+
+
+def _digest(args: argparse.Namespace, config: Any, settings: Any, channel: Any) -> bytes:
+    from telehaptic_mj.net.packet import config_hash
+
+    curve = config.curve or config.path_curve
+    return config_hash({
+        "case": args.case, "curve": getattr(curve, "name", None),
+        "curve_points": getattr(curve, "control_points", None).tolist(),
+        "duration": config.duration, "seed": args.seed, "compensation": config.compensation,
+        "gains": config.gains, "contact": config.contact, "link": settings,
+        "channel": channel, "rate_hz": 1000, "devices": ("PHANToM Desktop", "PHANToM 1.5"),
+    })
+
+
+def main_side(args: argparse.Namespace) -> int:
+    import socket
+
+    import numpy as np
+
+    from telehaptic_mj.io import atomic_write_json, atomic_write_with
+    from telehaptic_mj.net.udp import parse_hostport, run_side
+    from telehaptic_mj.sim.actors import build_actors
+
+    for opt, path in (("--json", args.json), ("--trace", args.trace)):
+        if path is not None:
+            check_output_path(opt, path)
+    peer = parse_hostport(args.peer) if args.role == "master" else None
+    config, settings, channel = _config(args)
+    digest = _digest(args, config, settings, channel)
+    actors = build_actors(config)
+    sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
+    try:
+        if args.role == "slave":
+            try:
+                sock.bind((args.bind, args.listen))
+            except OSError as exc:
+                raise OptionError(f"--listen {args.listen}: cannot bind ({exc.strerror})") from None
+
+        def say(line: str) -> None:
+            print(f"telehaptic link {args.role}: {line}", file=sys.stderr, flush=True)
+
+        rep = run_side(args.role, actors, settings, channel, digest, sock, peer,
+                       clock=args.clock, peer_timeout=args.peer_timeout, say=say)
+    finally:
+        sock.close()
+    out = rep.summary()
+    tr = rep.trace
+    if args.role == "slave" and len(tr["tip"]):
+        out["reference_error_rms_mm"] = float(
+            1e3 * np.sqrt(np.mean(np.sum((tr["x_ref"] - tr["tip"]) ** 2, axis=-1))))
+    if args.json is not None:
+        atomic_write_json(args.json, out)
+    if args.trace is not None:
+        atomic_write_with(args.trace, lambda fh: np.savez(fh, **tr))
+    dropped = sum(v for k, v in rep.counts.items() if k in _DROPS)
+    line = (f"{rep.steps_done} steps ({rep.clock}), sent {rep.sent}, accepted "
+            f"{rep.counts['accepted']}, dropped {dropped}")
+    if rep.rate_hz is not None:
+        line += (f", {rep.rate_hz:.1f} Hz achieved, period jitter {rep.period_jitter_ms:.3f} ms, "
+                 f"latest start {rep.max_late_ms:.2f} ms")
+    print(f"{args.role}: {line}")
+    if rep.failure is not None:
+        from telehaptic_mj.errors import SimulationUnstable
+
+        raise SimulationUnstable(rep.steps_done, f"{args.role}", rep.failure)
+    if rep.peer_lost_at is not None:
+        other = "slave" if args.role == "master" else "master"
+        raise PeerLost(
+            f"the {other} went silent (lost at step {rep.peer_lost_at}); the link's force "
+            f"ramped to zero over {args.ramp:g} ms and the run stopped at step {rep.steps_done}"
+            + ("" if args.json is None else f"; {args.json} holds what was done"))
+    return 0
+
+
+_DROPS = ("malformed", "wrong_version", "non_finite", "duplicate", "out_of_order", "stale",
+          "wrong_kind")
+
+
+def _forwarded(args: argparse.Namespace) -> list[str]:
+    """The options both child processes get (the same configuration)."""
+    out = ["--case", args.case, "--coupling", args.coupling, "--compensation",
+           args.compensation, "--duration", repr(args.duration), "--seed", str(args.seed),
+           "--delay", repr(args.delay), "--jitter", repr(args.jitter), "--loss",
+           repr(args.loss), "--burst", repr(args.burst), "--duplicate", repr(args.duplicate),
+           "--wave-b", repr(args.wave_b), "--silence", repr(args.silence), "--ramp",
+           repr(args.ramp), "--clock", args.clock]
+    if args.no_jitter_buffer:
+        out.append("--no-jitter-buffer")
+    return out
+
+
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def main_run(args: argparse.Namespace) -> int:
+    from telehaptic_mj.io import atomic_write_json
+
+    if args.json is not None:
+        check_output_path("--json", args.json)
+    _config(args)  # bad options fail here, before any process starts
+    port = args.port or _free_port()
+    common = _forwarded(args)
+    exe = [sys.executable, "-m", "telehaptic_mj", "link"]
+    with tempfile.TemporaryDirectory(prefix="telehaptic-link-") as tmp:
+        files = {r: Path(tmp) / f"{r}.json" for r in ("master", "slave")}
+        env = dict(os.environ)
+        slave = subprocess.Popen(exe + ["slave", "--listen", str(port), "--json",
+                                        str(files["slave"])] + common, env=env)
+        master = subprocess.Popen(exe + ["master", "--peer", f"127.0.0.1:{port}", "--json",
+                                         str(files["master"])] + common, env=env)
+        t0 = time.monotonic()
+        codes = {"master": master.wait(), "slave": slave.wait()}
+        wall = time.monotonic() - t0
+        reports = {r: json.loads(f.read_text()) for r, f in files.items() if f.exists()}
+    result = {"exit_codes": codes, "wall_s": wall, **reports}
+    if args.json is not None:
+        atomic_write_json(args.json, result)
+    print(f"link run: both sides done in {wall:.1f} s wall (exit codes master "
+          f"{codes['master']}, slave {codes['slave']})")
+    bad = [c for c in codes.values() if c != 0]
+    return max(bad) if bad else 0
+
+
+def main_sweep(args: argparse.Namespace) -> int:
+    from telehaptic_mj.io import atomic_write_json
+    from telehaptic_mj.net.couplings import COUPLINGS
+    from telehaptic_mj.net.sweep import delay_sweep, first_unstable
+    from telehaptic_mj.sim.cases import case_config
+
+    if args.json is not None:
+        check_output_path("--json", args.json)
+    try:
+        delays = [float(x) / 1e3 for x in args.delays.split(",") if x.strip()]
+    except ValueError:
+        raise OptionError(f"--delays {args.delays!r}: comma-separated milliseconds") from None
+    if not delays or any(not (0.0 <= d <= 10.0) for d in delays):
+        raise OptionError(f"--delays {args.delays!r}: each in [0, 10000] ms")
+    couplings = [c.strip() for c in args.couplings.split(",") if c.strip()]
+    for c in couplings:
+        if c not in COUPLINGS:
+            raise OptionError(f"--couplings: unknown {c!r}; choose from {', '.join(COUPLINGS)}")
+    config = case_config("3", duration=args.duration, seeds=(args.seed,),
+                         compensation=args.compensation)
+
+    def progress(name: str, rtt: float, row: dict[str, Any]) -> None:
+        if not args.quiet:
+            print(_row_line(row), flush=True)
+
+    rows = delay_sweep(config, couplings, delays, jitter=args.jitter, loss=args.loss,
+                       burst=args.burst, progress=progress)
+    summary = {c: first_unstable(rows, c) for c in couplings}
+    if args.json is not None:
+        atomic_write_json(args.json, {"rows": rows, "first_unstable_round_trip_s": summary,
+                                      "duration_s": args.duration, "seed": args.seed,
+                                      "compensation": args.compensation})
+    for c, d in summary.items():
+        print(f"{c}: " + ("stable at every delay" if d is None else
+                          f"unstable from {1e3 * d:g} ms round trip"))
+    return 0
+
+
+def _row_line(r: dict[str, Any]) -> str:
+    drift = "-" if r["drift_max_mm"] is None else f"{r['drift_max_mm']:.2f}"
+    return (f"{r['coupling']:>14} {1e3 * r['round_trip_s']:6.0f} ms: tracking "
+            f"{r['tracking_rms_mm']:6.2f} mm rms, drift max {drift:>6} mm, energy min "
+            f"{r['energy_min_J']:+.2e} J, {'stable' if r['stable'] else 'UNSTABLE'}"
+            + ("" if r["failure"] is None else f" ({r['failure']})"))

@@ -1,0 +1,114 @@
+"""The link against delay: every coupling over a range of round-trip delays.
+
+* :func:`link_metrics` — one lockstep run's figures (tracking, drift, energy, stability);
+* :func:`delay_sweep` — those for each coupling and round-trip delay, through a channel
+  with the same jitter and loss both ways;
+* :func:`first_unstable` — the smallest delay at which a coupling's run is unstable.
+
+A run is stable when the watchdog never stops it (joint speed, penetration, MuJoCo's
+state) and neither device's torque shows a sustained limit cycle
+(:func:`telehaptic_mj.sim.metrics.limit_cycle_time`).
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from collections.abc import Callable, Sequence
+from typing import Any
+
+import numpy as np
+
+from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP
+from telehaptic_mj.net.channel import ChannelModel
+from telehaptic_mj.net.couplings import COUPLINGS, LinkSettings
+from telehaptic_mj.net.lockstep import LinkResult, run_lockstep
+from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.sim.metrics import limit_cycle_time
+
+DEFAULT_DELAYS = (0.0, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0)
+"""[s] Round-trip delays of the sweep (half each way)."""
+
+
+def _delayed(x: np.ndarray, d: int) -> np.ndarray:
+    """x(t - d h), the first row held before the start, (n_steps, n_sim, 3)."""
+    if d == 0:
+        return x
+    return np.concatenate([np.repeat(x[:1], d, axis=0), x[: len(x) - d]])
+
+
+def link_metrics(res: LinkResult) -> dict[str, Any]:
+    """One run's figures (first simulation's seed; SI units but mm in the names' _mm):
+
+    tracking_rms_mm — RMS |x_master(t) - x_slave(t)| of the true tips over the run;
+    drift_rms_mm, drift_max_mm — the same against the master's tip one nominal one-way
+    delay earlier, |x_master(t - T1) - x_slave(t)|, from T1 on: what the slave could
+    follow at best; energy_min_J, energy_end_J — the link's energy (both ports' observers)
+    at its lowest and at the end, negative: generated; limit_cycle_s — when a sustained
+    limit cycle starts (None: none); stable — no watchdog stop and no limit cycle."""
+    tr = res.trace
+    h = float(tr.time[1] - tr.time[0]) if len(tr.time) > 1 else 1e-3
+    d = int(round(res.forward.delay / h))
+    tm, ts = tr.tip_master[:, :1], tr.tip_slave[:, :1]
+    err = np.linalg.norm(tm - ts, axis=-1)
+    drift = np.linalg.norm(_delayed(tm, d) - ts, axis=-1)[d:]
+    energy = tr.energy()[:, 0]
+    lc_s = limit_cycle_time(tr.tau_slave[:, :1], PHANTOM_15.torque_limit_array, h)[0]
+    lc_m = limit_cycle_time(tr.tau_master[:, :1], PHANTOM_DESKTOP.torque_limit_array, h)[0]
+    lc = np.nanmin([lc_s, lc_m]) if np.isfinite([lc_s, lc_m]).any() else None
+    return {
+        "coupling": res.settings.coupling,
+        "round_trip_s": res.forward.delay + res.backward.delay,
+        "steps_done": int(tr.steps_done),
+        "tracking_rms_mm": 1e3 * float(np.sqrt(np.mean(err**2))),
+        "drift_rms_mm": 1e3 * float(np.sqrt(np.mean(drift**2))) if drift.size else None,
+        "drift_max_mm": 1e3 * float(drift.max()) if drift.size else None,
+        "energy_min_J": float(energy.min()),
+        "energy_end_J": float(energy[-1]),
+        "force_master_max_N": float(np.linalg.norm(tr.force_master[:, 0], axis=-1).max()),
+        "force_slave_max_N": float(np.linalg.norm(tr.force_slave[:, 0], axis=-1).max()),
+        "limit_cycle_s": None if lc is None else float(lc),
+        "failure": None if res.failure is None else f"{res.failed_side}: {res.failure}",
+        "stable": res.failure is None and lc is None,
+        "packets_accepted": res.counts_slave[0].accepted,
+        "packets_dropped": res.counts_slave[0].dropped(),
+        "silent_events": sum(1 for e in res.events if e[3] == "silent"),
+        "wall_s": res.wall_time,
+    }
+
+
+def delay_sweep(
+    config: RunConfig,
+    couplings: Sequence[str] = tuple(COUPLINGS),
+    round_trips: Sequence[float] = DEFAULT_DELAYS,
+    jitter: float = 0.2,
+    loss: float = 0.05,
+    burst: float = 4.0,
+    settings: LinkSettings | None = None,
+    jitter_buffer: bool = True,
+    progress: Callable[[str, float, dict[str, Any]], None] | None = None,
+) -> list[dict[str, Any]]:
+    """One lockstep run per coupling and round-trip delay [s], the same channel both
+    ways (one-way delay half the round trip, ``jitter``, ``loss`` in bursts of ``burst``
+    packets); the rows of :func:`link_metrics`. ``jitter_buffer``: each side plays packets
+    out at the channel's longest one-way delay, delay (1 + jitter) (otherwise the newest
+    packet wins as it arrives, and the reference jumps with the jitter)."""
+    base = settings or LinkSettings()
+    rows = []
+    for name in couplings:
+        for rtt in round_trips:
+            ch = ChannelModel(delay=rtt / 2.0, jitter=jitter, loss=loss, burst=burst)
+            playout = ch.delay * (1.0 + ch.jitter) if jitter_buffer else 0.0
+            s = dataclasses.replace(base, coupling=name, playout=playout)
+            res = run_lockstep(config, s, ch, ch)
+            row = link_metrics(res)
+            row.update(jitter=jitter, loss=loss, burst=burst, playout_s=playout)
+            rows.append(row)
+            if progress is not None:
+                progress(name, rtt, row)
+    return rows
+
+
+def first_unstable(rows: Sequence[dict[str, Any]], coupling: str) -> float | None:
+    """The smallest round trip [s] at which ``coupling``'s run is unstable (None: none)."""
+    bad = [r["round_trip_s"] for r in rows if r["coupling"] == coupling and not r["stable"]]
+    return min(bad) if bad else None
