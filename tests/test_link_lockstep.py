@@ -121,3 +121,19 @@ def test_link_settings_refuse_unknown_couplings() -> None:
         LinkSettings(coupling="telepathy")
     with pytest.raises(OptionError, match="ramp"):
         dataclasses.replace(LinkSettings(), ramp=0.0)
+
+
+def test_felt_stiffness_across_a_perfect_link_is_the_one_process_probes() -> None:
+    # The project's probe (one scene, one loop) is the reference: across a perfect channel
+    # the position link's slave sees the same constant reference, so the fit must agree to
+    # the rounding of two scenes (~1e-11 relative here; 1e-6 leaves room and would still
+    # catch any change of timing, pulse or fit).
+    from telehaptic_mj.net.felt import felt_stiffness
+    from telehaptic_mj.sim.probe import probe_stiffness
+
+    cfg = case_config("3")
+    ref = probe_stiffness(cfg, stiff_hand=False).rendered_stiffness_n_per_mm
+    got = felt_stiffness(cfg, LinkSettings(coupling="position"))
+    assert got["failure"] is None
+    for k, v in ref.items():
+        assert abs(got[k] - v) <= 1e-6 * abs(v), k
