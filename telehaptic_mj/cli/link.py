@@ -157,6 +157,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--burst", type=options.number("burst", strict=False), default=4.0,
                    metavar="N")
     w.add_argument("--json", type=Path, metavar="PATH", help="write the rows as JSON")
+    w.add_argument("--out", type=Path, metavar="DIR",
+                   help="draw the figure: DIR/link_delay.png and DIR/link.md")
     w.add_argument("--quiet", action="store_true", help="no line per run")
     w.set_defaults(func=main_sweep)
 
@@ -316,6 +318,10 @@ def main_sweep(args: argparse.Namespace) -> int:
 
     if args.json is not None:
         check_output_path("--json", args.json)
+    if args.out is not None:
+        from telehaptic_mj.cli.paths import check_output_dir
+
+        check_output_dir("--out", args.out)
     try:
         delays = [float(x) / 1e3 for x in args.delays.split(",") if x.strip()]
     except ValueError:
@@ -336,10 +342,14 @@ def main_sweep(args: argparse.Namespace) -> int:
     rows = delay_sweep(config, couplings, delays, jitter=args.jitter, loss=args.loss,
                        burst=args.burst, progress=progress)
     summary = {c: first_unstable(rows, c) for c in couplings}
+    sweep = {"rows": rows, "first_unstable_round_trip_s": summary,
+             "duration_s": args.duration, "seed": args.seed, "compensation": args.compensation}
     if args.json is not None:
-        atomic_write_json(args.json, {"rows": rows, "first_unstable_round_trip_s": summary,
-                                      "duration_s": args.duration, "seed": args.seed,
-                                      "compensation": args.compensation})
+        atomic_write_json(args.json, sweep)
+    if args.out is not None:
+        from telehaptic_mj.outputs.link_figure import write_link_figure
+
+        write_link_figure(args.out, sweep)
     for c, d in summary.items():
         print(f"{c}: " + ("stable at every delay" if d is None else
                           f"unstable from {1e3 * d:g} ms round trip"))

@@ -75,6 +75,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    metavar="S",
                    help="length of every open-loop run of Chapter 3 [s] (default: the "
                         "thesis's 10 s, and 30 s for the run from near the equilibrium)")
+    p.add_argument("--link-sweep", type=Path, metavar="PATH",
+                   help="also draw the networked link's figure from this `telehaptic link "
+                        "sweep --json` file (link_delay.png, link.md)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
@@ -92,6 +95,7 @@ def main(args: argparse.Namespace) -> int:
     settings = ReportSettings(duration=args.duration, speed=args.speed, seed=args.seed,
                               open_loop_duration=args.open_loop_duration)
     check_output_dir("--out", args.out)
+    link = _link_sweep(args.link_sweep) if getattr(args, "link_sweep", None) else None
     start = time.perf_counter()
     bar = Progress(enabled=not args.quiet)
     try:
@@ -101,6 +105,10 @@ def main(args: argparse.Namespace) -> int:
         raise TelehapticError(f"--out {args.out}: cannot write ({why})") from None
     finally:
         bar.close()
+    if link is not None:
+        from telehaptic_mj.outputs.link_figure import write_link_figure
+
+        paths += write_link_figure(args.out, link)
     n_png = sum(1 for p in paths if p.suffix == ".png")
     print(f"wrote {args.out / 'report.md'} with {n_png} figures "
           f"({time.perf_counter() - start:.1f} s)")
@@ -108,3 +116,17 @@ def main(args: argparse.Namespace) -> int:
     for o in failed:
         print(f"telehaptic report: case {o.key}: {o.result.failure}", file=sys.stderr)
     return failed[0].result.failure.exit_code if failed else 0
+
+
+def _link_sweep(path: Path) -> dict:
+    """A ``telehaptic link sweep --json`` file, read before any simulation (exit 2 if bad)."""
+    import json
+
+    try:
+        data = json.loads(path.read_text(encoding="utf-8"))
+        rows = data["rows"]
+        for r in rows:
+            r["coupling"], r["round_trip_s"], r["stable"]  # noqa: B018 - the fields it needs
+    except (OSError, ValueError, KeyError, TypeError) as exc:
+        raise OptionError(f"--link-sweep {path}: not a link sweep's JSON ({exc})") from None
+    return data

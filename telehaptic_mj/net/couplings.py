@@ -45,6 +45,12 @@ class LinkSettings:
     ramp: float = 0.1
     """[s] The time a silent peer's coupling force ramps down to zero over (and back up
     when the peer returns)."""
+    feedback_cutoff: float = 20.0
+    """[Hz] The first-order low-pass on what the master receives to feel (the slave's force,
+    or its wave); 0: none. The slave's servo force carries its encoders' quantisation and
+    its velocity filter's noise, which the small master (the Desktop's torque limits)
+    would otherwise render as chatter. On a wave, a low-pass of unit gain takes out no
+    more energy than it lets through: it keeps the wave channel passive."""
     playout: float = 0.0
     """[s] Each side's jitter buffer: a packet is used once it is this old (0: as soon as
     it arrives, the newest wins)."""
@@ -57,7 +63,7 @@ class LinkSettings:
         for name in ("wave_impedance", "silence", "ramp"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise OptionError(f"link {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("drift_gain", "force_scale", "playout"):
+        for name in ("drift_gain", "force_scale", "playout", "feedback_cutoff"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise OptionError(f"link {name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -166,6 +172,14 @@ class Coupling:
         self.out_e_port = np.zeros(n_sim)
         self.out_e_wave = np.zeros(n_sim)
         self.x_ref = np.broadcast_to(np.asarray(x0, dtype=float), (n_sim, 3)).copy()
+        fc = settings.feedback_cutoff
+        self.alpha = 1.0 - np.exp(-2.0 * np.pi * fc * h) if fc > 0 else 1.0
+        self.felt = np.zeros((n_sim, 3))
+        """The master's low-passed feedback (a force [N] or a wave)."""
+
+    def _low_pass(self, x: np.ndarray) -> np.ndarray:
+        self.felt += self.alpha * (x - self.felt)
+        return self.felt
 
     # -- master side
     def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
@@ -210,7 +224,7 @@ class PositionForceCoupling(Coupling):
     bilateral = True
 
     def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
-        return -self.s.force_scale * inbox.f
+        return -self.s.force_scale * self._low_pass(inbox.f)
 
 
 class PassivityCoupling(PositionForceCoupling):
@@ -261,7 +275,7 @@ class WaveCoupling(Coupling):
 
     def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
         b, h = self.b, self.h
-        vw = limit_wave(inbox.w, self.e_wave_used, inbox.e_wave, h)
+        vw = limit_wave(self._low_pass(inbox.w), self.e_wave_used, inbox.e_wave, h)
         f = b * v_m - np.sqrt(2.0 * b) * vw
         u = np.sqrt(2.0 * b) * v_m - vw
         self.out_w[:] = u
