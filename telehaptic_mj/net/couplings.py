@@ -68,11 +68,19 @@ class LinkSettings:
                 raise OptionError(f"link {name} must be >= 0, got {getattr(self, name)!r}")
 
 
+MAX_EXTRAPOLATION = 0.05
+"""[s] The longest a slave carries the master's last position forward at its last velocity
+over lost packets (a burst of 50 packets; longer is a silence)."""
+
+
 class Inbox:
     """The newest accepted state from the peer, (n_sim, ...), held until a newer one comes.
 
     ``x``, ``v``, ``f``, ``w`` (n_sim, 3); ``e_port``, ``e_wave`` (n_sim,) [J]; ``seq``
-    (n_sim,) int (-1: nothing yet); ``timestamp`` (n_sim,) [s]."""
+    (n_sim,) int (-1: nothing yet); ``timestamp`` (n_sim,) [s]; ``age`` (n_sim,) [s]: how
+    much older the state is than it would be had every packet come (the side sets it each
+    step: time since the state was sent, less the playout delay, at most
+    :data:`MAX_EXTRAPOLATION`)."""
 
     def __init__(self, n_sim: int, x0: np.ndarray) -> None:
         self.x = np.broadcast_to(np.asarray(x0, dtype=float), (n_sim, 3)).copy()
@@ -83,6 +91,12 @@ class Inbox:
         self.e_wave = np.zeros(n_sim)
         self.seq = np.full(n_sim, -1, dtype=np.int64)
         self.timestamp = np.full(n_sim, np.nan)
+        self.age = np.zeros(n_sim)
+
+    def update_age(self, now: float, playout: float) -> None:
+        """``age`` at the receiver's time ``now`` [s] with a jitter buffer of ``playout`` [s]."""
+        late = np.where(self.seq >= 0, now - self.timestamp - playout, 0.0)
+        np.clip(late, 0.0, MAX_EXTRAPOLATION, out=self.age)
 
     def take(self, a: int, reader: object) -> None:
         """Copy simulation ``a``'s newest state from a :class:`telehaptic_mj.net.packet.Reader`."""
@@ -193,9 +207,13 @@ class Coupling:
 
     # -- slave side
     def slave_reference(self, x_s: np.ndarray, inbox: Inbox, stiffness: np.ndarray) -> np.ndarray:
-        """The slave tip's reference [m] (n_sim, 3); ``stiffness`` (n_sim, 3, 3) [N/m] is
-        the slave servo's stiffness at the tip (J^-T Kp J^-1)."""
-        self.x_ref[:] = inbox.x
+        """The slave tip's reference [m] (n_sim, 3): the master's latest tip carried forward
+        at its velocity over lost packets (x + v age, dead reckoning: a held position would
+        jump when packets return, and the servo's damping on the reference rate would kick);
+        ``stiffness`` (n_sim, 3, 3) [N/m] is the slave servo's stiffness at the tip
+        (J^-T Kp J^-1)."""
+        np.multiply(inbox.v, inbox.age[:, None], out=self.x_ref)
+        self.x_ref += inbox.x
         return self.x_ref
 
     def slave_force(self, force: np.ndarray, v_s: np.ndarray, inbox: Inbox) -> np.ndarray:

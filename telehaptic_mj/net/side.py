@@ -228,6 +228,7 @@ class SlaveSide(_Side):
         """Step 2: the trainee's hand and the slave's torques, from the inbox."""
         self.actors.trainee.force(step, self.tip, self.vtip, self.f_env, self.hand_force)
         r = self.silence.update(step, self.inbox.seq)
+        self.inbox.update_age(step * self.h, self.settings.playout)
         c = self.coupling
         x_ref = c.slave_reference(self.x_sensed, self.inbox, self._tip_stiffness())
         self._ik(x_ref, self.theta_ref)
