@@ -40,14 +40,15 @@ def link_metrics(res: LinkResult) -> dict[str, Any]:
     """One run's figures (first simulation's seed; SI units but mm in the names' _mm):
 
     tracking_rms_mm — RMS |x_master(t) - x_slave(t)| of the true tips over the run;
-    drift_rms_mm, drift_max_mm — the same against the master's tip one nominal one-way
-    delay earlier, |x_master(t - T1) - x_slave(t)|, from T1 on: what the slave could
+    drift_rms_mm, drift_max_mm — the same against the master's tip as the slave's side
+    gets it, T1 earlier (the jitter buffer's playout delay, or the nominal one-way delay
+    without one), |x_master(t - T1) - x_slave(t)|, from T1 on: what the slave could
     follow at best; energy_min_J, energy_end_J — the link's energy (both ports' observers)
     at its lowest and at the end, negative: generated; limit_cycle_s — when a sustained
     limit cycle starts (None: none); stable — no watchdog stop and no limit cycle."""
     tr = res.trace
     h = float(tr.time[1] - tr.time[0]) if len(tr.time) > 1 else 1e-3
-    d = int(round(res.forward.delay / h))
+    d = int(round(max(res.forward.delay, res.settings.playout) / h))
     tm, ts = tr.tip_master[:, :1], tr.tip_slave[:, :1]
     err = np.linalg.norm(tm - ts, axis=-1)
     drift = np.linalg.norm(_delayed(tm, d) - ts, axis=-1)[d:]
