@@ -83,9 +83,8 @@ def test_a_mismatched_configuration_is_refused_in_one_line(tmp_path: Path) -> No
 
 
 def test_killing_the_master_ramps_the_slave_down_and_it_exits_cleanly(tmp_path: Path) -> None:
-    # A 300 ms round trip (the first packet at 150 ms) makes both sides say "peer silent"
-    # then "resumed" at the start: once the slave says resumed, the run is under way; then
-    # the master is killed.
+    # Once the slave says the link is up (the master's first packet, 150 ms in), the run
+    # is under way; then the master is killed.
     opts = ["--duration", "30", "--delay", "300", "--peer-timeout", "1"]
     slave, master = _pair(tmp_path, opts + ["--ramp", "100", "--silence", "100"], opts)
     try:
@@ -94,9 +93,9 @@ def test_killing_the_master_ramps_the_slave_down_and_it_exits_cleanly(tmp_path: 
         while time.monotonic() < deadline:
             line = slave.stderr.readline()
             lines.append(line)
-            if "resumed" in line or not line:
+            if "link up" in line or not line:
                 break
-        assert any("resumed" in ln for ln in lines), lines
+        assert any("link up" in ln for ln in lines), lines
         time.sleep(1.0)
         os.kill(master.pid, signal.SIGKILL)
         out, err = slave.communicate(timeout=120)
@@ -119,7 +118,7 @@ def test_killing_the_master_ramps_the_slave_down_and_it_exits_cleanly(tmp_path: 
     # played, zero 100 ms after that.
     assert ramp[-1] == 0.0
     assert np.abs(np.diff(ramp)).max() <= 1e-3 / 0.1 + 1e-12
-    assert np.all(ramp[400:lost] == 1.0)  # the start's silence (until 150 ms) is over
+    assert np.all(ramp[:lost] == 1.0)  # before the first packet the link is not silent
     down = np.flatnonzero(ramp < 1.0)
     first = down[down > lost][0]
     zero = np.flatnonzero(ramp == 0.0)

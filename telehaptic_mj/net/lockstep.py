@@ -63,7 +63,7 @@ class LinkResult:
     """What the master's reader did with the slave's packets, per simulation."""
     counts_slave: list[Counts]
     events: list[tuple[int, str, int, str]] = field(default_factory=list)
-    """(step, side, simulation, "silent" | "resumed")."""
+    """(step, side, simulation, "up" | "silent" | "resumed")."""
     failure: SimulationUnstable | None = None
     failed_side: str | None = None
     wall_time: float = 0.0

@@ -58,10 +58,11 @@ def _saturate_quantise(t: np.ndarray, limit: np.ndarray, quantum: np.ndarray) ->
 class Silence:
     """Ramps the link's force of one side down when its peer is silent, and back up.
 
-    The peer is silent when no new packet has been accepted for ``settings.silence``
-    seconds; the factor (n_sim,) then falls linearly from 1 to 0 over ``settings.ramp``
-    seconds, and rises the same way once packets come again. ``events`` lists
-    (step, simulation, "silent" | "resumed")."""
+    The peer is silent when, after its first packet, no new one has been accepted for
+    ``settings.silence`` seconds; the factor (n_sim,) then falls linearly from 1 to 0 over
+    ``settings.ramp`` seconds, and rises the same way once packets come again. Before the
+    first packet the link has not started: the slave holds its start point, the master
+    feels nothing. ``events`` lists (step, simulation, "up" | "silent" | "resumed")."""
 
     def __init__(self, settings: LinkSettings, n_sim: int, h: float) -> None:
         self.limit = int(round(settings.silence / h))
@@ -74,9 +75,11 @@ class Silence:
 
     def update(self, step: int, seq: np.ndarray) -> np.ndarray:
         new = seq != self.seq_seen
+        for a in np.flatnonzero(new & (self.seq_seen < 0)):
+            self.events.append((step, int(a), "up"))
         self.seq_seen[:] = seq
         self.last_new[new] = step
-        silent = (step - self.last_new) > self.limit
+        silent = (seq >= 0) & ((step - self.last_new) > self.limit)
         for a in np.flatnonzero(silent != self.silent):
             self.events.append((step, int(a), "silent" if silent[a] else "resumed"))
         self.silent[:] = silent

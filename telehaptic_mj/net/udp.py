@@ -194,8 +194,10 @@ def run_side(
         n_events = len(side.silence.events)
         side.compute(i)
         if say is not None:
+            other = "slave" if master else "master"
             for st, _, ev in side.silence.events[n_events:]:
-                say(f"peer {ev} at step {st} (t = {st * h:.3f} s)")
+                say(f"link up: the {other}'s first packet at step {st} (t = {st * h:.3f} s)"
+                    if ev == "up" else f"the {other} {ev} at step {st} (t = {st * h:.3f} s)")
         c = side.coupling
         shaper.put(i, pk.encode_state(kind, i, i * h, side.x_sensed[0], side.v_sensed[0],
                                       c.out_f[0], c.out_w[0], c.out_e_port[0],
