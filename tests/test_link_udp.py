@@ -42,8 +42,10 @@ def _pair(tmp: Path, slave_opts: list[str], master_opts: list[str], **kw):
 
 
 def test_two_processes_over_loopback_follow_bit_for_bit_as_one_process(tmp_path: Path) -> None:
+    # A long peer timeout: on a loaded machine a side may stall for seconds, and this test
+    # is about the exchange, not about losing a peer.
     opts = ["--coupling", "tdpa", "--duration", "0.8", "--delay", "40", "--jitter", "0.2",
-            "--loss", "0.05", "--burst", "4"]
+            "--loss", "0.05", "--burst", "4", "--peer-timeout", "60"]
     slave, master = _pair(tmp_path, opts, opts)
     out_m, err_m = master.communicate(timeout=300)
     out_s, err_s = slave.communicate(timeout=300)
@@ -85,7 +87,7 @@ def test_a_mismatched_configuration_is_refused_in_one_line(tmp_path: Path) -> No
 def test_killing_the_master_ramps_the_slave_down_and_it_exits_cleanly(tmp_path: Path) -> None:
     # Once the slave says the link is up (the master's first packet, 150 ms in), the run
     # is under way; then the master is killed.
-    opts = ["--duration", "30", "--delay", "300", "--peer-timeout", "1"]
+    opts = ["--duration", "30", "--delay", "300", "--peer-timeout", "3"]
     slave, master = _pair(tmp_path, opts + ["--ramp", "100", "--silence", "100"], opts)
     try:
         deadline = time.monotonic() + 300

@@ -15,7 +15,8 @@ Clocks:
 * ``paced`` — wall clock: step j starts at t0 + j h (sleep, then a short spin), with
   whatever has arrived; the report holds the achieved rate and the period's jitter.
 
-A peer that stays silent for ``peer_timeout`` wall seconds is lost: the side goes on in
+A peer that stays silent for ``peer_timeout`` wall seconds (before its first tick:
+:data:`HANDSHAKE_TIMEOUT`, as its first step compiles) is lost: the side goes on in
 simulated time without it, its silence ramp (:class:`telehaptic_mj.net.side.Silence`)
 takes the link's force to zero, and the run stops once the ramp is done.
 """
@@ -178,7 +179,9 @@ def run_side(
         side.read(i)
         # Take what has arrived (lockstep: wait for the peer's tick for this step).
         if clock == "lockstep" and lost_at is None and not (master and i == 0):
-            if not _receive_until(sock, reader, i, i * h, peer_timeout):
+            # Until the peer's first tick it may still be compiling its first step.
+            wait = peer_timeout if reader.tick >= 0 else HANDSHAKE_TIMEOUT
+            if not _receive_until(sock, reader, i, i * h, wait):
                 lost_at = i
                 if say is not None:
                     say(f"{'slave' if master else 'master'} silent for {peer_timeout:g} s of "
