@@ -23,7 +23,8 @@ from telehaptic_mj import __version__
 from telehaptic_mj.errors import TelehapticError
 
 _SUBCOMMANDS = (
-    "run", "analyze", "report", "view", "bench", "sweep", "zwidth", "curve", "sonify", "study",
+    "run", "analyze", "report", "view", "bench", "sweep", "zwidth", "link", "curve", "sonify",
+    "study",
 )
 """Subcommand modules, in the order --help lists them."""
 
