@@ -177,7 +177,6 @@ def format_table(report: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.outputs.recording import record_cases
     from telehaptic_mj.outputs.tracefile import check_suffix, write_trace
     from telehaptic_mj.sim.cases import curve_pair
     from telehaptic_mj.sim.experiment import report_dict, run_cases
@@ -231,6 +230,9 @@ def main(args: argparse.Namespace) -> int:
     if trace_path is not None:
         print(f"wrote {trace_path}")
     if args.rrd is not None:
+        # rerun's import (~0.5 s) is paid only by a run that records.
+        from telehaptic_mj.outputs.recording import record_cases
+
         for path in record_cases(outcomes, args.rrd):
             print(f"wrote {path}")
     failed = [o for o in outcomes if o.failed]

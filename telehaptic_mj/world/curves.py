@@ -21,9 +21,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 import numpy.typing as npt
-from scipy.interpolate import CubicSpline
 
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.world.spline import cubic_spline_coefficients
 
 PRIMITIVES = ("sphere", "torus")
 SIZE_FIELDS: dict[str, tuple[str, ...]] = {
@@ -88,10 +88,8 @@ class Curve:
         normal = normal / np.linalg.norm(normal)
         chord = np.linalg.norm(np.diff(pts, axis=0), axis=1)
         u = np.concatenate([[0.0], np.cumsum(chord)])
-        # Only the piecewise-cubic coefficients are kept, (4, n - 1, 3) highest power first:
-        # evaluating them with numpy is ~10x cheaper than calling the scipy object.
-        spline = CubicSpline(u, pts, axis=0, bc_type="not-a-knot")
-        coef = np.ascontiguousarray(spline.c)
+        # The piecewise-cubic coefficients, (4, n - 1, 3) highest power first.
+        coef = np.ascontiguousarray(cubic_spline_coefficients(u, pts))
         object.__setattr__(self, "_knots", u)
         object.__setattr__(self, "_coef", coef)
         # Arc-length table at _SUBDIV sub-knots per spline interval.
