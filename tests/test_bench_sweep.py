@@ -39,11 +39,13 @@ def _call(argv: list[str]) -> int:
 
 @pytest.fixture(scope="module")
 def bench_run(tmp_path_factory: pytest.TempPathFactory) -> tuple[dict, str]:
-    """One ``telehaptic bench`` of case 2 for 1.2 s with a 3-entry profile: (JSON, stdout)."""
+    """One ``telehaptic bench`` of case 2 for 1.2 s with a 3-entry profile, the start-up and
+    a batch of 3: (JSON, stdout)."""
     import contextlib
 
     out_json = tmp_path_factory.mktemp("bench") / "bench.json"
-    argv = ["bench", "--case", "2", "--duration", "1.2", "--profile", "3", "--json", str(out_json)]
+    argv = ["bench", "--case", "2", "--duration", "1.2", "--profile", "3", "--batch", "3",
+            "--json", str(out_json)]
     buf = io.StringIO()
     with contextlib.redirect_stdout(buf):
         rc = _call(argv)
@@ -70,10 +72,12 @@ def test_bench_reports_each_number_beside_its_target(bench_run: tuple[dict, str]
     assert doc["realtime_factor"] == pytest.approx(doc["simulated_s"] / doc["loop_s"])
     assert doc["loop_over_bare"] == pytest.approx(doc["loop_s"] / doc["bare_s"])
     targets = doc["targets"]
-    assert targets["realtime_factor"]["target"] == 20.0
+    assert targets["realtime_factor"]["target"] == 50.0
     assert targets["realtime_factor_recording"]["target"] == 10.0
-    assert targets["loop_over_bare"]["target"] == 3.0
-    for name in ("realtime_factor", "loop_over_bare"):
+    assert targets["loop_over_bare"]["target"] == 2.0
+    assert targets["startup_s"]["target"] == 0.5
+    assert targets["batch_3_fraction_of_bare"]["target"] == 0.7
+    for name in ("realtime_factor", "loop_over_bare", "startup_s", "batch_3_fraction_of_bare"):
         assert targets[name]["status"] in ("PASS", "MISS")
         assert targets[name]["status"] in printed
     assert doc["recording_s"] > 0 and doc["recording_bytes"] > 0
@@ -81,6 +85,29 @@ def test_bench_reports_each_number_beside_its_target(bench_run: tuple[dict, str]
     top = doc["profile"]["top"]
     assert len(top) == 3
     assert [r["own_us"] for r in top] == sorted((r["own_us"] for r in top), reverse=True)
+
+
+def test_bench_times_the_start_up_of_fresh_processes(bench_run: tuple[dict, str]) -> None:
+    doc, printed = bench_run
+    runs = doc["startup_runs_s"]
+    assert len(runs) == 3 and all(r > 0 for r in runs)
+    assert doc["startup_s"] == sorted(runs)[1]  # the median of three
+    # A fresh interpreter importing numpy and MuJoCo cannot reach a step in under 50 ms.
+    assert min(runs) > 0.05
+    assert "start-up to the first step" in printed
+
+
+def test_batched_bare_replay_retraces_every_simulation_of_the_batch(
+    bench_run: tuple[dict, str],
+) -> None:
+    doc, printed = bench_run
+    (b,) = doc["batches"]
+    assert b["n_sim"] == 3 and b["nthread"] == 2 and b["steps"] == 1200
+    # The bare batch replays each simulation's own inputs: the same states, bit for bit.
+    assert b["replay_max_qpos_error"] == 0.0
+    assert b["fraction_of_bare"] == pytest.approx(b["bare_s"] / b["loop_s"])
+    assert b["realtime_factor"] == pytest.approx(3 * 1.2 / b["loop_s"])
+    assert "batch of 3 on 2 threads" in printed
 
 
 @pytest.mark.parametrize(

@@ -15,11 +15,17 @@ HELP = "time the 1 kHz loop against the bare physics (real-time factor, us per s
 DESCRIPTION = """\
 Run one case (case 3 by default, 12 s at the thesis's trainer speed: one pass over the
 curve) once and report, for this machine and one core:
+  - the start-up: from starting `telehaptic run --case 3` to its first physics step (the
+    median of three fresh processes after a warm-up one; --no-startup skips it);
   - the loop's real-time factor (simulated s per wall s) and us per 1 ms step;
   - the same scene stepped bare (mj_step only), replaying the loop's own controls and
     hand forces from the same initial state, so it makes the same contacts (checked);
   - the ratio loop / bare, and the real-time factor with a recording written;
 each beside its target (PASS/MISS). A missed target does not fail the command.
+--batch N (repeatable) adds N seeds of the case in one batch on 2 threads, beside the same
+scene stepped bare in a batch of N on 2 threads replaying every simulation's inputs: the
+loop's aggregate rate as a share of the bare batched rate. The machine's load average is
+printed with the figures; on a loaded machine compare the ratios, measured side by side.
 --profile N adds the N costliest functions of the loop (cProfile). --duration is how long
 the run lasts, --speed how fast the trainer moves (a longer run goes back and forth, a
 shorter one stops part-way along the curve).
@@ -28,6 +34,7 @@ EPILOG = """\
 examples:
   telehaptic bench
   telehaptic bench --duration 4 --profile 15 --json out/bench.json
+  telehaptic bench --batch 16 --batch 64 --no-recording
   python scripts/bench.py --no-recording
 """
 
@@ -53,6 +60,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument(
         "--no-recording", action="store_true", help="skip timing the recording (.rrd) writer"
     )
+    p.add_argument("--no-startup", action="store_true",
+                   help="skip timing the start-up (three fresh processes, a few seconds)")
+    p.add_argument("--batch", type=options.count, action="append", default=[], metavar="N",
+                   help="also time N seeds in one batch on 2 threads against bare batched "
+                        "stepping (repeat for several N)")
     p.add_argument(
         "--profile",
         type=options.count,
@@ -80,12 +92,20 @@ def format_bench(b: Any) -> str:
     rec = b.recording_s
     rec_s = None if rec is None else b.loop_s + rec
     rec_us = None if rec is None else 1e6 * (b.loop_s + rec) / b.steps
+    startup = (
+        f"{'start-up to the first step [s]':<36}{b.startup_s:9.3f}{'':22}   "
+        f"{'<=':s} {checks['startup_s'].target:g} s  {checks['startup_s'].status}"
+        f"  (runs: {', '.join(f'{x:.3f}' for x in b.startup_runs_s)})"
+        if b.startup_s is not None else f"{'start-up to the first step [s]':<36}"
+        f"{'-':>9}{'':22}   (not measured)"
+    )
     lines = [
         f"case {b.case} ({b.title}): {b.simulated_s:g} s simulated, {b.steps} steps of "
         f"{1e3 * b.timestep_s:g} ms, one simulation on one core",
         f"machine: {m.get('processor', '?')}, {m.get('cpu_count', '?')} CPUs, load average "
         f"{load}; mujoco {m.get('mujoco', '?')}, numpy {m.get('numpy', '?')}",
         "",
+        startup,
         f"{'':<36}{'wall [s]':>9}{'us/step':>9}{'x real time':>13}   target",
         f"{'loop (no recording)':<36}{b.loop_s:9.3f}{b.loop_us_per_step:9.1f}"
         f"{b.realtime_factor:13.1f}   {target('realtime_factor')}",
@@ -107,6 +127,20 @@ def format_bench(b: Any) -> str:
         f"not in the loop's time: setup (scene, hands, filters) {b.setup_s:.3f} s, metrics "
         f"{b.metrics_s:.3f} s",
     ]
+    for bb in b.batches:
+        c = bb.check()
+        lines += [
+            "",
+            f"batch of {bb.n_sim} on {bb.nthread} threads ({bb.steps} steps each):"
+            f"{'wall [s]':>9}{'us/sim-step':>12}{'x RT (sum)':>12}",
+            f"  {'loop':<34}{bb.loop_s:9.3f}{1e6 * bb.loop_s / (bb.steps * bb.n_sim):12.2f}"
+            f"{bb.realtime_factor:12.1f}",
+            f"  {'bare Batch.step (replayed inputs)':<34}{bb.bare_s:9.3f}"
+            f"{1e6 * bb.bare_s / (bb.steps * bb.n_sim):12.2f}{bb.bare_realtime_factor:12.1f}",
+            f"  {'loop rate / bare batched rate':<34}{bb.fraction_of_bare:9.2f}{'':24}   "
+            f">= {c.target:g}  {c.status}   (same states: max |qpos difference| "
+            f"{bb.replay_max_qpos_error:.2g} rad)",
+        ]
     if rec is not None:
         lines.append(f"recording: {rec:.3f} s, {b.recording_bytes / 1e6:.2f} MB")
     if b.failure is not None:
@@ -132,7 +166,8 @@ def main(args: argparse.Namespace) -> int:
     if args.json is not None:
         check_output_path("--json", args.json)
     bench = run_benchmark(args.case, args.duration, recording=not args.no_recording,
-                          speed=args.speed)
+                          startup=not getattr(args, "no_startup", False),
+                          batches=tuple(getattr(args, "batch", ()) or ()), speed=args.speed)
     print(format_bench(bench))
     print(f"trainer speed: {args.speed:g} x the thesis's")
     doc = bench.to_dict()

@@ -19,6 +19,9 @@ import cProfile
 import os
 import platform
 import pstats
+import statistics
+import subprocess
+import sys
 import tempfile
 import time
 from dataclasses import asdict, dataclass, field
@@ -35,12 +38,19 @@ from telehaptic_mj.sim.cases import CASES, case_config
 from telehaptic_mj.sim.loop import RunResult, TelehapticLoop
 from telehaptic_mj.sim.metrics import case_metrics, summarize, touching
 
-TARGET_REALTIME = 20.0
-"""Real-time factor the loop must reach without recording (single core)."""
+TARGET_REALTIME = 50.0
+"""Real-time factor the loop must reach without recording (single core, quiet machine)."""
 TARGET_REALTIME_RECORDING = 10.0
 """Real-time factor with a recording written."""
-TARGET_LOOP_OVER_BARE = 3.0
+TARGET_LOOP_OVER_BARE = 2.0
 """Most the loop may cost, as a multiple of the bare stepping."""
+TARGET_STARTUP_S = 0.5
+"""[s] Most the command ``telehaptic run --case 3`` may take to its first physics step
+(warm install)."""
+TARGET_BATCH_FRACTION = 0.7
+"""Least share of the bare batched stepping rate a batch of the loop must reach."""
+BATCH_THREADS = 2
+"""Threads of the batched measurements (the machine's cores)."""
 
 
 @dataclass
@@ -60,6 +70,48 @@ class Check:
             return "N/A"
         ok = self.value >= self.target if self.at_least else self.value <= self.target
         return "PASS" if ok else "MISS"
+
+
+@dataclass
+class BatchBench:
+    """``n_sim`` simulations of one case in one batch on ``nthread`` threads, beside the same
+    scene stepped bare in a batch of as many on as many threads, replaying the loop's
+    inputs of every simulation (so with the same contacts; checked)."""
+
+    n_sim: int
+    nthread: int
+    steps: int
+    timestep_s: float
+    loop_s: float
+    """Wall time of the loop over all steps (its first step's time scaled in)."""
+    bare_s: float
+    """Wall time of ``Batch.step`` alone, over the same steps."""
+    replay_max_qpos_error: float
+    """Largest |qpos_bare - qpos_loop| at the last step [rad] over the simulations."""
+
+    @property
+    def realtime_factor(self) -> float:
+        """Simulated seconds per wall second, summed over the simulations."""
+        return self.n_sim * self.steps * self.timestep_s / self.loop_s
+
+    @property
+    def bare_realtime_factor(self) -> float:
+        return self.n_sim * self.steps * self.timestep_s / self.bare_s
+
+    @property
+    def fraction_of_bare(self) -> float:
+        """The loop's aggregate rate as a share of the bare batched rate."""
+        return self.bare_s / self.loop_s
+
+    def check(self) -> Check:
+        return Check(f"batch_{self.n_sim}_fraction_of_bare", self.fraction_of_bare,
+                     TARGET_BATCH_FRACTION, True)
+
+    def to_dict(self) -> dict[str, Any]:
+        out = asdict(self)
+        for name in ("realtime_factor", "bare_realtime_factor", "fraction_of_bare"):
+            out[name] = getattr(self, name)
+        return out
 
 
 @dataclass
@@ -94,6 +146,11 @@ class BenchResult:
     recording_s: float | None = None
     recording_bytes: int | None = None
     recording_note: str = ""
+    startup_s: float | None = None
+    """Median wall time from starting ``telehaptic run --case 3`` to its first physics step
+    (:func:`time_startup`), None when not measured."""
+    startup_runs_s: list[float] = field(default_factory=list)
+    batches: list[BatchBench] = field(default_factory=list)
     machine: dict[str, Any] = field(default_factory=dict)
 
     @property
@@ -134,6 +191,8 @@ class BenchResult:
 
     def checks(self) -> list[Check]:
         return [
+            Check("startup_s", self.startup_s, TARGET_STARTUP_S, False,
+                  "" if self.startup_s is not None else "start-up not measured"),
             Check("realtime_factor", self.realtime_factor, TARGET_REALTIME, True),
             Check(
                 "realtime_factor_recording",
@@ -143,7 +202,7 @@ class BenchResult:
                 self.recording_note,
             ),
             Check("loop_over_bare", self.loop_over_bare, TARGET_LOOP_OVER_BARE, False),
-        ]
+        ] + [b.check() for b in self.batches]
 
     def to_dict(self) -> dict[str, Any]:
         """Every field and derived number, JSON-ready."""
@@ -159,6 +218,7 @@ class BenchResult:
             "loop_over_bare",
         ):
             out[name] = getattr(self, name)
+        out["batches"] = [b.to_dict() for b in self.batches]
         out["targets"] = {
             c.name: {
                 "value": c.value,
@@ -302,8 +362,93 @@ def time_recording(result: RunResult, case_key: str, folder: Path) -> tuple[floa
     return wall, out.stat().st_size if out.exists() else 0
 
 
+_FIRST_STEP_CHILD = """\
+import os, sys
+import telehaptic_mj.cli.progress as progress
+
+def first_step(self, *args):
+    sys.stdout.write("first step\\n")
+    sys.stdout.flush()
+    os._exit(0)
+
+progress.Progress.update = first_step
+from telehaptic_mj.cli import main
+main(["run", "--case", {case!r}, "--quiet", "--no-probe"])
+os._exit(1)
+"""
+"""Runs ``telehaptic run --case K`` (the command's own code path) and ends the process at
+the loop's first progress report, which the loop makes right after its first step."""
+
+
+def time_startup(case: str = "3", repeats: int = 3) -> list[float]:
+    """Wall times [s] from starting a fresh Python process on ``telehaptic run --case``
+    ``case`` to the end of its first physics step, ``repeats`` times after one untimed run
+    (which warms the file cache and, on a fresh install, numba's kernel cache).
+
+    Raises ``RuntimeError`` when the child process ends without reaching a step."""
+    code = _FIRST_STEP_CHILD.format(case=case)
+    times = []
+    for k in range(repeats + 1):
+        t0 = time.perf_counter()
+        proc = subprocess.Popen([sys.executable, "-c", code], stdout=subprocess.PIPE,
+                                stderr=subprocess.PIPE, text=True)
+        line = proc.stdout.readline() if proc.stdout is not None else ""
+        wall = time.perf_counter() - t0
+        _, err = proc.communicate()
+        if line.strip() != "first step":
+            last = err.strip().splitlines()[-1:] or ["no output"]
+            raise RuntimeError(f"start-up measurement: the run did not step ({last[0]})")
+        if k > 0:
+            times.append(wall)
+    return times
+
+
+def time_batch_loop(
+    case: str, duration: float, n_sim: int, nthread: int = BATCH_THREADS, **overrides: Any
+) -> BatchBench:
+    """``n_sim`` seeds of ``case`` in one batch of the loop, then the same scene stepped bare
+    in one ``mujoco.batch.Batch`` of ``n_sim`` on ``nthread`` threads, replaying every
+    simulation's inputs from the same initial states (side by side, in this order)."""
+    config = case_config(case, duration=duration, seeds=tuple(range(n_sim)), nthread=nthread,
+                         **overrides)
+    actors = build_actors(config)
+    result = TelehapticLoop(actors).run()
+    tr, model = result.trace, actors.scene.model
+    n = tr.steps_done
+    ctrl = np.zeros((n, n_sim, model.nu))
+    ctrl[:, :, actors.scene.master.actuators] = tr.tau_master[:n]
+    ctrl[:, :, actors.scene.slave.actuators] = tr.tau_slave[:n]
+    f_m = np.ascontiguousarray(tr.force_trainer[:n])
+    f_s = np.ascontiguousarray(tr.force_trainee[:n])
+    batch = mujoco.batch.Batch(model, n_sim, nthread, persistent=True)
+    qpos = batch.bind("qpos")
+    qpos[:] = tr.qpos[0]
+    batch.bind("qvel")[:] = 0.0
+    stage = mujoco.mjtStage.mjSTAGE_VEL.value
+    batch.forward(stage=stage)
+    b_ctrl, b_xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
+    hm, hs = _hand_ids(model)
+    # n - 1 steps, so the state after them is the loop's last logged row (checked below).
+    t0 = time.perf_counter()
+    for i in range(n - 1):
+        b_ctrl[:] = ctrl[i]
+        b_xfrc[:, hm, :3] = f_m[i]
+        b_xfrc[:, hs, :3] = f_s[i]
+        batch.step(stage=stage)
+    bare = (time.perf_counter() - t0) * n / max(n - 1, 1)
+    worst = float(np.abs(qpos - tr.qpos[n - 1]).max())
+    loop_s = result.wall_time * n / max(n - 1, 1)
+    return BatchBench(n_sim=n_sim, nthread=nthread, steps=n, timestep_s=actors.h,
+                      loop_s=loop_s, bare_s=bare, replay_max_qpos_error=worst)
+
+
 def run_benchmark(
-    case: str = "3", duration: float = 12.0, recording: bool = True, **overrides: Any
+    case: str = "3",
+    duration: float = 12.0,
+    recording: bool = True,
+    startup: bool = True,
+    batches: tuple[int, ...] = (),
+    **overrides: Any,
 ) -> BenchResult:
     """Benchmark one case; ``overrides`` replace RunConfig fields.
 
@@ -329,12 +474,18 @@ def run_benchmark(
       loop calls the physics (a batch of one simulation): the difference to ``mj_step`` is the
       batch wrapper's own cost;
     * with a recording: the loop's wall time plus
-      :func:`telehaptic_mj.outputs.recording.record_run` writing the run's ``.rrd``.
+      :func:`telehaptic_mj.outputs.recording.record_run` writing the run's ``.rrd``;
+    * ``startup``: the time from starting ``telehaptic run --case 3`` to its first step
+      (:func:`time_startup`, the median of three fresh processes);
+    * for each N of ``batches``: N seeds in one batch on :data:`BATCH_THREADS` threads beside
+      the bare batched stepping of the same scene (:func:`time_batch_loop`).
 
     The replayed inputs are the trace's applied torques (``tau_master``, ``tau_slave``) and
     hand forces.
     """
     machine = machine_info()
+    # Start-up first, before this process's own work loads the machine's caches for it.
+    startup_runs = time_startup("3") if startup else []
     t0 = time.perf_counter()
     actors = build_actors(case_config(case, duration=duration, **overrides))
     setup = time.perf_counter() - t0
@@ -368,8 +519,12 @@ def run_benchmark(
         bare_contact_fraction=float(pushing.mean()),
         contact_steps_agree=float((pushing[:-1] == loop_touch[1:]).mean()),
         failure=None if result.failure is None else str(result.failure),
+        startup_s=statistics.median(startup_runs) if startup_runs else None,
+        startup_runs_s=startup_runs,
         machine=machine,
     )
+    for n_sim in batches:
+        bench.batches.append(time_batch_loop(case, duration, n_sim, **overrides))
     if not recording:
         bench.recording_note = "recording not measured (--no-recording)"
     else:
