@@ -206,8 +206,10 @@ def main(args: argparse.Namespace) -> int:
     overrides = _overrides(args)
     bar = Progress(enabled=not args.quiet)
     try:
+        # Without --trace or --rrd nothing needs every step: the metrics are accumulated as
+        # the run goes and memory stays bounded in its length.
         outcomes = run_cases(keys, curves, progress=bar.update, probe=not args.no_probe,
-                             **overrides)
+                             bounded=trace_path is None and args.rrd is None, **overrides)
     finally:
         bar.close()
     report = report_dict(outcomes)

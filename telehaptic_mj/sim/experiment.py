@@ -45,15 +45,18 @@ def run_cases(
     curves: tuple[Curve, Curve] | None = None,
     progress: Callable[[str, int, int], None] | None = None,
     probe: bool = False,
+    bounded: bool = False,
     **overrides: Any,
 ) -> list[CaseOutcome]:
     """Run the cases in order; a case that goes unstable is kept, marked failed.
-    ``probe``: also measure each case's rendered stiffness (:func:`probe_stiffness`)."""
+    ``probe``: also measure each case's rendered stiffness (:func:`probe_stiffness`);
+    ``bounded``: keep memory bounded in the runs' length (metrics accumulated as they go, a
+    decimated trace: :meth:`telehaptic_mj.sim.loop.TelehapticLoop.run`)."""
     out = []
     for key in keys:
         config = case_config(key, curves, **overrides)
         cb = None if progress is None else (lambda i, n, k=key: progress(f"case {k}", i, n))
-        result = simulate(config, cb)
+        result = simulate(config, cb, bounded=bounded)
         pr = probe_stiffness(config, stiff_hand=False) if probe else None
         out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr))
     return out
@@ -137,7 +140,7 @@ def report_dict(outcomes: Sequence[CaseOutcome]) -> dict[str, Any]:
             "curve": None if r.config.curve is None else curve.name,
             "path": curve.name,
             "compensation": r.config.compensation,
-            "steps": r.trace.steps_done,
+            "steps": r.steps_done,
             "coupling": dataclasses.asdict(r.config.gains),
             **o.summary,
             "chatter_free": free[o.key],

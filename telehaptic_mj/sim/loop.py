@@ -24,6 +24,7 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.sim.actors import Actors, build_actors
 from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.sim.metrics import StreamingMetrics
 from telehaptic_mj.world.scene import Scene, last_mujoco_warning
 
 WATCH_EVERY = 10
@@ -34,6 +35,12 @@ MAX_JOINT_SPEED = 50.0
 integration gets there."""
 MAX_PENETRATION = 0.010
 """[m] A tip 10 mm inside a surface (5x the 2 mm design bound) has tunnelled through it."""
+CHUNK_STEPS = 10_000
+"""Steps of the log a bounded-memory run holds before it adds them to its metrics (10 s);
+a run no longer than this keeps its whole trace either way."""
+TRACE_EVERY = 10
+"""A bounded-memory run keeps every 10th row of its trace (100 Hz at 1 kHz): enough for
+the tips' paths, the tip error and plausibility checks over them."""
 
 
 @njit(cache=True)
@@ -231,6 +238,9 @@ class Trace:
     rls_coefficients: np.ndarray | None
     qpos: np.ndarray
     steps_done: int
+    """Rows in the arrays."""
+    every: int = 1
+    """Row i is step ``every * i`` (1: every step; a bounded-memory run keeps fewer)."""
 
     def truncated(self, n: int) -> Trace:
         """The first ``n`` steps (after an unstable run stopped early)."""
@@ -251,11 +261,23 @@ class RunResult:
     """Seconds spent in the loop after its first step (the first includes numba's
     compilation the first time a process runs a loop)."""
     failure: SimulationUnstable | None = None
+    metrics: dict[str, np.ndarray] | None = None
+    """A bounded-memory run's metrics, accumulated as it went
+    (:class:`telehaptic_mj.sim.metrics.StreamingMetrics`; ``realtime_factor`` aside); None
+    when the trace holds every step (:func:`telehaptic_mj.sim.metrics.case_metrics` computes
+    them from it)."""
+    steps: int | None = None
+    """Steps simulated; None: ``trace.steps_done`` (a trace of every step)."""
+
+    @property
+    def steps_done(self) -> int:
+        """Steps simulated (the trace of a bounded-memory run holds fewer rows)."""
+        return self.trace.steps_done if self.steps is None else self.steps
 
     @property
     def realtime_factor(self) -> float:
         """Simulated seconds per wall second, per simulation (first step excluded)."""
-        n = max(self.trace.steps_done - 1, 1)
+        n = max(self.steps_done - 1, 1)
         return n * self.scene.model.opt.timestep / max(self.wall_time, 1e-12)
 
 
@@ -294,8 +316,15 @@ class TelehapticLoop:
     def __init__(self, actors: Actors) -> None:
         self.actors = actors
 
-    def run(self, progress: Callable[[int, int], None] | None = None) -> RunResult:
-        """Run every simulation to the end, or until one goes unstable."""
+    def run(
+        self, progress: Callable[[int, int], None] | None = None, bounded: bool = False
+    ) -> RunResult:
+        """Run every simulation to the end, or until one goes unstable.
+
+        ``bounded``: a run longer than :data:`CHUNK_STEPS` adds its log to its metrics every
+        :data:`CHUNK_STEPS` steps (:attr:`RunResult.metrics`) and keeps every
+        :data:`TRACE_EVERY`-th row of its trace, so its memory no longer grows with every
+        step; a shorter one keeps its whole trace as without it."""
         act = self.actors
         sc, c = act.scene, act.config
         m = sc.model
@@ -336,7 +365,13 @@ class TelehapticLoop:
         # One log row per step: the state and the hands' forces are views into ``row`` that
         # the kernels write in place; _log_kernel adds the commands and copies the row.
         layout = _row_layout(m.nq, width)
-        log = np.empty((steps, n, layout["width"]))
+        stream = bounded and steps > CHUNK_STEPS
+        log = np.empty((CHUNK_STEPS if stream else steps, n, layout["width"]))
+        kept = np.empty(((steps + TRACE_EVERY - 1) // TRACE_EVERY if stream else 0, n,
+                         layout["width"]))
+        acc = (StreamingMetrics(c.curve, sp.torque_limit_array, h, n) if stream else None)
+        c0 = 0  # the step of log[0]
+        n_kept = 0
         row = np.zeros((n, layout["width"]))
         view = {k: row[:, a:b] for k, (a, b) in layout["slices"].items()}
         th, th_ref, tau_env = view["theta"], view["theta_ref"], view["tau_env"]
@@ -354,6 +389,18 @@ class TelehapticLoop:
         th_ref_prev = np.empty((n, 3))
         dth_ref = np.zeros((n, 3))
         ik = closedform.IKKernel(sp, n)
+
+        def flush(rows: int) -> None:
+            """Add log[:rows] (steps c0 ...) to the metrics and keep its every
+            TRACE_EVERY-th row."""
+            nonlocal c0, n_kept
+            chunk = log[:rows]
+            acc.update(_trace_from_log(chunk, layout, (c0 + np.arange(rows)) * h))
+            sel = chunk[(-c0) % TRACE_EVERY :: TRACE_EVERY]
+            kept[n_kept : n_kept + sel.shape[0]] = sel
+            n_kept += sel.shape[0]
+            c0 += rows
+
         np.take(site_xpos, tips, axis=1, out=tip_prev)
         ik(tip_prev[:, 0], th_ref_prev)
         # The log kernel's column starts: commands, correction, qpos, RLS coefficients,
@@ -392,7 +439,7 @@ class TelehapticLoop:
             _apply_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m, act_s,
                           hand_m, hand_s, ctrl, xfrc, tau_m)
             # Log: the state at t and the commands applied over [t, t + h].
-            _log_kernel(row, log[i], tau_s, ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
+            _log_kernel(row, log[i - c0], tau_s, ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
             # 4. Step.
             try:
                 batch.step(stage=stage_vel)
@@ -407,14 +454,23 @@ class TelehapticLoop:
                 progress(i, steps)
             if i == 0:
                 t0 = time.perf_counter()  # the clock starts after the kernels are compiled
+            if stream and i + 1 - c0 == CHUNK_STEPS:
+                flush(CHUNK_STEPS)
         else:
             i = steps
         wall = time.perf_counter() - t0
         done = steps if failure is None else i + 1
-        tr = _trace_from_log(log[:done], layout, np.arange(done) * h)
         if progress is not None:
             progress(steps, steps)
-        return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure)
+        if not stream:
+            tr = _trace_from_log(log[:done], layout, np.arange(done) * h)
+            return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure)
+        if done > c0:
+            flush(done - c0)
+        tr = _trace_from_log(kept[:n_kept], layout, np.arange(n_kept) * TRACE_EVERY * h)
+        tr.every = TRACE_EVERY
+        return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
+                         metrics=acc.metrics(0.0), steps=done)
 
 
 def _row_layout(nq: int, history_width: int) -> dict:
@@ -479,7 +535,9 @@ def simulate(
     config: RunConfig,
     progress: Callable[[int, int], None] | None = None,
     scene: Scene | None = None,
+    bounded: bool = False,
 ) -> RunResult:
     """Build the actors of ``config`` and run them (``scene``: a compiled scene to reuse,
-    built for the same curve, contact and hand masses)."""
-    return TelehapticLoop(build_actors(config, scene)).run(progress)
+    built for the same curve, contact and hand masses; ``bounded``: memory bounded in the
+    run's length, :meth:`TelehapticLoop.run`)."""
+    return TelehapticLoop(build_actors(config, scene)).run(progress, bounded=bounded)

@@ -162,7 +162,11 @@ def tube_slack(curve: Any, tip_radius: float) -> float:
 
 def case_metrics(result: Any) -> dict[str, np.ndarray]:
     """All metrics of one :class:`telehaptic_mj.sim.loop.RunResult`, each with a leading axis
-    of simulations."""
+    of simulations (those the loop accumulated as it went, for a bounded-memory run)."""
+    if getattr(result, "metrics", None) is not None:
+        out = dict(result.metrics)
+        out["realtime_factor"] = np.full(result.trace.tip_slave.shape[1], result.realtime_factor)
+        return out
     tr = result.trace
     scene = result.scene
     curve = result.config.curve
@@ -217,3 +221,109 @@ def summarize(metrics: dict[str, np.ndarray]) -> dict[str, Any]:
 def reduction(before: float, after: float) -> float:
     """Relative reduction 1 - after/before [1]."""
     return 1.0 - after / before if before > 0 else float("nan")
+
+
+class StreamingMetrics:
+    """The metrics of :func:`case_metrics`, accumulated over a run's trace in consecutive
+    chunks (each a :class:`telehaptic_mj.sim.loop.Trace` of (k, n_sim, ...) rows), so a long
+    run need not hold its whole trace.
+
+    Maxima, counts and fractions equal :func:`case_metrics`'s exactly; the RMS values are
+    sums of squares carried from chunk to chunk, equal to the whole-trace ones to rounding
+    (a relative 1e-12 over a million steps; ``tests/test_streaming_metrics.py``); the limit
+    cycle's start is found in windows that overlap the chunk boundaries.
+    """
+
+    def __init__(self, curve: Any, limit: np.ndarray, timestep: float, n_sim: int) -> None:
+        self.curve = curve
+        self.limit = np.asarray(limit, dtype=float)
+        self.h = timestep
+        self.n = 0
+        z3, z1 = np.zeros((n_sim, 3)), np.zeros(n_sim)
+        self.sq_err, self.sq_ref = z3.copy(), z3.copy()
+        self.sq_tip, self.max_tip = z1.copy(), z1.copy()
+        self.touch_m, self.touch_s, self.saturated = z1.copy(), z1.copy(), z1.copy()
+        self.max_ratio = z1.copy()
+        self.sq_step, self.prev_tau = z1.copy(), None
+        self.depth = z1.copy()
+        self.escape = np.full(n_sim, -np.inf)
+        self.deviation = z1.copy()
+        self.cycle = np.full(n_sim, np.nan)
+        self.w = max(int(round(LIMIT_CYCLE_WINDOW / timestep)), 1)
+        self.k = max(int(round(LIMIT_CYCLE_SMOOTH / timestep)), 1)
+        self.tail = np.zeros((0, n_sim, 3))
+        self.rls_last: np.ndarray | None = None
+        self.tube = curve is not None and curve.primitive == "torus"
+
+    def update(self, tr: Any) -> None:
+        """Add the rows of one chunk (the next ones in time)."""
+        k_rows = tr.tip_slave.shape[0]
+        if k_rows == 0:
+            return
+        self.sq_err += ((tr.theta_ref - tr.theta_slave) ** 2).sum(axis=0)
+        self.sq_ref += (tr.theta_ref**2).sum(axis=0)
+        err = tip_error(tr.tip_master, tr.tip_slave)
+        self.sq_tip += (err**2).sum(axis=0)
+        self.max_tip = np.maximum(self.max_tip, err.max(axis=0))
+        self.touch_m += touching(tr.tau_env_master).sum(axis=0)
+        self.touch_s += touching(tr.tau_env_slave).sum(axis=0)
+        self.max_ratio = np.maximum(self.max_ratio,
+                                    (np.abs(tr.tau_slave) / self.limit).max(axis=(0, 2)))
+        self.saturated += (np.abs(tr.tau_slave_cmd) >= self.limit * (1.0 - 1e-9)).any(
+            axis=-1).sum(axis=0)
+        tau = np.asarray(tr.tau_slave)
+        steps = np.diff(tau if self.prev_tau is None else np.concatenate([self.prev_tau, tau]),
+                        axis=0)
+        self.sq_step += (steps**2).sum(axis=(0, 2))
+        self.prev_tau = tau[-1:].copy()
+        self._limit_cycle(tau)
+        if self.curve is not None:
+            self.depth = np.maximum(self.depth, np.maximum(penetration(self.curve, tr.tip_master),
+                                                           penetration(self.curve, tr.tip_slave)))
+        if self.tube:
+            self.escape = np.maximum(self.escape, tube_escape(self.curve, tr.tip_slave))
+            self.deviation = np.maximum(self.deviation, path_deviation(self.curve, tr.tip_slave))
+        if tr.rls_coefficients is not None:
+            self.rls_last = np.array(tr.rls_coefficients[-1])
+        self.n += k_rows
+
+    def _limit_cycle(self, tau: np.ndarray) -> None:
+        """:func:`limit_cycle_time` over the rows so far, in windows reaching back into the
+        previous chunks by ``w + k - 2`` rows."""
+        x = np.concatenate([self.tail, tau])
+        g0 = self.n - self.tail.shape[0]  # the global row of x[0]
+        keep = self.w + self.k - 2
+        self.tail = x[max(x.shape[0] - keep, 0):].copy() if keep > 0 else x[:0].copy()
+        if x.shape[0] < self.w + self.k or np.isfinite(self.cycle).all():
+            return
+        hits = limit_cycle_time(x, self.limit, self.h)
+        for sim in np.flatnonzero(np.isnan(self.cycle) & np.isfinite(hits)):
+            # The row index, so the time is computed as the whole-trace function does.
+            self.cycle[sim] = (round(hits[sim] / self.h) + g0) * self.h
+
+    def metrics(self, realtime_factor: float) -> dict[str, np.ndarray]:
+        """The dict :func:`case_metrics` returns, for the rows added so far."""
+        n = max(self.n, 1)
+        n_sim = self.max_tip.shape[0]
+        nan = np.full(n_sim, np.nan)
+        out: dict[str, np.ndarray] = {
+            "relative_tracking_error": np.sqrt(self.sq_err / n)
+            / np.maximum(np.sqrt(self.sq_ref / n), 1e-12),
+            "rms_joint_error_rad": np.sqrt(self.sq_err / n),
+            "rms_tip_error_mm": 1e3 * np.sqrt(self.sq_tip / n),
+            "max_tip_error_mm": 1e3 * self.max_tip,
+            "contact_fraction": self.touch_m / n,
+            "slave_contact_fraction": self.touch_s / n,
+            "max_torque_ratio": self.max_ratio,
+            "saturated_fraction": self.saturated / n,
+            "rms_torque_step_n_m": np.sqrt(self.sq_step / max(3 * (self.n - 1), 1))
+            if self.n >= 2 else np.zeros(n_sim),
+            "limit_cycle_s": self.cycle.copy(),
+            "max_penetration_mm": 1e3 * self.depth,
+            "max_tube_escape_mm": 1e3 * self.escape if self.tube else nan,
+            "max_path_deviation_mm": 1e3 * self.deviation if self.tube else nan,
+            "realtime_factor": np.full(n_sim, realtime_factor),
+        }
+        if self.rls_last is not None:
+            out["rls_coefficients"] = self.rls_last
+        return out
