@@ -63,8 +63,10 @@ def test_bounded_run_steps_exactly_as_the_full_one_and_keeps_every_10th_row(
     kept = simulate(config, bounded=True).trace
     assert kept.every == loop_module.TRACE_EVERY == 10
     np.testing.assert_array_equal(kept.time, full.time[::10])
+    # Kept in single precision: the full trace's rows rounded to float32.
     for name in ("tip_master", "tip_slave", "theta_slave", "tau_slave", "qpos"):
-        np.testing.assert_array_equal(getattr(kept, name), getattr(full, name)[::10])
+        np.testing.assert_array_equal(getattr(kept, name),
+                                      getattr(full, name)[::10].astype(np.float32))
 
 
 def test_a_short_bounded_run_keeps_its_whole_trace() -> None:
@@ -99,7 +101,7 @@ def test_limit_cycle_found_across_chunk_boundaries_at_the_whole_series_time() ->
 def test_bounded_memory_grows_far_slower_than_the_trace(small_chunks: int) -> None:
     # Peak traced allocation while running, for 2 s and 6 s: a full trace grows by ~0.8 kB
     # per step (the log row and the metrics' temporaries); the bounded run by its kept rows
-    # (~63 B per step) and the hands' precomputed plans (~96 B per step).
+    # (~32 B per step) and the hands' precomputed plans (~130 B per step).
     def peak(duration: float, bounded: bool) -> int:
         loop = TelehapticLoop(loop_module.build_actors(case_config("3", duration=duration)))
         tracemalloc.start()

@@ -19,7 +19,8 @@ import numpy as np
 from numba import njit
 
 from telehaptic_mj.control.coupling import saturate_quantise
-from telehaptic_mj.control.sensing import torque_quantum
+from telehaptic_mj.control.sensing import SensorChain, torque_quantum
+from telehaptic_mj.control.sensing import _sense_kernel as sense_kernel  # fused below
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.sim.actors import Actors, build_actors
@@ -39,8 +40,9 @@ CHUNK_STEPS = 10_000
 """Steps of the log a bounded-memory run holds before it adds them to its metrics (10 s);
 a run no longer than this keeps its whole trace either way."""
 TRACE_EVERY = 10
-"""A bounded-memory run keeps every 10th row of its trace (100 Hz at 1 kHz): enough for
-the tips' paths, the tip error and plausibility checks over them."""
+"""A bounded-memory run keeps every 10th row of its trace (100 Hz at 1 kHz), in single
+precision (positions to ~10 nm): enough for the tips' paths, the tip error and
+plausibility checks over them; its metrics come from every step in double precision."""
 
 
 @njit(cache=True)
@@ -168,6 +170,107 @@ def _apply_kernel(
             ctrl[a, act_slave[j]] = tau_slave[a, j]
             xfrc[a, hand_master, j] = force_trainer[a, j]
             xfrc[a, hand_slave, j] = force_trainee[a, j]
+
+
+@njit(cache=True)
+def _read_sense_kernel(
+    step: int,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    site_xpos: np.ndarray,
+    sensordata: np.ndarray,
+    theta_q: np.ndarray,
+    theta_v: np.ndarray,
+    tips: np.ndarray,
+    force_adr: np.ndarray,
+    lengths: np.ndarray,
+    h: float,
+    theta: np.ndarray,
+    dtheta: np.ndarray,
+    tip: np.ndarray,
+    tip_prev: np.ndarray,
+    vtip: np.ndarray,
+    f_env: np.ndarray,
+    tau_env: np.ndarray,
+    m_noise: np.ndarray, m_quantum: np.ndarray, m_alpha: float, m_buf: np.ndarray,
+    m_vel: np.ndarray, m_prev: np.ndarray, m_theta: np.ndarray, m_dtheta: np.ndarray,
+    m_tau_env: np.ndarray,
+    s_noise: np.ndarray, s_quantum: np.ndarray, s_alpha: float, s_buf: np.ndarray,
+    s_vel: np.ndarray, s_prev: np.ndarray, s_theta: np.ndarray, s_dtheta: np.ndarray,
+    s_tau_env: np.ndarray,
+) -> None:
+    """Step 1 in one call: :func:`_read_kernel`, then the master's and the slave's sensor
+    chains (:meth:`telehaptic_mj.control.sensing.SensorChain.read`, ``m_*`` and ``s_*``
+    their arrays; the noise arrays (L, n_sim, 3) hold one row per step, or one row of
+    zeros)."""
+    _read_kernel(qpos, qvel, site_xpos, sensordata, theta_q, theta_v, tips, force_adr, lengths,
+                 h, step > 0, theta, dtheta, tip, tip_prev, vtip, f_env, tau_env)
+    sense_kernel(step, theta[:, 0:3], dtheta[:, 0:3], tau_env[:, 0:3],
+                 m_noise[step if m_noise.shape[0] > 1 else 0], m_quantum, m_alpha, h, m_buf,
+                 m_vel, m_prev, m_theta, m_dtheta, m_tau_env)
+    sense_kernel(step, theta[:, 3:6], dtheta[:, 3:6], tau_env[:, 3:6],
+                 s_noise[step if s_noise.shape[0] > 1 else 0], s_quantum, s_alpha, h, s_buf,
+                 s_vel, s_prev, s_theta, s_dtheta, s_tau_env)
+
+
+@njit(cache=True)
+def _reference_kernel(
+    ml1: float,
+    ml2: float,
+    sl1: float,
+    sl2: float,
+    theta_master: np.ndarray,
+    tip_ref: np.ndarray,
+    theta_ref: np.ndarray,
+    theta_prev: np.ndarray,
+    h: float,
+    valid: bool,
+    alpha: float,
+    rate: np.ndarray,
+) -> None:
+    """The slave's reference in one call: the master tip ``tip_ref`` from its sensed angles
+    (FK, lengths ml1, ml2), the slave's angles there (IK, sl1, sl2) and their rate
+    (:func:`_rate_kernel`)."""
+    closedform.fk_kernel(ml1, ml2, theta_master, tip_ref)
+    closedform._ik_kernel(sl1, sl2, tip_ref, theta_ref)  # IKKernel's, fused here
+    _rate_kernel(theta_ref, theta_prev, h, valid, alpha, rate)
+
+
+@njit(cache=True)
+def _apply_log_kernel(
+    c2: float,
+    c3: float,
+    limit: np.ndarray,
+    quantum: np.ndarray,
+    theta: np.ndarray,
+    tau_slave: np.ndarray,
+    force_trainer: np.ndarray,
+    force_trainee: np.ndarray,
+    act_master: np.ndarray,
+    act_slave: np.ndarray,
+    hand_master: int,
+    hand_slave: int,
+    ctrl: np.ndarray,
+    xfrc: np.ndarray,
+    tau_master: np.ndarray,
+    row: np.ndarray,
+    out: np.ndarray,
+    tau_comp: np.ndarray,
+    qpos: np.ndarray,
+    rls: np.ndarray,
+    tau_cmd: np.ndarray,
+    cols: np.ndarray,
+) -> None:
+    """Step 3 and the log in one call: :func:`_apply_kernel`, then :func:`_log_kernel`."""
+    _apply_kernel(c2, c3, limit, quantum, theta, tau_slave, force_trainer, force_trainee,
+                  act_master, act_slave, hand_master, hand_slave, ctrl, xfrc, tau_master)
+    _log_kernel(row, out, tau_slave, tau_comp, qpos, rls, tau_cmd, cols)
+
+
+def _chain_arrays(chain: SensorChain) -> tuple:
+    """A sensor chain's arrays in :func:`_read_sense_kernel`'s order."""
+    return (chain.noise, chain.quantum, chain.alpha, chain.buf, chain.vel, chain.prev,
+            chain.theta, chain.dtheta, chain.tau_env)
 
 
 def _mujoco_says() -> str:
@@ -368,7 +471,7 @@ class TelehapticLoop:
         stream = bounded and steps > CHUNK_STEPS
         log = np.empty((CHUNK_STEPS if stream else steps, n, layout["width"]))
         kept = np.empty(((steps + TRACE_EVERY - 1) // TRACE_EVERY if stream else 0, n,
-                         layout["width"]))
+                         layout["width"]), dtype=np.float32)
         acc = (StreamingMetrics(c.curve, sp.torque_limit_array, h, n) if stream else None)
         c0 = 0  # the step of log[0]
         n_kept = 0
@@ -380,6 +483,8 @@ class TelehapticLoop:
         f_m, f_s = view["force_trainer"], view["force_trainee"]
         sense_m, sense_s = act.sensor_chains(th_sensed[:, 0:3], th_sensed[:, 3:6])
         alpha_ref = sense_m.alpha
+        chain_m, chain_s = _chain_arrays(sense_m), _chain_arrays(sense_s)
+        ml1, ml2 = float(mp.l1), float(mp.l2)
         # Work buffers.
         dth = np.empty((n, 6))
         tip_prev = np.empty((n, 2, 3))
@@ -421,25 +526,22 @@ class TelehapticLoop:
         t0 = time.perf_counter()
         i = 0
         for i in range(steps):
-            # 1. Read.
-            _read_kernel(qpos_b, qvel_b, site_xpos, sensordata, theta_q, theta_v, tips,
-                         force_adr, lengths, h, i > 0, th, dth, tip, tip_prev, vtip, f_env,
-                         tau_env)
-            sense_m.read(i, th[:, 0:3], dth[:, 0:3], tau_env[:, 0:3])
-            sense_s.read(i, th[:, 3:6], dth[:, 3:6], tau_env[:, 3:6])
+            # 1. Read, and the sensors.
+            _read_sense_kernel(i, qpos_b, qvel_b, site_xpos, sensordata, theta_q, theta_v,
+                               tips, force_adr, lengths, h, th, dth, tip, tip_prev, vtip, f_env,
+                               tau_env, *chain_m, *chain_s)
             # 2. Compute. The people act on the true state (they are physics); the
             # controllers on the sensed one.
             trainer.force(i, tip[:, 0], vtip[:, 0], f_m)
             trainee.force(i, tip[:, 1], vtip[:, 1], f_env[:, 1], f_s)
-            closedform.fk_kernel(mp.l1, mp.l2, sense_m.theta, tip_ref)
-            ik(tip_ref, th_ref)
-            _rate_kernel(th_ref, th_ref_prev, h, i > 0, alpha_ref, dth_ref)
+            _reference_kernel(ml1, ml2, ik.l1, ik.l2, sense_m.theta, tip_ref, th_ref,
+                              th_ref_prev, h, i > 0, alpha_ref, dth_ref)
             tau_s = ctl.command(th_ref, dth_ref, sense_s.theta, sense_s.dtheta, sense_s.tau_env)
-            # 3. Apply (and the master's gravity compensation).
-            _apply_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m, act_s,
-                          hand_m, hand_s, ctrl, xfrc, tau_m)
-            # Log: the state at t and the commands applied over [t, t + h].
-            _log_kernel(row, log[i - c0], tau_s, ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
+            # 3. Apply (and the master's gravity compensation); log the state at t and the
+            # commands applied over [t, t + h].
+            _apply_log_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m,
+                              act_s, hand_m, hand_s, ctrl, xfrc, tau_m, row, log[i - c0],
+                              ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
             # 4. Step.
             try:
                 batch.step(stage=stage_vel)

@@ -45,6 +45,10 @@ about 2.1x with N = 12, nearly independent of depth; 2.4x rising with depth with
 _GL_NODES, _GL_WEIGHTS = np.polynomial.legendre.leggauss(10)
 _SUBDIV = 8
 _NEWTON_STEPS = 4
+_CHUNK = 8192
+"""Arc lengths inverted per batch of work arrays: the Gauss-Legendre and Newton temporaries
+are ~1.7 kB a point, so a long run's million points go in pieces (each point's result
+does not depend on which others share its piece)."""
 """From the linear guess on a sub-piece (relative error ~1e-3), quadratic convergence
 reaches rounding in 3 steps; 4 for margin."""
 
@@ -159,23 +163,34 @@ class Curve:
         1 kHz loop: sample the whole run once (``point_at`` on an array) and index it.
         """
         s = np.asarray(s, dtype=float)
-        t, i = self._t_of_s(s.ravel())
-        return self._eval(t, i, 0).reshape(s.shape + (3,))
+        return self._in_chunks(s, True, False)[0].reshape(s.shape + (3,))
+
+    def _in_chunks(self, s: np.ndarray, point: bool, tangent: bool) -> list[np.ndarray]:
+        """Points and/or unit tangents (k, 3) at arc lengths ``s`` (any shape, k entries),
+        inverted :data:`_CHUNK` at a time."""
+        flat = s.ravel()
+        out = [np.empty((flat.shape[0], 3)) for flag in (point, tangent) if flag]
+        for a in range(0, flat.shape[0], _CHUNK):
+            t, i = self._t_of_s(flat[a : a + _CHUNK])
+            k = 0
+            if point:
+                out[0][a : a + _CHUNK] = self._eval(t, i, 0)
+                k = 1
+            if tangent:
+                d = self._eval(t, i, 1)
+                out[k][a : a + _CHUNK] = d / np.linalg.norm(d, axis=1, keepdims=True)
+        return out
 
     def tangent_at(self, s: npt.ArrayLike) -> np.ndarray:
         """Unit tangents at arc lengths ``s`` [m]; shape s.shape + (3,)."""
         s = np.asarray(s, dtype=float)
-        t, i = self._t_of_s(s.ravel())
-        d = self._eval(t, i, 1)
-        return (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(s.shape + (3,))
+        return self._in_chunks(s, False, True)[0].reshape(s.shape + (3,))
 
     def point_and_tangent_at(self, s: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """:meth:`point_at` and :meth:`tangent_at` with one arc-length inversion."""
         s = np.asarray(s, dtype=float)
-        t, i = self._t_of_s(s.ravel())
-        d = self._eval(t, i, 1)
-        tangent = (d / np.linalg.norm(d, axis=1, keepdims=True)).reshape(s.shape + (3,))
-        return self._eval(t, i, 0).reshape(s.shape + (3,)), tangent
+        pts, tan = self._in_chunks(s, True, True)
+        return pts.reshape(s.shape + (3,)), tan.reshape(s.shape + (3,))
 
     def sample(self, n: int) -> np.ndarray:
         """``n`` path points at equal arc length from start to end, shape (n, 3) [m]."""
