@@ -311,12 +311,13 @@ def time_batch(
     batch.forward(stage=stage)
     b_ctrl, b_xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
     hm, hs = _hand_ids(model)
+    raw_step = batch._b.step  # as the loop calls it (Batch.step without its checks)
     t0 = time.perf_counter()
     for i in range(ctrl.shape[0]):
         b_ctrl[0] = ctrl[i]
         b_xfrc[0, hm, :3] = hand[i, 0]
         b_xfrc[0, hs, :3] = hand[i, 1]
-        batch.step(stage=stage)
+        raw_step(None, 1, stage)
     return time.perf_counter() - t0
 
 
@@ -429,12 +430,13 @@ def time_batch_loop(
     b_ctrl, b_xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
     hm, hs = _hand_ids(model)
     # n - 1 steps, so the state after them is the loop's last logged row (checked below).
+    raw_step = batch._b.step  # as the loop calls it
     t0 = time.perf_counter()
     for i in range(n - 1):
         b_ctrl[:] = ctrl[i]
         b_xfrc[:, hm, :3] = f_m[i]
         b_xfrc[:, hs, :3] = f_s[i]
-        batch.step(stage=stage)
+        raw_step(None, 1, stage)
     bare = (time.perf_counter() - t0) * n / max(n - 1, 1)
     worst = float(np.abs(qpos - tr.qpos[n - 1]).max())
     loop_s = result.wall_time * n / max(n - 1, 1)

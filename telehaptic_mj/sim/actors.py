@@ -169,16 +169,24 @@ def build_actors(config: RunConfig, scene: Scene | None = None) -> Actors:
     # The directions of the trainee's pushes: across the path where the intent is (the
     # path's tangent, so the same on the way back; a push's sign is drawn anyway).
     across = _across(path_curve, trainer.tangent)
+    # Nothing needs the per-step tangent after this (24 B a step: 43 MB in a 30 min run).
+    trainer.tangent = None
     # Each simulation draws its trainee from its own seed, so a row's numbers do not
-    # depend on which other seeds share the batch.
-    rows = [
-        TraineeHand.draw(
+    # depend on which other seeds share the batch; filled in place (no concatenated copy).
+    wander = push = None
+    for k, seed in enumerate(c.seeds):
+        row = TraineeHand.draw(
             np.random.default_rng(seed), n_steps, 1, h, c.behaviour, c.trainee, across
         )
-        for seed in c.seeds
-    ]
-    wander = np.concatenate([r.wander for r in rows], axis=1)
-    push = np.concatenate([r.push for r in rows], axis=1)
+        if len(c.seeds) == 1:
+            wander, push = row.wander, row.push
+            break
+        if wander is None:
+            wander = np.empty((n_steps, len(c.seeds), 3))
+            push = np.empty((n_steps, len(c.seeds), 3))
+        wander[:, k] = row.wander[:, 0]
+        push[:, k] = row.push[:, 0]
+    del across
     if c.curve is None:
         # Free space holds nothing to explore: the trainee goes along passively (the
         # wander and pushes are exploration of a felt curve).

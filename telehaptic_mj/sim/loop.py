@@ -523,6 +523,10 @@ class TelehapticLoop:
         watchdog = Watchdog(c.curve)
         last_mujoco_warning()  # forget warnings from before this run
         stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
+        # Batch.step(stage=...) is this call plus argument checks that cost a third of
+        # MuJoCo's own step here (mujoco is pinned to one release, whose Batch wraps
+        # the compiled batch as ``_b``).
+        raw_step = batch._b.step
         t0 = time.perf_counter()
         i = 0
         for i in range(steps):
@@ -544,7 +548,9 @@ class TelehapticLoop:
                               ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
             # 4. Step.
             try:
-                batch.step(stage=stage_vel)
+                nfail = raw_step(None, 1, stage_vel)
+                if nfail:
+                    batch._check(None, nfail)  # raises SimulationError, naming the warning
             except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
                 failure = SimulationUnstable(i + 1, "MuJoCo state", str(exc))
                 break
