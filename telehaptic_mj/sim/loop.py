@@ -523,9 +523,9 @@ class TelehapticLoop:
         watchdog = Watchdog(c.curve)
         last_mujoco_warning()  # forget warnings from before this run
         stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
-        # Batch.step(stage=...) is this call plus argument checks that cost a third of
-        # MuJoCo's own step here (mujoco is pinned to one release, whose Batch wraps
-        # the compiled batch as ``_b``).
+        # Batch.step(stage=...) is this call plus argument checks whose Python cost is a
+        # sizeable part of MuJoCo's own step (mujoco is pinned to one release, whose Batch
+        # wraps the compiled batch as ``_b``; telehaptic bench times both).
         raw_step = batch._b.step
         t0 = time.perf_counter()
         i = 0
