@@ -4,7 +4,9 @@ with every step."""
 
 from __future__ import annotations
 
+import os
 import tracemalloc
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -116,3 +118,24 @@ def test_bounded_memory_grows_far_slower_than_the_trace(small_chunks: int) -> No
     growth_bounded = (peak(6.0, True) - peak(2.0, True)) / 4000
     assert growth_full > 600  # bytes per step: the check can tell the two apart
     assert growth_bounded < 150, f"{growth_bounded:.0f} B per step"
+
+
+def test_the_kernels_left_to_compile_are_listed_until_a_run_compiles_them(
+    tmp_path: Path,
+) -> None:
+    import subprocess
+    import sys
+
+    from telehaptic_mj.sim.loop import kernels_to_compile
+
+    # A fresh cache (a fresh install): every kernel of the loop is still to compile.
+    code = ("from telehaptic_mj.sim.loop import kernels_to_compile\n"
+            "print('\\n'.join(kernels_to_compile()))\n")
+    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                           text=True, check=True).stdout.split()
+    assert "telehaptic_mj.sim.loop._read_sense_kernel" in fresh
+    assert "telehaptic_mj.control.rls.rls_update_kernel" in fresh
+    # After a run in this process (the cache beside the sources), none is.
+    simulate(case_config("2", duration=0.01))
+    assert kernels_to_compile() == []

@@ -180,6 +180,7 @@ def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.outputs.tracefile import check_suffix, write_trace
     from telehaptic_mj.sim.cases import curve_pair
     from telehaptic_mj.sim.experiment import report_dict, run_cases
+    from telehaptic_mj.sim.loop import kernels_to_compile
     from telehaptic_mj.world.curve_files import load_curve
 
     keys = options.all_cases() if args.all else (args.case,)
@@ -204,6 +205,11 @@ def main(args: argparse.Namespace) -> int:
         )
     curves = curve_pair(load_curve(args.curve) if args.curve is not None else None)
     overrides = _overrides(args)
+    todo = kernels_to_compile()
+    if todo:
+        # A fresh install compiles the loop's kernels on its first run: say so, not hang.
+        print(f"telehaptic run: compiling the 1 kHz loop's {len(todo)} kernels (once after an "
+              "install or an update; a minute or more)", file=sys.stderr, flush=True)
     bar = Progress(enabled=not args.quiet)
     try:
         # Without --trace or --rrd nothing needs every step: the metrics are accumulated as

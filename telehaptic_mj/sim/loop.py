@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -649,3 +651,22 @@ def simulate(
     built for the same curve, contact and hand masses; ``bounded``: memory bounded in the
     run's length, :meth:`TelehapticLoop.run`)."""
     return TelehapticLoop(build_actors(config, scene)).run(progress, bounded=bounded)
+
+
+def kernels_to_compile() -> list[str]:
+    """The compiled (numba) kernels of the loop with nothing in numba's on-disk cache yet,
+    by qualified name: after a fresh install all of them, then none. Compiling them takes
+    far longer than a short run (the first call of each compiles it and writes the cache:
+    beside the sources, or in the user's cache directory when the install is read-only);
+    the command line says so before it starts."""
+    from telehaptic_mj.control import compensators, coupling, rls, sensing
+    from telehaptic_mj.world import hands
+
+    todo = set()
+    for module in (closedform, sensing, coupling, compensators, rls, hands, sys.modules[__name__]):
+        for obj in vars(module).values():
+            cache = getattr(obj, "_cache", None)
+            index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+            if index is not None and not os.path.exists(index):
+                todo.add(f"{obj.py_func.__module__}.{obj.py_func.__qualname__}")
+    return sorted(todo)
