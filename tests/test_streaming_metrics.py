@@ -116,8 +116,12 @@ def test_bounded_memory_grows_far_slower_than_the_trace(small_chunks: int) -> No
 
     growth_full = (peak(6.0, False) - peak(2.0, False)) / 4000
     growth_bounded = (peak(6.0, True) - peak(2.0, True)) / 4000
-    assert growth_full > 600  # bytes per step: the check can tell the two apart
+    # Bytes per step. The full log alone is 632 B a step (79 columns); the peaks also
+    # hold the metrics' temporaries, so the difference is compared with margin: the check can
+    # tell the two apart.
+    assert growth_full > 400, f"{growth_full:.0f} B per step"
     assert growth_bounded < 150, f"{growth_bounded:.0f} B per step"
+    assert growth_full > 3 * growth_bounded
 
 
 def test_the_kernels_left_to_compile_are_listed_until_a_run_compiles_them(

@@ -327,7 +327,8 @@ class TraineeHand:
         # Ornstein-Uhlenbeck, exact discretisation: w+ = a w + s sqrt(1 - a^2) xi.
         a = np.exp(-timestep / behaviour.wander_time)
         scale = behaviour.wander_std * np.sqrt(1 - a * a)
-        noise = rng.standard_normal((n_steps, n_sim, 3)) * scale
+        noise = rng.standard_normal((n_steps, n_sim, 3))
+        noise *= scale  # in place: a long run's draw is tens of MB
         wander = np.empty((n_steps, n_sim, 3))
         w = rng.standard_normal((n_sim, 3)) * behaviour.wander_std
         for i in range(n_steps):  # once per run, not per control step
