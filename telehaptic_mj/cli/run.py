@@ -203,10 +203,10 @@ def format_table(report: dict[str, Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.outputs.recording import record_cases
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
     from telehaptic_mj.sim.cases import curves_for
     from telehaptic_mj.sim.experiment import report_dict, run_cases
+    from telehaptic_mj.sim.loop import kernels_to_compile
     from telehaptic_mj.world.curve_files import load_curve
 
     keys = options.all_cases() if args.all else (args.case,)
@@ -236,10 +236,17 @@ def main(args: argparse.Namespace) -> int:
         raise OptionError(f"--case {key} on --curve {args.curve}: {why}")
     keys = tuple(k for k in keys if k not in skipped)
     overrides = _overrides(args)
+    todo = kernels_to_compile()
+    if todo:
+        # A fresh install compiles the loop's kernels on its first run: say so, not hang.
+        print(f"telehaptic run: compiling the 1 kHz loop's {len(todo)} kernels (once after an "
+              "install or an update; a minute or more)", file=sys.stderr, flush=True)
     bar = Progress(enabled=not args.quiet)
     try:
+        # Without --trace or --rrd nothing needs every step: the metrics are accumulated as
+        # the run goes and memory stays bounded in its length.
         outcomes = run_cases(keys, curves, progress=bar.update, probe=not args.no_probe,
-                             **overrides)
+                             bounded=trace_path is None and args.rrd is None, **overrides)
     finally:
         bar.close()
     report = report_dict(outcomes)
@@ -259,6 +266,9 @@ def main(args: argparse.Namespace) -> int:
     if trace_path is not None:
         print(f"wrote {trace_path}", file=out)
     if args.rrd is not None:
+        # rerun's import (~0.5 s) is paid only by a run that records.
+        from telehaptic_mj.outputs.recording import record_cases
+
         for path in record_cases(outcomes, args.rrd):
             print(f"wrote {path}", file=out)
     for key, why in skipped.items():

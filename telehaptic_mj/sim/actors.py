@@ -199,16 +199,24 @@ def build_actors(
     # The directions of the trainee's pushes: across the path where the intent is (the
     # path's tangent, so the same on the way back; a push's sign is drawn anyway).
     across = _across(path_curve, trainer.tangent)
+    # Nothing needs the per-step tangent after this (24 B a step: 43 MB in a 30 min run).
+    trainer.tangent = None
     # Each simulation draws its trainee from its own seed, so a row's numbers do not
-    # depend on which other rows share the batch.
-    hands = [
-        TraineeHand.draw(
+    # depend on which other rows share the batch; filled in place (no concatenated copy).
+    wander = push = None
+    for k, r in enumerate(rows):
+        one = TraineeHand.draw(
             np.random.default_rng(r.seeds[0]), n_steps, 1, h, r.behaviour, r.trainee, across
         )
-        for r in rows
-    ]
-    wander = np.concatenate([t.wander for t in hands], axis=1)
-    push = np.concatenate([t.push for t in hands], axis=1)
+        if len(rows) == 1:
+            wander, push = one.wander, one.push
+            break
+        if wander is None:
+            wander = np.empty((n_steps, len(rows), 3))
+            push = np.empty((n_steps, len(rows), 3))
+        wander[:, k] = one.wander[:, 0]
+        push[:, k] = one.push[:, 0]
+    del across
     if c.curve is None:
         # Free space holds nothing to explore: the trainee goes along passively (the
         # wander and pushes are exploration of a felt curve).

@@ -9,6 +9,8 @@
 
 from __future__ import annotations
 
+import os
+import sys
 import time
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -19,11 +21,13 @@ import numpy as np
 from numba import njit
 
 from telehaptic_mj.control.coupling import saturate_quantise
-from telehaptic_mj.control.sensing import torque_quantum
+from telehaptic_mj.control.sensing import SensorChain, torque_quantum
+from telehaptic_mj.control.sensing import _sense_kernel as sense_kernel  # fused below
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.sim.actors import Actors, build_actors
 from telehaptic_mj.sim.config import RunConfig
+from telehaptic_mj.sim.metrics import StreamingMetrics
 from telehaptic_mj.world.field import FieldRenderer
 from telehaptic_mj.world.scene import Scene, last_mujoco_warning
 
@@ -35,6 +39,13 @@ MAX_JOINT_SPEED = 50.0
 integration gets there."""
 MAX_PENETRATION = 0.010
 """[m] A tip 10 mm inside a surface (5x the 2 mm design bound) has tunnelled through it."""
+CHUNK_STEPS = 10_000
+"""Steps of the log a bounded-memory run holds before it adds them to its metrics (10 s);
+a run no longer than this keeps its whole trace either way."""
+TRACE_EVERY = 10
+"""A bounded-memory run keeps every 10th row of its trace (100 Hz at 1 kHz), in single
+precision (positions to ~10 nm): enough for the tips' paths, the tip error and
+plausibility checks over them; its metrics come from every step in double precision."""
 
 
 @njit(cache=True)
@@ -164,6 +175,107 @@ def _apply_kernel(
             xfrc[a, hand_slave, j] = force_trainee[a, j]
 
 
+@njit(cache=True)
+def _read_sense_kernel(
+    step: int,
+    qpos: np.ndarray,
+    qvel: np.ndarray,
+    site_xpos: np.ndarray,
+    sensordata: np.ndarray,
+    theta_q: np.ndarray,
+    theta_v: np.ndarray,
+    tips: np.ndarray,
+    force_adr: np.ndarray,
+    lengths: np.ndarray,
+    h: float,
+    theta: np.ndarray,
+    dtheta: np.ndarray,
+    tip: np.ndarray,
+    tip_prev: np.ndarray,
+    vtip: np.ndarray,
+    f_env: np.ndarray,
+    tau_env: np.ndarray,
+    m_noise: np.ndarray, m_quantum: np.ndarray, m_alpha: float, m_buf: np.ndarray,
+    m_vel: np.ndarray, m_prev: np.ndarray, m_theta: np.ndarray, m_dtheta: np.ndarray,
+    m_tau_env: np.ndarray,
+    s_noise: np.ndarray, s_quantum: np.ndarray, s_alpha: float, s_buf: np.ndarray,
+    s_vel: np.ndarray, s_prev: np.ndarray, s_theta: np.ndarray, s_dtheta: np.ndarray,
+    s_tau_env: np.ndarray,
+) -> None:
+    """Step 1 in one call: :func:`_read_kernel`, then the master's and the slave's sensor
+    chains (:meth:`telehaptic_mj.control.sensing.SensorChain.read`, ``m_*`` and ``s_*``
+    their arrays; the noise arrays (L, n_sim, 3) hold one row per step, or one row of
+    zeros)."""
+    _read_kernel(qpos, qvel, site_xpos, sensordata, theta_q, theta_v, tips, force_adr, lengths,
+                 h, step > 0, theta, dtheta, tip, tip_prev, vtip, f_env, tau_env)
+    sense_kernel(step, theta[:, 0:3], dtheta[:, 0:3], tau_env[:, 0:3],
+                 m_noise[step if m_noise.shape[0] > 1 else 0], m_quantum, m_alpha, h, m_buf,
+                 m_vel, m_prev, m_theta, m_dtheta, m_tau_env)
+    sense_kernel(step, theta[:, 3:6], dtheta[:, 3:6], tau_env[:, 3:6],
+                 s_noise[step if s_noise.shape[0] > 1 else 0], s_quantum, s_alpha, h, s_buf,
+                 s_vel, s_prev, s_theta, s_dtheta, s_tau_env)
+
+
+@njit(cache=True)
+def _reference_kernel(
+    ml1: float,
+    ml2: float,
+    sl1: float,
+    sl2: float,
+    theta_master: np.ndarray,
+    tip_ref: np.ndarray,
+    theta_ref: np.ndarray,
+    theta_prev: np.ndarray,
+    h: float,
+    valid: bool,
+    alpha: float,
+    rate: np.ndarray,
+) -> None:
+    """The slave's reference in one call: the master tip ``tip_ref`` from its sensed angles
+    (FK, lengths ml1, ml2), the slave's angles there (IK, sl1, sl2) and their rate
+    (:func:`_rate_kernel`)."""
+    closedform.fk_kernel(ml1, ml2, theta_master, tip_ref)
+    closedform._ik_kernel(sl1, sl2, tip_ref, theta_ref)  # IKKernel's, fused here
+    _rate_kernel(theta_ref, theta_prev, h, valid, alpha, rate)
+
+
+@njit(cache=True)
+def _apply_log_kernel(
+    c2: float,
+    c3: float,
+    limit: np.ndarray,
+    quantum: np.ndarray,
+    theta: np.ndarray,
+    tau_slave: np.ndarray,
+    force_trainer: np.ndarray,
+    force_trainee: np.ndarray,
+    act_master: np.ndarray,
+    act_slave: np.ndarray,
+    hand_master: int,
+    hand_slave: int,
+    ctrl: np.ndarray,
+    xfrc: np.ndarray,
+    tau_master: np.ndarray,
+    row: np.ndarray,
+    out: np.ndarray,
+    tau_comp: np.ndarray,
+    qpos: np.ndarray,
+    rls: np.ndarray,
+    tau_cmd: np.ndarray,
+    cols: np.ndarray,
+) -> None:
+    """Step 3 and the log in one call: :func:`_apply_kernel`, then :func:`_log_kernel`."""
+    _apply_kernel(c2, c3, limit, quantum, theta, tau_slave, force_trainer, force_trainee,
+                  act_master, act_slave, hand_master, hand_slave, ctrl, xfrc, tau_master)
+    _log_kernel(row, out, tau_slave, tau_comp, qpos, rls, tau_cmd, cols)
+
+
+def _chain_arrays(chain: SensorChain) -> tuple:
+    """A sensor chain's arrays in :func:`_read_sense_kernel`'s order."""
+    return (chain.noise, chain.quantum, chain.alpha, chain.buf, chain.vel, chain.prev,
+            chain.theta, chain.dtheta, chain.tau_env)
+
+
 def _mujoco_says() -> str:
     """MuJoCo's last warning, quoted for an instability message (or nothing)."""
     msg = last_mujoco_warning()
@@ -250,6 +362,9 @@ class Trace:
     rls_coefficients: np.ndarray | None
     qpos: np.ndarray
     steps_done: int
+    """Rows in the arrays."""
+    every: int = 1
+    """Row i is step ``every * i`` (1: every step; a bounded-memory run keeps fewer)."""
 
     def truncated(self, n: int) -> Trace:
         """The first ``n`` steps (after an unstable run stopped early)."""
@@ -265,10 +380,10 @@ class Trace:
         kw = {
             k: (v[:n] if k == "time" else v[:n, sim : sim + 1])
             for k, v in self.__dict__.items()
-            if k != "steps_done" and v is not None
+            if k not in ("steps_done", "every") and v is not None
         }
         kw.setdefault("rls_coefficients", None)
-        return Trace(**kw, steps_done=n)
+        return Trace(**kw, steps_done=n, every=self.every)
 
 
 @dataclass
@@ -287,6 +402,18 @@ class RunResult:
     """Per simulation, the steps it ran (empty: every one ran the trace's steps)."""
     rows: tuple[RunConfig, ...] = ()
     """Per simulation, its configuration (:attr:`telehaptic_mj.sim.actors.Actors.rows`)."""
+    metrics: dict[str, np.ndarray] | None = None
+    """A bounded-memory run's metrics, accumulated as it went
+    (:class:`telehaptic_mj.sim.metrics.StreamingMetrics`; ``realtime_factor`` aside); None
+    when the trace holds every step (:func:`telehaptic_mj.sim.metrics.case_metrics` computes
+    them from it)."""
+    steps: int | None = None
+    """Steps simulated; None: ``trace.steps_done`` (a trace of every step)."""
+
+    @property
+    def steps_done(self) -> int:
+        """Steps simulated (the trace of a bounded-memory run holds fewer rows)."""
+        return self.trace.steps_done if self.steps is None else self.steps
 
     def row(self, sim: int) -> RunResult:
         """Simulation ``sim`` as a result of its own: its configuration, its steps, its
@@ -300,7 +427,7 @@ class RunResult:
     @property
     def realtime_factor(self) -> float:
         """Simulated seconds per wall second, per simulation (first step excluded)."""
-        n = max(self.trace.steps_done - 1, 1)
+        n = max(self.steps_done - 1, 1)
         return n * self.scene.model.opt.timestep / max(self.wall_time, 1e-12)
 
 
@@ -340,13 +467,24 @@ class TelehapticLoop:
         self.actors = actors
 
     def run(
-        self, progress: Callable[[int, int], None] | None = None, keep_going: bool = False
+        self,
+        progress: Callable[[int, int], None] | None = None,
+        bounded: bool = False,
+        keep_going: bool = False,
     ) -> RunResult:
-        """Run every simulation to the end, or until one goes unstable. ``keep_going``: a
-        simulation that goes unstable stops alone (it is no longer stepped, so its
-        batch-mates step exactly as they would without it) and the others go on to the
-        end; :attr:`RunResult.row_failures` and :attr:`RunResult.row_steps` say which
-        stopped where."""
+        """Run every simulation to the end, or until one goes unstable.
+
+        ``keep_going``: a simulation that goes unstable stops alone (it is no longer
+        stepped, so its batch-mates step exactly as they would without it) and the others
+        go on to the end; :attr:`RunResult.row_failures` and :attr:`RunResult.row_steps`
+        say which stopped where.
+
+        ``bounded``: a run longer than :data:`CHUNK_STEPS` adds its log to its metrics every
+        :data:`CHUNK_STEPS` steps (:attr:`RunResult.metrics`) and keeps every
+        :data:`TRACE_EVERY`-th row of its trace, so its memory no longer grows with every
+        step; a shorter one keeps its whole trace as without it. With ``keep_going`` the
+        trace is kept whole (a stopped row's later log rows are not its own, and the
+        metrics are computed per row from the trace; a sweep bounds its batches' logs)."""
         act = self.actors
         sc, c = act.scene, act.config
         m = sc.model
@@ -387,7 +525,13 @@ class TelehapticLoop:
         # One log row per step: the state and the hands' forces are views into ``row`` that
         # the kernels write in place; _log_kernel adds the commands and copies the row.
         layout = _row_layout(m.nq, width)
-        log = np.empty((steps, n, layout["width"]))
+        stream = bounded and not keep_going and steps > CHUNK_STEPS
+        log = np.empty((CHUNK_STEPS if stream else steps, n, layout["width"]))
+        kept = np.empty(((steps + TRACE_EVERY - 1) // TRACE_EVERY if stream else 0, n,
+                         layout["width"]), dtype=np.float32)
+        acc = (StreamingMetrics(c.curve, sp.torque_limit_array, h, n) if stream else None)
+        c0 = 0  # the step of log[0]
+        n_kept = 0
         row = np.zeros((n, layout["width"]))
         view = {k: row[:, a:b] for k, (a, b) in layout["slices"].items()}
         th, th_ref, tau_env = view["theta"], view["theta_ref"], view["tau_env"]
@@ -396,6 +540,8 @@ class TelehapticLoop:
         f_m, f_s = view["force_trainer"], view["force_trainee"]
         sense_m, sense_s = act.sensor_chains(th_sensed[:, 0:3], th_sensed[:, 3:6])
         alpha_ref = sense_m.alpha
+        chain_m, chain_s = _chain_arrays(sense_m), _chain_arrays(sense_s)
+        ml1, ml2 = float(mp.l1), float(mp.l2)
         # Work buffers.
         dth = np.empty((n, 6))
         tip_prev = np.empty((n, 2, 3))
@@ -405,6 +551,18 @@ class TelehapticLoop:
         th_ref_prev = np.empty((n, 3))
         dth_ref = np.zeros((n, 3))
         ik = closedform.IKKernel(sp, n)
+
+        def flush(rows: int) -> None:
+            """Add log[:rows] (steps c0 ...) to the metrics and keep its every
+            TRACE_EVERY-th row."""
+            nonlocal c0, n_kept
+            chunk = log[:rows]
+            acc.update(_trace_from_log(chunk, layout, (c0 + np.arange(rows)) * h))
+            sel = chunk[(-c0) % TRACE_EVERY :: TRACE_EVERY]
+            kept[n_kept : n_kept + sel.shape[0]] = sel
+            n_kept += sel.shape[0]
+            c0 += rows
+
         np.take(site_xpos, tips, axis=1, out=tip_prev)
         ik(tip_prev[:, 0], th_ref_prev)
         # The log kernel's column starts: commands, correction, qpos, RLS coefficients,
@@ -428,33 +586,36 @@ class TelehapticLoop:
         watchdog = Watchdog(c.curve)
         last_mujoco_warning()  # forget warnings from before this run
         stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
+        # Batch.step(stage=...) is this call plus argument checks whose Python cost is a
+        # sizeable part of MuJoCo's own step (mujoco is pinned to one release, whose Batch
+        # wraps the compiled batch as ``_b``; telehaptic bench times both).
+        raw_step = batch._b.step
         t0 = time.perf_counter()
         i = 0
         for i in range(steps):
-            # 1. Read.
-            _read_kernel(qpos_b, qvel_b, site_xpos, sensordata, theta_q, theta_v, tips,
-                         force_adr, lengths, h, i > 0, th, dth, tip, tip_prev, vtip, f_env,
-                         tau_env)
-            sense_m.read(i, th[:, 0:3], dth[:, 0:3], tau_env[:, 0:3])
-            sense_s.read(i, th[:, 3:6], dth[:, 3:6], tau_env[:, 3:6])
+            # 1. Read, and the sensors.
+            _read_sense_kernel(i, qpos_b, qvel_b, site_xpos, sensordata, theta_q, theta_v,
+                               tips, force_adr, lengths, h, th, dth, tip, tip_prev, vtip, f_env,
+                               tau_env, *chain_m, *chain_s)
             # 2. Compute. The people act on the true state (they are physics); the
             # controllers on the sensed one.
             trainer.force(i, tip[:, 0], vtip[:, 0], f_m)
             trainee.force(i, tip[:, 1], vtip[:, 1], f_env[:, 1], f_s)
-            closedform.fk_kernel(mp.l1, mp.l2, sense_m.theta, tip_ref)
-            ik(tip_ref, th_ref)
-            _rate_kernel(th_ref, th_ref_prev, h, i > 0, alpha_ref, dth_ref)
+            _reference_kernel(ml1, ml2, ik.l1, ik.l2, sense_m.theta, tip_ref, th_ref,
+                              th_ref_prev, h, i > 0, alpha_ref, dth_ref)
             tau_s = ctl.command(th_ref, dth_ref, sense_s.theta, sense_s.dtheta, sense_s.tau_env)
             if field is not None:  # the attractive field, rendered by the slave's motors
                 field.add_torque(sense_s.theta, sense_s.dtheta, tau_s)
-            # 3. Apply (and the master's gravity compensation).
-            _apply_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m, act_s,
-                          hand_m, hand_s, ctrl, xfrc, tau_m)
-            # Log: the state at t and the commands applied over [t, t + h].
-            _log_kernel(row, log[i], tau_s, ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
-            # 4. Step.
+            # 3. Apply (and the master's gravity compensation); log the state at t and the
+            # commands applied over [t, t + h].
+            _apply_log_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m,
+                              act_s, hand_m, hand_s, ctrl, xfrc, tau_m, row, log[i - c0],
+                              ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
+            # 4. Step (``live``: the simulations still stepped; None: all).
             try:
-                batch.step(ids=live, stage=stage_vel)
+                nfail = raw_step(live, 1, stage_vel)
+                if nfail:
+                    batch._check(live, nfail)  # raises SimulationError, naming the warning
             except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
                 failed = [(int(a), SimulationUnstable(i + 1, "MuJoCo state", batch.error(int(a))))
                           for a in exc.ids]
@@ -474,20 +635,29 @@ class TelehapticLoop:
                 progress(i, steps)
             if i == 0:
                 t0 = time.perf_counter()  # the clock starts after the kernels are compiled
+            if stream and i + 1 - c0 == CHUNK_STEPS:
+                flush(CHUNK_STEPS)
         else:
             i = steps
         wall = time.perf_counter() - t0
         done = steps if failure is None or keep_going else i + 1
         if keep_going:
             done = max(row_steps)
-        tr = _trace_from_log(log[:done], layout, np.arange(done) * h)
         if progress is not None:
             progress(steps, steps)
-        result = RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
-                           rows=act.rows)
-        if keep_going and failure is not None:
-            result.row_failures, result.row_steps = tuple(row_fail), tuple(row_steps)
-        return result
+        if not stream:
+            tr = _trace_from_log(log[:done], layout, np.arange(done) * h)
+            result = RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
+                               rows=act.rows)
+            if keep_going and failure is not None:
+                result.row_failures, result.row_steps = tuple(row_fail), tuple(row_steps)
+            return result
+        if done > c0:
+            flush(done - c0)
+        tr = _trace_from_log(kept[:n_kept], layout, np.arange(n_kept) * TRACE_EVERY * h)
+        tr.every = TRACE_EVERY
+        return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
+                         rows=act.rows, metrics=acc.metrics(0.0), steps=done)
 
 
 def _row_layout(nq: int, history_width: int) -> dict:
@@ -552,7 +722,28 @@ def simulate(
     config: RunConfig,
     progress: Callable[[int, int], None] | None = None,
     scene: Scene | None = None,
+    bounded: bool = False,
 ) -> RunResult:
     """Build the actors of ``config`` and run them (``scene``: a compiled scene to reuse,
-    built for the same curve, contact and hand masses)."""
-    return TelehapticLoop(build_actors(config, scene)).run(progress)
+    built for the same curve, contact and hand masses; ``bounded``: memory bounded in the
+    run's length, :meth:`TelehapticLoop.run`)."""
+    return TelehapticLoop(build_actors(config, scene)).run(progress, bounded=bounded)
+
+
+def kernels_to_compile() -> list[str]:
+    """The compiled (numba) kernels of the loop with nothing in numba's on-disk cache yet,
+    by qualified name: after a fresh install all of them, then none. Compiling them takes
+    far longer than a short run (the first call of each compiles it and writes the cache:
+    beside the sources, or in the user's cache directory when the install is read-only);
+    the command line says so before it starts."""
+    from telehaptic_mj.control import compensators, coupling, rls, sensing
+    from telehaptic_mj.world import hands
+
+    todo = set()
+    for module in (closedform, sensing, coupling, compensators, rls, hands, sys.modules[__name__]):
+        for obj in vars(module).values():
+            cache = getattr(obj, "_cache", None)
+            index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+            if index is not None and not os.path.exists(index):
+                todo.add(f"{obj.py_func.__module__}.{obj.py_func.__qualname__}")
+    return sorted(todo)

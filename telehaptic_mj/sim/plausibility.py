@@ -180,7 +180,9 @@ def error_bound(curve: Any) -> float:
 
 
 def check_run(result: Any) -> list[str | None]:
-    """:func:`suspect_reasons` of a :class:`telehaptic_mj.sim.loop.RunResult`, per seed."""
+    """:func:`suspect_reasons` of a :class:`telehaptic_mj.sim.loop.RunResult`, per seed: over
+    its trace, every step, or every ``trace.every``-th of a bounded-memory run (100 Hz,
+    which still shows cycles of periods from 20 ms)."""
     tr = result.trace
     n = tr.steps_done
     curve = result.config.curve if result.config.curve is not None else result.config.path_curve
@@ -188,7 +190,7 @@ def check_run(result: Any) -> list[str | None]:
     return suspect_reasons(
         err,
         tr.tip_slave[:n].transpose(1, 0, 2),
-        float(result.scene.model.opt.timestep),
+        float(result.scene.model.opt.timestep) * tr.every,
         error_bound(curve),
         _box(result.scene.slave.params),
     )
