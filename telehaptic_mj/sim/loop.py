@@ -574,8 +574,11 @@ class TelehapticLoop:
         )
         coef = ctl.compensator.coefficients()
         coef = np.zeros((0, 3, 4)) if coef is None else coef
+        # The field follows the curve's ride line; in free space (the stiffness probe) that
+        # of the path, so the probe measures what the trainee feels near the curve.
         field = None if c.field is None else FieldRenderer(
-            c.field, c.curve, sp, n, torque_quantum(sp, act.profiles[1]))
+            c.field, c.curve if c.curve is not None else c.path_curve, sp, n,
+            torque_quantum(sp, act.profiles[1]))
 
         failure: SimulationUnstable | None = None
         row_fail: list[SimulationUnstable | None] = [None] * n
