@@ -36,7 +36,8 @@ exit codes (every command):
   2    bad input: an option, a curve file or an output path (one line says what)
   3    a run went unstable or is suspect (physically implausible); its outputs are still
        written, marked "failed" or "suspect", and the reason is on stderr
-  130  interrupted (Ctrl-C); outputs already on disk are left as they were
+  130  interrupted (Ctrl-C); outputs already on disk are left as they were, but a
+       sweep first writes its finished points (the rest marked incomplete; --resume)
 """
 
 
