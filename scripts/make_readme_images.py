@@ -5,10 +5,15 @@
   ``TELEHAPTIC_SCREENSHOT_DIR``); needs /usr/bin/chromium and Playwright;
 * ``tip_error_cases.png`` — the tip error of every case the report runs, against time;
 * ``fig5_9.png``, ``fig5_14.png`` — two figures of ``telehaptic report`` (the slave's angles
-  with their reference on top, the relative errors beside the thesis's reductions).
+  with their reference on top, the relative errors beside the thesis's reductions);
+* ``zwidth_atlas.png`` — ``telehaptic zwidth`` on its default grid, both devices;
+* ``link_delay.png`` — ``telehaptic link sweep`` (12 s, seed 0, the default ±20 % jitter
+  and 5 % loss) over the round trips 0, 100, 400 and 1,000 ms, every coupling;
+* ``study.png`` — ``telehaptic study`` (8 users per group): Figure 5.15 redrawn.
 
-Usage: ``python scripts/make_readme_images.py [--skip-browser]`` from the repository's root
-(about three minutes: the report's runs and the browser test).
+Usage: ``python scripts/make_readme_images.py [--skip-browser] [--only NAME ...]`` from the
+repository's root (about ten minutes on two cores: the report's runs, the atlas, the link
+sweep, the study and the browser test).
 """
 
 from __future__ import annotations
@@ -19,6 +24,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+from collections.abc import Callable
 from pathlib import Path
 
 from PIL import Image
@@ -77,14 +83,49 @@ def browser_image() -> None:
     shrink(OUT / "viewer.png")
 
 
+def command_images() -> dict[str, Callable[[], None]]:
+    """The pictures each made by one ``telehaptic`` command, by name."""
+
+    def telehaptic(*argv: str) -> None:
+        subprocess.check_call([sys.executable, "-m", "telehaptic_mj", *argv], cwd=ROOT)
+
+    def zwidth() -> None:
+        telehaptic("zwidth", "--quiet", "--png", str(OUT / "zwidth_atlas.png"))
+        shrink(OUT / "zwidth_atlas.png")
+
+    def link() -> None:
+        with tempfile.TemporaryDirectory() as tmp:
+            telehaptic("link", "sweep", "--quiet", "--duration", "12",
+                       "--delays", "0,100,400,1000", "--out", tmp)
+            shutil.copyfile(Path(tmp) / "link_delay.png", OUT / "link_delay.png")
+        shrink(OUT / "link_delay.png")
+
+    def study() -> None:
+        telehaptic("study", "--users", "8", "--figure", str(OUT / "study.png"))
+        shrink(OUT / "study.png")
+
+    return {"zwidth": zwidth, "link": link, "study": study}
+
+
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--skip-browser", action="store_true",
                         help="keep docs/img/viewer.png as it is (no Chromium here)")
+    commands = command_images()
+    names = ("report", "browser", *commands)
+    parser.add_argument("--only", nargs="+", choices=names, metavar="NAME",
+                        help=f"make only these ({', '.join(names)})")
     args = parser.parse_args()
+    only = set(args.only or names)
+    if args.skip_browser:
+        only.discard("browser")
     OUT.mkdir(parents=True, exist_ok=True)
-    report_images()
-    if not args.skip_browser:
+    if "report" in only:
+        report_images()
+    for name, make in commands.items():
+        if name in only:
+            make()
+    if "browser" in only:
         browser_image()
 
 
