@@ -42,8 +42,8 @@ def _reference(curve, x: np.ndarray, v: np.ndarray) -> np.ndarray:
     for a in range(len(x)):
         k = int(np.argmin(np.linalg.norm(ride - x[a], axis=1)))
         w = x[a] - ride[k]
-        if w @ n < 0:
-            w = w - (w @ n) * n  # into the spheres: on the ribbon
+        if w @ n < 0:  # into the spheres: on the ribbon, as far back as the path's plane
+            w = w - max(w @ n, -curve.ride_offset()) * n
         d = np.linalg.norm(w)
         if d >= P.capture:
             continue
@@ -99,6 +99,42 @@ def test_pressed_into_the_spheres_the_field_does_not_push_back(curve, line) -> N
     # In the plane, what is left is the spline's distance from the 0.25 mm chords
     # (sag kappa d^2 / 8 < 0.2 um): K x 0.2 um = 0.1 mN.
     assert np.abs(f).max() < P.stiffness * 2e-7
+
+
+def test_behind_the_spheres_a_tip_feels_no_pull(curve, line) -> None:
+    """The ribbon ends at the path's plane (the spheres' centres): a tip more than the
+    capture radius behind that plane (the spheres' back, ride offset behind it, is
+    further) feels nothing, wherever it is across the curve, and on the way there the
+    force changes no faster than K."""
+    n = np.asarray(curve.touch_normal, float)
+    rng = np.random.default_rng(11)
+    s = rng.uniform(0.01, curve.length - 0.01, 400)
+    assert P.capture < curve.ride_offset()  # the condition for the spheres' back
+    # Behind the plane by the capture radius up to 2 cm; across it within the capture
+    # radius of the path (an unbounded ribbon pulls every one of them sideways).
+    back = rng.uniform(P.capture, 0.02, 400)
+    inplane = rng.uniform(-P.capture, P.capture, (400, 3))
+    inplane -= (inplane @ n)[:, None] * n
+    x = curve.point_at(s) - back[:, None] * n + inplane
+    f = field_force(P, line, x, rng.normal(0.0, 0.05, (400, 3)))
+    assert np.all(f == 0.0)
+    # Touching the spheres' back (centre a ride offset behind the plane): nothing either.
+    touch = curve.point_at(s) - curve.ride_offset() * n + 0.3 * inplane
+    assert np.all(field_force(P, line, touch, np.zeros_like(touch)) == 0.0)
+    # From the ride line down past the ribbon's edge, 2 mm across the curve: continuous
+    # (steps of 10 um change the force by at most K x 10 um, 1 % for the polyline) and
+    # pulling back across; past the edge it pulls toward the edge (+normal) too.
+    s0 = 0.5 * curve.length
+    across = np.cross(n, curve.tangent_at(s0))
+    depth = np.linspace(0.0, curve.ride_offset() + P.capture + 0.002, 1601)
+    pts = curve.ride_point_at(s0) + 0.002 * across - depth[:, None] * n
+    fd = field_force(P, line, pts, np.zeros_like(pts))
+    step = depth[1] - depth[0]
+    assert np.linalg.norm(np.diff(fd, axis=0), axis=1).max() <= 1.01 * P.stiffness * step
+    assert np.all(fd[depth < curve.ride_offset()] @ across < 0)
+    past = (depth > curve.ride_offset() + 1e-4) & (depth < curve.ride_offset() + 0.004)
+    assert np.all(fd[past] @ n > 0)
+    assert np.all(fd[depth > curve.ride_offset() + np.sqrt(P.capture**2 - 0.002**2)] == 0.0)
 
 
 def test_the_fields_stiffness_is_at_most_k(curve, line) -> None:

@@ -6,7 +6,8 @@ cost); OpenHaptics' snap constraint is the same idea.
 
 * :class:`FieldParams` — the force law's constants;
 * :class:`RideLine` — the line the tip rides on, as a fine polyline, and the distance of
-  points to its *ribbon* (the line swept back along ``-touch_normal``, into the spheres);
+  points to its *ribbon* (the line swept back along ``-touch_normal`` into the spheres,
+  as far as their centres);
 * :func:`field_force` — the force law over arrays with a leading simulation axis;
 * :func:`field_energy` — its potential, for energy checks;
 * :class:`FieldRenderer` — the per-step form the 1 kHz loop calls: the force at the
@@ -41,7 +42,8 @@ twice the capture radius of each other (a graph y = f(x) never does)."""
 class FieldParams:
     """The force law (:func:`field_force`). SI units.
 
-    With d the distance from the tip's centre to the ride line's ribbon, w the unit vector
+    With d the distance from the tip's centre to the ride line's ribbon (the line swept
+    back into the spheres as far as their centres, :class:`RideLine`), w the unit vector
     from the ribbon's nearest point to the tip, u = d / ``capture`` and t the line's
     tangent there:
 
@@ -86,9 +88,20 @@ class FieldParams:
 class RideLine:
     """The line a tip rides on along a curve, as a polyline every :data:`RIDE_SPACING`.
 
-    ``points`` (k, 3) [m], ``normal`` (3,) the curve's touch normal (the ribbon runs from
-    the line along ``-normal``: a tip pressed into the spheres is on it, d = 0), or zero
-    (the ribbon is the line: a tube, or ``ribbon=False``).
+    ``points`` (k, 3) [m], ``normal`` (3,) the curve's touch normal, or zero (the ribbon
+    is the line: a tube, or ``ribbon=False``); ``depth`` [m] how far the ribbon runs from
+    the line along ``-normal``: the ride offset (sphere + tip radius), down to the
+    spheres' centres, the curve's own plane.
+
+    A tip pressed into the spheres is on the ribbon (d = 0: the field does not push it
+    out); no tip resting on the spheres or between two of them sinks deeper than their
+    centres. Bounded there, the ribbon's far edge is the path itself, so the field
+    reaches ``capture`` behind the curve's plane and no further: with a capture radius
+    below the ride offset (6 mm < 8 mm for the built-in curves) a tip behind the spheres
+    (its centre at least the ride offset behind the plane) feels no pull, and a trainee
+    who slips off behind the curve is not led along it from behind. The distance to the
+    bounded ribbon is still a distance to a fixed set: the field stays conservative and
+    continuous, and its edge is a line, with the same stiffness bound as the line's.
     """
 
     def __init__(self, curve: object, tip_radius: float = TIP_RADIUS, ribbon: bool = True
@@ -103,6 +116,8 @@ class RideLine:
         # ``ribbon`` False: distances to the line itself (how far off the path a tip is).
         ride = ribbon and curve.ride_offset(tip_radius) > 0
         self.normal = normal / np.linalg.norm(normal) if ride else np.zeros(3)
+        self.depth = float(curve.ride_offset(tip_radius)) if ride else 0.0
+        """[m] How far the ribbon runs back from the line along ``-normal``."""
 
     def nearest(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """For points ``x`` (n, 3) [m]: the vector w_vec (n, 3) from the ribbon's nearest
@@ -111,8 +126,8 @@ class RideLine:
         w = np.empty_like(x)
         d = np.empty(len(x))
         t = np.empty_like(x)
-        _nearest_kernel(self.points, self.normal, x, w, d, t, np.full(len(x), -1), 0, np.inf,
-                        np.empty(len(x)))
+        _nearest_kernel(self.points, self.normal, self.depth, x, w, d, t, np.full(len(x), -1),
+                        0, np.inf, np.empty(len(x)))
         return w, d, t
 
     def locate(self, x: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
@@ -123,7 +138,7 @@ class RideLine:
         t = np.empty_like(x)
         seg = np.full(len(x), -1)
         u = np.empty(len(x))
-        _nearest_kernel(self.points, self.normal, x, w, d, t, seg, 0, np.inf, u)
+        _nearest_kernel(self.points, self.normal, self.depth, x, w, d, t, seg, 0, np.inf, u)
         return w, d, t, (seg + u) * self.step
 
 
@@ -147,12 +162,15 @@ def _segment_distance2(q: np.ndarray, i: int, x: np.ndarray, a: int) -> tuple[fl
 
 @njit(cache=True)
 def _nearest_kernel(
-    q: np.ndarray, normal: np.ndarray, x: np.ndarray, w_out: np.ndarray, d_out: np.ndarray,
-    t_out: np.ndarray, hint: np.ndarray, window: int, capture: float, u_out: np.ndarray,
+    q: np.ndarray, normal: np.ndarray, depth: float, x: np.ndarray, w_out: np.ndarray,
+    d_out: np.ndarray, t_out: np.ndarray, hint: np.ndarray, window: int, capture: float,
+    u_out: np.ndarray,
 ) -> None:
     """Nearest point of the polyline ``q`` (k, 3) to each x (n, 3), exact per segment;
-    then the component along -``normal`` (into the spheres) is dropped: the distance to
-    the ribbon. Writes the offset vector, its length and the segment's unit tangent.
+    then up to ``depth`` [m] of the component along -``normal`` (into the spheres) is
+    dropped: the distance to the ribbon, the line swept ``depth`` back along -``normal``
+    (exact for a line in a plane across ``normal``, as a curve's path is). Writes the
+    offset vector, its length and the segment's unit tangent.
 
     ``hint`` (n,) int: the segment found last time for each point (-1: none). The search
     looks ``window`` segments either side of it, and the whole polyline when there is no
@@ -188,6 +206,8 @@ def _nearest_kernel(
         wy = x[a, 1] - q[bi, 1] - bu * ey
         wz = x[a, 2] - q[bi, 2] - bu * ez
         along = wx * normal[0] + wy * normal[1] + wz * normal[2]
+        # Into the spheres: on the ribbon down to ``depth``, beyond it the ribbon's edge.
+        along = max(along, -depth)
         if along < 0.0:
             wx -= along * normal[0]
             wy -= along * normal[1]
@@ -321,8 +341,8 @@ class FieldRenderer:
         rounded; ``theta``, ``dtheta`` (n_sim, 3): the slave's sensed angles and rates."""
         p = self.params
         _render_kernel(self.l1, self.l2, theta, dtheta, self.tip, self.vel)
-        _nearest_kernel(self.line.points, self.line.normal, self.tip, self.w, self.d, self.t,
-                        self.hint, SEARCH_WINDOW, p.capture, self.u)
+        _nearest_kernel(self.line.points, self.line.normal, self.line.depth, self.tip, self.w,
+                        self.d, self.t, self.hint, SEARCH_WINDOW, p.capture, self.u)
         _force_kernel(p.stiffness, p.capture, p.damping, p.max_damping_force, self.w, self.d,
                       self.t, self.vel, self.force)
         _add_torque_kernel(self.l1, self.l2, theta, self.force, self.limit, self.quantum, tau)
