@@ -1,12 +1,14 @@
 """``telehaptic report``: every thesis figure as a valid PNG, report.md linking only files
 that exist, its tables carrying the thesis's values beside ours.
 
-One short report (1.5 s cases, 1 s open-loop runs) is made through the real command in
+One short report (1.5 s cases, 1 s open-loop runs, a study of 1 user per group censored at
+3 s) is made through the real command in
 process; a spy keeps the data it computed so other tests can redraw from it.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import re
 import struct
@@ -49,7 +51,8 @@ def made(tmp_path_factory):
         mp.setattr(report, "compute", spy)
         mp.setattr(Progress, "update", record)
         rc = main(["report", "--out", str(out), "--duration", "1.5", "--seed", "1",
-                   "--open-loop-duration", "1", "--quiet"])
+                   "--open-loop-duration", "1", "--study-users", "1", "--study-time-limit", "3",
+                   "--quiet"])
     return {"rc": rc, "out": out, "data": kept["data"], "calls": calls,
             "md": (out / "report.md").read_text(encoding="utf-8")}
 
@@ -141,7 +144,7 @@ def test_runs_use_the_requested_duration_seed_and_open_loop_length(made):
 def test_every_stage_reports_progress_to_completion(made):
     finished = {label for label, done, total in made["calls"] if done == total}
     for stage in ("open loop", "case 1", "case 2", "case 3", "case 4", "case 3ff", "models",
-                  "figures"):
+                  "study", "figures"):
         assert stage in finished, (stage, finished)
 
 
@@ -258,3 +261,34 @@ def test_tip_error_figure_has_one_line_per_case_with_the_metrics_rms(made):
         rms = data.cases["cases"][o.key]["rms_tip_error_mm"]
         assert f"RMS {rms:.3g} mm" in line.get_label()
         assert len({line.get_color() for line in lines}) == len(lines)
+
+
+def test_the_study_section_has_figure_5_15_and_its_table_thesis_beside_ours(made):
+    md = made["md"]
+    head = "## Section 5.4 — the user study with simulated trainees (Figure 5.15)"
+    assert head in md
+    section = md.split(head, 1)[1].split("\n## ", 1)[0]
+    assert "![Figure 5.15](fig5_15.png)" in section
+    assert (made["out"] / "fig5_15.png").is_file()
+    # The population it ran is stated, and is the one asked for.
+    st = made["data"].study
+    assert st["users_per_group"] == 1 and st["time_limit_s"] == 3.0
+    assert "with 1 user per group" in section and "censored at 3 s" in section
+    # A row per group and condition with our numbers, the thesis's 19 % / 25 % on the tube.
+    rows = [ln for ln in section.splitlines() if ln.startswith("| ") and "condition" not in ln]
+    summary = st["summary"]
+    assert len(rows) == sum(len(v) for v in summary.values()) == 6
+    for group, by_cond in summary.items():
+        for cond, s in by_cond.items():
+            row = next(r for r in rows if r.startswith(f"| {group} | {cond} |"))
+            assert f"{s['time_mean']:.1f} ± {s['time_std']:.1f}" in row
+            assert ("19 % / 25 %" in row) == (cond == "tube")
+    assert json.loads((made["out"] / "report.json").read_text())["study"]["summary"] == summary
+
+
+def test_without_the_study_the_report_has_no_study_section(made):
+    data = dataclasses.replace(made["data"], study=None)
+    specs = report.figure_specs(data)
+    md = report.render_markdown(data, specs)
+    assert "Figure 5.15" not in md and not any(sp.section == "study" for sp in specs)
+    assert report.study_rows(data) == []

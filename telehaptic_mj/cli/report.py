@@ -15,7 +15,8 @@ from telehaptic_mj.errors import OptionError, TelehapticError
 HELP = "run what the thesis's figures need and write them as PNGs with report.md"
 DESCRIPTION = """\
 Runs the Chapter 3 open-loop responses (closed form and MuJoCo), the cases 1-4 and 3ff,
-and the closed-form linear and nonlinear replays of case 3, then writes into DIR:
+the closed-form linear and nonlinear replays of case 3 and a small simulated user study,
+then writes into DIR:
 
   fig3_10.png, fig3_11.png (+ fig3_11_near_equilibrium.png)   open loop, Ch. 3
   fig4_18.png                    RLS coefficients (closed-form nonlinear slave, case 3)
@@ -26,11 +27,14 @@ and the closed-form linear and nonlinear replays of case 3, then writes into DIR
   fig5_12.png, fig5_13.png       case 4: slave angles, errors
   fig5_14.png                    relative tracking error per joint and case
   zwidth.png                     the Z-width atlas of both devices (coarse grid)
+  fig5_15.png                    the user study with simulated trainees (Section 5.4)
   report.json                    the numbers
   report.md                      the figures with captions and the tables thesis vs ours
 
 report.md is written last, once every figure it links exists. At the defaults (12 s
-cases) the whole report takes about half a minute.
+cases) the report takes about half a minute, and the study (2 users per group, censored
+at 30 s) a minute or two more; --study-users 0 leaves it out. Its numbers are from that
+small population: `telehaptic study` runs the full one.
 
 --duration is how long each case lasts; --speed is how fast the trainer moves. At speed 1
 (the thesis's) a 12 s case is one pass over the curve (0.5 s rest, 11 s of motion, 0.5 s
@@ -45,7 +49,7 @@ MAX_OPEN_LOOP = 300.0
 EPILOG = """\
 examples:
   telehaptic report --out out/report
-  telehaptic report --out /tmp/quick --duration 2 --open-loop-duration 2 --quiet
+  telehaptic report --out /tmp/quick --duration 2 --open-loop-duration 2 --study-users 0
 """
 
 
@@ -75,6 +79,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--link-sweep", type=options.path, metavar="PATH",
                    help="also draw the networked link's figure from this `telehaptic link "
                         "sweep --json` file (link_delay.png, link.md)")
+    p.add_argument("--study-users", type=options.integer("study users", 0), default=2,
+                   metavar="N",
+                   help="simulated users per group in the user study (default 2; 0: no "
+                        "study)")
+    p.add_argument("--study-time-limit", type=options.positive("study time limit", "s"),
+                   default=30.0, metavar="S",
+                   help="a study user not done by then is censored (default 30 s; "
+                        "`telehaptic study`'s is 90 s)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.set_defaults(func=main)
 
@@ -90,7 +102,9 @@ def main(args: argparse.Namespace) -> int:
             f"{options.MAX_SIMULATED:g} simulated seconds per report (the traces are held in "
             "memory)")
     settings = ReportSettings(duration=args.duration, speed=args.speed, seed=args.seed,
-                              open_loop_duration=args.open_loop_duration)
+                              open_loop_duration=args.open_loop_duration,
+                              study_users=args.study_users,
+                              study_time_limit=args.study_time_limit)
     check_output_dir("--out", args.out)
     link = _link_sweep(args.link_sweep) if getattr(args, "link_sweep", None) else None
     start = time.perf_counter()

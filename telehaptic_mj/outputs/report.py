@@ -7,7 +7,8 @@
   and last ``report.md``;
 * :func:`make_report` — both;
 * :func:`render_markdown` and the tables (:func:`case_rows`, :func:`reduction_rows`,
-  :func:`model_rows`, :func:`rls_rows`, :func:`chapter3_rows`) — report.md's text.
+  :func:`model_rows`, :func:`rls_rows`, :func:`chapter3_rows`, :func:`study_rows`) —
+  report.md's text.
 
 Figures are drawn with matplotlib's object API on the Agg canvas (no pyplot, no global
 backend switch); nothing here prints.
@@ -50,7 +51,9 @@ from telehaptic_mj.outputs.figures import (
     styled,
     theta_label,
 )
+from telehaptic_mj.outputs.study_figure import figure_study
 from telehaptic_mj.outputs.text import number, percent
+from telehaptic_mj.sim import study
 from telehaptic_mj.sim.cases import THESIS_CASES, curve_pair
 from telehaptic_mj.sim.experiment import CaseOutcome, report_dict, run_cases
 from telehaptic_mj.sim.loop import RunResult
@@ -89,6 +92,12 @@ class ReportSettings:
     open_loop_duration: float | None = None
     """Length of every open-loop run [s]; None: each run's own (10 s, the thesis's Figures
     3.10-3.11; 30 s for the run from near the equilibrium)."""
+    study_users: int = 2
+    """Simulated users per group in the user study (Figure 5.15; 0: none). A small
+    population keeps the report fast; ``telehaptic study`` runs the full one."""
+    study_time_limit: float = 30.0
+    """[s] A study user not done by then is censored (shorter than ``telehaptic study``'s
+    90 s: a lost user costs the report this much simulation per condition)."""
 
     def __post_init__(self) -> None:
         if not (math.isfinite(self.duration) and self.duration > 0):
@@ -98,6 +107,10 @@ class ReportSettings:
         old = self.open_loop_duration
         if old is not None and not (math.isfinite(old) and old > 0):
             raise OptionError(f"open-loop duration must be > 0 s, got {old!r}")
+        if self.study_users < 0:
+            raise OptionError(f"study users must be >= 0, got {self.study_users}")
+        if not (math.isfinite(self.study_time_limit) and self.study_time_limit > 0):
+            raise OptionError(f"study time limit must be > 0 s, got {self.study_time_limit!r}")
 
 
 @dataclass
@@ -118,6 +131,10 @@ class ReportData:
     """Wall seconds per stage."""
     zwidth: list = field(default_factory=list)
     """The Z-width atlas of both devices (:func:`telehaptic_mj.outputs.atlas.report_results`)."""
+    study: dict[str, Any] | None = None
+    """The simulated user study (None: not run): "summary" and "reductions_percent" as
+    :func:`telehaptic_mj.sim.study.run_study` and :func:`~telehaptic_mj.sim.study.reductions`
+    return them, with "users_per_group", "seeds" and "time_limit_s"."""
 
 
 Progress = Callable[[str, int, int], None]
@@ -132,7 +149,8 @@ def compute(settings: ReportSettings | None = None, progress: Progress | None = 
     """Run the open-loop analysis, the cases and the replays of case 3.
 
     What the figures need: the Chapter 3 open-loop runs in the closed form and MuJoCo, the
-    cases 1-4 and 3ff, and the closed-form linear and nonlinear replays of case 3.
+    cases 1-4 and 3ff, the closed-form linear and nonlinear replays of case 3, the Z-width
+    atlas and the simulated user study (``settings.study_users`` per group).
 
     ``progress(label, done, total)`` is told about each stage (the cases step by step).
     """
@@ -178,6 +196,23 @@ def compute(settings: ReportSettings | None = None, progress: Progress | None = 
     start = time.perf_counter()
     zwidth = atlas.report_results(lambda done, total: tick(_label("Z-width"), done, total))
     timings["zwidth"] = time.perf_counter() - start
+
+    study_data = None
+    if s.study_users > 0:
+        start = time.perf_counter()
+        spheres, tube = curve_pair()
+        summary = study.run_study(spheres, tube, s.study_users, seed=0,
+                                  time_limit=s.study_time_limit,
+                                  progress=lambda done, total: tick(_label("study"), done,
+                                                                    total))
+        study_data = {
+            "users_per_group": s.study_users, "time_limit_s": s.study_time_limit,
+            "seeds": {name: [1000 * k + u for u in range(s.study_users)]
+                      for k, name in enumerate(summary)},
+            "summary": summary, "reductions_percent": study.reductions(summary),
+            "thesis_reductions_percent": list(study.THESIS_REDUCTIONS),
+        }
+        timings["study"] = time.perf_counter() - start
     return ReportData(
         settings=s,
         open_loop=open_loop,
@@ -187,6 +222,7 @@ def compute(settings: ReportSettings | None = None, progress: Progress | None = 
         replays=replays,
         timings=timings,
         zwidth=zwidth,
+        study=study_data,
     )
 
 
@@ -545,7 +581,33 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
             "Which virtual walls each device renders passively, stably or not (a coarse grid; "
             "`telehaptic zwidth` draws the full one). " + atlas.caption(data.zwidth),
             lambda: atlas.atlas_figure(data.zwidth)))
+    if data.study is not None:
+        st = data.study
+        red = st["reductions_percent"]
+        ours = "; ".join(f"{g}: tube {red[g]['tube']:+.0f} %, field {red[g]['field']:+.0f} %"
+                         for g in red)
+        t1, t2 = st["thesis_reductions_percent"]
+        specs.append(FigureSpec(
+            "fig5_15.png", "Figure 5.15", "study",
+            f"{_study_population(st)} Left: the mean time to complete ± its spread over "
+            "users per group and condition (a user not done is counted at the limit); "
+            "right: how much shorter the mean time is than on the spheres alone, ours beside "
+            f"the thesis's (its tube against its spheres, {t1:g} % and {t2:g} % for its two "
+            f"groups; it prints no absolute times). Ours, shorter than on the spheres: {ours}.",
+            lambda: figure_study(st["summary"], red, tuple(st["thesis_reductions_percent"]))))
     return specs
+
+
+def _study_population(st: dict[str, Any]) -> str:
+    """Who the report's study ran, in words."""
+    n = st["users_per_group"]
+    seeds = ", ".join(f"{v[0]}-{v[-1]}" if len(v) > 1 else f"{v[0]}"
+                      for v in st["seeds"].values())
+    return (f"The simulated study of Section 5.4 (`sim/study.py`) with {n} user{'s' * (n != 1)} "
+            f"per group (seeds {seeds}), "
+            f"censored at {st['time_limit_s']:g} s, on the thesis's cubic: a small population "
+            "that keeps the report fast, and every study number here is from it "
+            "(`telehaptic study --users 8` runs the thesis's 3 + 5 per group).")
 
 
 # --- tables --------------------------------------------------------------------------------
@@ -652,6 +714,37 @@ def rls_rows(data: ReportData) -> list[list[str]]:
 RLS_HEADER = ("run", "filter", "a1", "a2", "b1 [µrad/(N m)]", "b2 [µrad/(N m)]")
 
 
+def _pm(s: dict[str, float], key: str, fmt: str) -> str:
+    return f"{s[key + '_mean']:{fmt}} ± {s[key + '_std']:{fmt}}"
+
+
+def study_rows(data: ReportData) -> list[list[str]]:
+    """Per group and condition of the simulated study: completion, time, losses, time
+    lost, RMS deviation, DTW shape error (mean ± std over users), the time against the
+    spheres, and the thesis's (its tube against its spheres, Figure 5.15)."""
+    if data.study is None:
+        return []
+    st = data.study
+    thesis = st["thesis_reductions_percent"]
+    both = " / ".join(f"{t:g} %" for t in thesis)
+    rows = []
+    for group, by_cond in st["summary"].items():
+        for cond, s in by_cond.items():
+            red = st["reductions_percent"][group].get(cond)
+            ours = "" if red is None else (f"{abs(red):.0f} % "
+                                           f"{'shorter' if red >= 0 else 'longer'}")
+            rows.append([group, cond, f"{100 * s['completed']:.0f} %", _pm(s, "time", ".1f"),
+                         _pm(s, "losses", ".1f"), _pm(s, "loss_time", ".1f"),
+                         _pm(s, "rms_deviation", ".2f"), _pm(s, "dtw", ".2f"), ours,
+                         f"{both} shorter (its two groups)" if cond == "tube" else "-"])
+    return rows
+
+
+STUDY_HEADER = ("group", "condition", "completed", "time [s]", "losses", "time lost [s]",
+                "RMS deviation [mm]", "DTW [mm]", "ours: time vs spheres",
+                "thesis: time vs spheres")
+
+
 # --- writing -------------------------------------------------------------------------------
 
 SECTIONS = (
@@ -662,6 +755,7 @@ SECTIONS = (
     ("case4", "Chapter 5, case 4 — the tube of tori with the RLS filters (Section 5.2.4)"),
     ("results", "Chapter 5 — error minimisation results (Section 5.3)"),
     ("zwidth", "Beyond the thesis — the Z-width atlas (Colgate & Schenkel 1997)"),
+    ("study", "Section 5.4 — the user study with simulated trainees (Figure 5.15)"),
 )
 
 
@@ -698,7 +792,13 @@ def render_markdown(data: ReportData, specs: Sequence[FigureSpec]) -> str:
                     ("Reductions of the relative tracking error, thesis vs ours",
                      markdown_table(REDUCTION_HEADER, reduction_rows(data)))],
     }
+    if data.study is not None:
+        tables["study"] = [(f"The simulated study, {data.study['users_per_group']} users per "
+                            "group (mean ± std over users), thesis vs ours",
+                            markdown_table(STUDY_HEADER, study_rows(data)))]
     for key, heading in SECTIONS:
+        if key == "study" and data.study is None:
+            continue
         out += [f"## {heading}", ""]
         for spec in (sp for sp in specs if sp.section == key):
             out += [f"![{spec.label}]({spec.filename})", "", f"*{spec.label}.* {spec.caption}",
@@ -721,6 +821,7 @@ def _json_data(data: ReportData) -> dict[str, Any]:
         },
         "timings_s": data.timings,
         **({"zwidth": atlas.atlas_json(data.zwidth)} if data.zwidth else {}),
+        **({"study": data.study} if data.study is not None else {}),
     }
 
 

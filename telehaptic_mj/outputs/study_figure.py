@@ -1,8 +1,9 @@
 """Figure 5.15 redrawn from the simulated study (:mod:`telehaptic_mj.sim.study`).
 
-* :func:`study_figure` — left: the mean time to complete ± its spread over users per
+* :func:`figure_study` — left: the mean time to complete ± its spread over users per
   group and condition; right: how much shorter than on the spheres, ours beside the
-  thesis's two bars (its tube against its spheres; it gives no absolute times).
+  thesis's two bars (its tube against its spheres; it gives no absolute times);
+* :func:`study_figure` — the same as PNG bytes.
 """
 
 from __future__ import annotations
@@ -15,7 +16,13 @@ from telehaptic_mj.outputs.figures import png_bytes, styled
 
 
 def study_figure(summary: dict, reductions: dict, thesis: tuple[float, float]) -> bytes:
-    """The figure as PNG bytes; ``summary`` and ``reductions`` as
+    """:func:`figure_study` as PNG bytes."""
+    with styled():
+        return png_bytes(figure_study(summary, reductions, thesis))
+
+
+def figure_study(summary: dict, reductions: dict, thesis: tuple[float, float]) -> Figure:
+    """The figure; ``summary`` and ``reductions`` as
     :func:`telehaptic_mj.sim.study.run_study` and :func:`~telehaptic_mj.sim.study.reductions`
     return them."""
     groups = list(summary)
@@ -50,4 +57,4 @@ def study_figure(summary: dict, reductions: dict, thesis: tuple[float, float]) -
         bx.set_ylabel("time shorter than on the spheres [%]")
         bx.set_title("Figure 5.15: ours beside the thesis's")
         fig.tight_layout()
-        return png_bytes(fig)
+        return fig

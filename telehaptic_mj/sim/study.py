@@ -34,6 +34,7 @@ The trainee (a deliberately small model, every parameter in :class:`Explorer`):
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from typing import Any
 
@@ -348,17 +349,23 @@ def run_study(
     spheres: Curve, tube: Curve, n_users: int = 8, seed: int = 0,
     populations: dict[str, Explorer] | None = None, time_limit: float = TIME_LIMIT,
     conditions: tuple[str, ...] = CONDITIONS,
+    progress: Callable[[int, int], None] | None = None,
 ) -> dict[str, dict[str, dict[str, float]]]:
     """Summaries by population and condition; users seed, seed + 1, ... per population
-    (population k offset by 1000 k), the same users on every condition."""
+    (population k offset by 1000 k), the same users on every condition.
+    ``progress(done, total)`` is told after each population and condition."""
     pops = populations or POPULATIONS
+    tick = progress or (lambda done, total: None)
+    total = len(pops) * len(conditions)
     out: dict[str, dict[str, dict[str, float]]] = {}
+    tick(0, total)
     for k, (name, explorer) in enumerate(pops.items()):
         seeds = tuple(seed + 1000 * k + u for u in range(n_users))
         out[name] = {}
         for cond in conditions:
             res = explore(spheres, tube, cond, explorer, seeds, time_limit)
             out[name][cond] = summarize(res)
+            tick(k * len(conditions) + len(out[name]), total)
     return out
 
 
