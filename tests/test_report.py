@@ -283,6 +283,11 @@ def test_the_study_section_has_figure_5_15_and_its_table_thesis_beside_ours(made
             row = next(r for r in rows if r.startswith(f"| {group} | {cond} |"))
             assert f"{s['time_mean']:.1f} ± {s['time_std']:.1f}" in row
             assert ("19 % / 25 %" in row) == (cond == "tube")
+            if cond != "spheres":  # ours in words: a negative reduction is a longer time
+                red = st["reductions_percent"][group][cond]
+                cell = row.split(" | ")[8]
+                assert cell == ("the same" if abs(red) < 0.5 else
+                                f"{abs(red):.0f} % {'shorter' if red > 0 else 'longer'}")
     assert json.loads((made["out"] / "report.json").read_text())["study"]["summary"] == summary
 
 

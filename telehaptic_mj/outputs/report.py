@@ -584,8 +584,8 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
     if data.study is not None:
         st = data.study
         red = st["reductions_percent"]
-        ours = "; ".join(f"{g}: tube {red[g]['tube']:+.0f} %, field {red[g]['field']:+.0f} %"
-                         for g in red)
+        ours = "; ".join(f"{g}: tube {_vs_spheres(red[g]['tube'])}, field "
+                         f"{_vs_spheres(red[g]['field'])}" for g in red)
         t1, t2 = st["thesis_reductions_percent"]
         specs.append(FigureSpec(
             "fig5_15.png", "Figure 5.15", "study",
@@ -593,7 +593,7 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
             "users per group and condition (a user not done is counted at the limit); "
             "right: how much shorter the mean time is than on the spheres alone, ours beside "
             f"the thesis's (its tube against its spheres, {t1:g} % and {t2:g} % for its two "
-            f"groups; it prints no absolute times). Ours, shorter than on the spheres: {ours}.",
+            f"groups; it prints no absolute times). Ours, against the spheres: {ours}.",
             lambda: figure_study(st["summary"], red, tuple(st["thesis_reductions_percent"]))))
     return specs
 
@@ -714,6 +714,14 @@ def rls_rows(data: ReportData) -> list[list[str]]:
 RLS_HEADER = ("run", "filter", "a1", "a2", "b1 [µrad/(N m)]", "b2 [µrad/(N m)]")
 
 
+def _vs_spheres(red: float) -> str:
+    """A time reduction [%] in words: "12 % shorter", "3 % longer", or "the same" (below
+    0.5 %, which the table's whole percent cannot show)."""
+    if abs(red) < 0.5:
+        return "the same"
+    return f"{abs(red):.0f} % {'shorter' if red > 0 else 'longer'}"
+
+
 def _pm(s: dict[str, float], key: str, fmt: str) -> str:
     return f"{s[key + '_mean']:{fmt}} ± {s[key + '_std']:{fmt}}"
 
@@ -731,8 +739,7 @@ def study_rows(data: ReportData) -> list[list[str]]:
     for group, by_cond in st["summary"].items():
         for cond, s in by_cond.items():
             red = st["reductions_percent"][group].get(cond)
-            ours = "" if red is None else (f"{abs(red):.0f} % "
-                                           f"{'shorter' if red >= 0 else 'longer'}")
+            ours = "" if red is None else _vs_spheres(red)
             rows.append([group, cond, f"{100 * s['completed']:.0f} %", _pm(s, "time", ".1f"),
                          _pm(s, "losses", ".1f"), _pm(s, "loss_time", ".1f"),
                          _pm(s, "rms_deviation", ".2f"), _pm(s, "dtw", ".2f"), ours,
