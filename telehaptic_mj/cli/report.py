@@ -33,7 +33,7 @@ then writes into DIR:
 
 report.md is written last, once every figure it links exists. At the defaults (12 s
 cases) the report takes about half a minute, and the study (2 users per group, censored
-at 30 s) a minute or two more; --study-users 0 leaves it out. Its numbers are from that
+at 30 s) adds up to a minute; --study-users 0 leaves it out. Its numbers are from that
 small population: `telehaptic study` runs the full one.
 
 --duration is how long each case lasts; --speed is how fast the trainer moves. At speed 1
