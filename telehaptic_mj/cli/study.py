@@ -8,6 +8,7 @@ from pathlib import Path
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_distinct, check_output_path
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.outputs.text import shorter_or_longer
 
 _HELP = "the thesis's user study (Figure 5.15) with simulated trainees exploring alone"
 _DESCRIPTION = """\
@@ -61,7 +62,7 @@ def _table(summary: dict, reductions: dict, thesis: tuple[float, float]) -> str:
     rows = [head]
     for group, by_cond in summary.items():
         for cond, s in by_cond.items():
-            red = "" if cond == "spheres" else f"{reductions[group][cond]:+.0f} % shorter"
+            red = "" if cond == "spheres" else shorter_or_longer(reductions[group][cond])
             rows.append((
                 group, cond, f"{100 * s['completed']:.0f} %",
                 f"{s['time_mean']:.1f} ± {s['time_std']:.1f}",

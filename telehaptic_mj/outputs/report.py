@@ -52,7 +52,7 @@ from telehaptic_mj.outputs.figures import (
     theta_label,
 )
 from telehaptic_mj.outputs.study_figure import figure_study
-from telehaptic_mj.outputs.text import number, percent
+from telehaptic_mj.outputs.text import number, percent, shorter_or_longer
 from telehaptic_mj.sim import study
 from telehaptic_mj.sim.cases import THESIS_CASES, curve_pair
 from telehaptic_mj.sim.experiment import CaseOutcome, report_dict, run_cases
@@ -584,8 +584,8 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
     if data.study is not None:
         st = data.study
         red = st["reductions_percent"]
-        ours = "; ".join(f"{g}: tube {_vs_spheres(red[g]['tube'])}, field "
-                         f"{_vs_spheres(red[g]['field'])}" for g in red)
+        ours = "; ".join(f"{g}: tube {shorter_or_longer(red[g]['tube'])}, field "
+                         f"{shorter_or_longer(red[g]['field'])}" for g in red)
         t1, t2 = st["thesis_reductions_percent"]
         specs.append(FigureSpec(
             "fig5_15.png", "Figure 5.15", "study",
@@ -714,12 +714,7 @@ def rls_rows(data: ReportData) -> list[list[str]]:
 RLS_HEADER = ("run", "filter", "a1", "a2", "b1 [µrad/(N m)]", "b2 [µrad/(N m)]")
 
 
-def _vs_spheres(red: float) -> str:
-    """A time reduction [%] in words: "12 % shorter", "3 % longer", or "the same" (below
-    0.5 %, which the table's whole percent cannot show)."""
-    if abs(red) < 0.5:
-        return "the same"
-    return f"{abs(red):.0f} % {'shorter' if red > 0 else 'longer'}"
+
 
 
 def _pm(s: dict[str, float], key: str, fmt: str) -> str:
@@ -739,7 +734,7 @@ def study_rows(data: ReportData) -> list[list[str]]:
     for group, by_cond in st["summary"].items():
         for cond, s in by_cond.items():
             red = st["reductions_percent"][group].get(cond)
-            ours = "" if red is None else _vs_spheres(red)
+            ours = "" if red is None else shorter_or_longer(red)
             rows.append([group, cond, f"{100 * s['completed']:.0f} %", _pm(s, "time", ".1f"),
                          _pm(s, "losses", ".1f"), _pm(s, "loss_time", ".1f"),
                          _pm(s, "rms_deviation", ".2f"), _pm(s, "dtw", ".2f"), ours,
