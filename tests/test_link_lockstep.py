@@ -91,7 +91,7 @@ def test_silent_master_ramps_the_slaves_link_force_to_zero_and_back() -> None:
     assert abs(silent_at * h - 0.7) <= 2 * h
 
 
-@pytest.mark.parametrize("coupling", ["tdpa", "wave"])
+@pytest.mark.parametrize("coupling", ["tdpa", "tdpa-ref", "wave"])
 def test_passive_couplings_never_generate_energy_at_1s_round_trip(coupling: str) -> None:
     # 1 s round trip, +-20 % uniform jitter, 5 % bursty loss: the energy observers'
     # bookkeeping (both ports, sensed velocities) may not go below zero. The tolerance

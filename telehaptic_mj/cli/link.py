@@ -33,6 +33,8 @@ couplings:  position        the slave servos toward the master's delayed tip; th
             wave            wave variables (impedance --wave-b) with drift correction
             tdpa            position-force kept passive by the time-domain passivity
                             approach (an observer and a controller at each port)
+            tdpa-ref        tdpa with the dissipation spread by a gain following each port's
+                            energy reserve, and a damping at the master as the energy source
 
 The channel: --delay is the round trip [ms], half each way; --jitter spreads each packet's
 delay uniformly by +- that fraction; --loss is the share lost, in bursts of --burst packets
@@ -62,7 +64,8 @@ examples:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", type=options.case_key, default="3", metavar="K",
                    help="the case whose curve, trainer and trainee the link runs (default 3)")
-    p.add_argument("--coupling", choices=("position", "position-force", "wave", "tdpa"),
+    p.add_argument("--coupling",
+                   choices=("position", "position-force", "wave", "tdpa", "tdpa-ref"),
                    default="position", help="how the sides are coupled (default position)")
     p.add_argument("--compensation", choices=("none", "rls", "case"), default="case",
                    help="the slave's compensation: the case's (default; RLS for case 3), "
@@ -149,8 +152,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="the slave's compensation in every run (default none)")
     w.add_argument("--delays", default="0,50,100,200,400,700,1000", metavar="MS,...",
                    help="round-trip delays [ms] (default 0,50,100,200,400,700,1000)")
-    w.add_argument("--couplings", default="position,position-force,wave,tdpa",
-                   metavar="NAME,...", help="couplings to sweep (default: all four)")
+    w.add_argument("--couplings", default="position,position-force,wave,tdpa,tdpa-ref",
+                   metavar="NAME,...", help="couplings to sweep (default: all five)")
     w.add_argument("--jitter", type=_fraction("jitter"), default=0.2, metavar="F")
     w.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.05,
                    metavar="F")

@@ -9,6 +9,9 @@
 * :class:`WaveCoupling` — wave variables (Niemeyer & Slotine) with drift correction;
 * :class:`PassivityCoupling` — the position–force coupling kept passive by the
   time-domain passivity approach (observer + controller at each port);
+* :class:`ReferenceEnergyCoupling` — as that, the dissipation spread over time by a slow
+  gain that follows each port's energy reserve, and a damping at the master that puts
+  the energy the slave spends into the link;
 * :data:`COUPLINGS` — their names.
 
 All work in the tip frame over arrays (n_sim, 3) [m, m/s, N]. A port's power is counted
@@ -54,16 +57,25 @@ class LinkSettings:
     playout: float = 0.0
     """[s] Each side's jitter buffer: a packet is used once it is this old (0: as soon as
     it arrives, the newest wins)."""
+    reference_energy: float = 1e-4
+    """[J] ``tdpa-ref``: the energy reserve at which a port's gain reaches one (below it the
+    gain is the reserve over this)."""
+    gain_rise: float = 0.1
+    """[s] ``tdpa-ref``: the time constant a port's gain rises with (it falls at once)."""
+    master_damping: float = 5.0
+    """[N s/m] ``tdpa-ref``: the damping the trainer feels at the master, the energy source
+    of the link (the trainer's work against it is what the slave may spend)."""
 
     def __post_init__(self) -> None:
         if self.coupling not in COUPLINGS:
             raise OptionError(
                 f"unknown coupling {self.coupling!r}; choose one of {', '.join(COUPLINGS)}"
             )
-        for name in ("wave_impedance", "silence", "ramp"):
+        for name in ("wave_impedance", "silence", "ramp", "reference_energy", "gain_rise"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) > 0):
                 raise OptionError(f"link {name} must be > 0, got {getattr(self, name)!r}")
-        for name in ("drift_gain", "force_scale", "playout", "feedback_cutoff"):
+        for name in ("drift_gain", "force_scale", "playout", "feedback_cutoff",
+                     "master_damping"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise OptionError(f"link {name} must be >= 0, got {getattr(self, name)!r}")
 
@@ -263,6 +275,63 @@ class PassivityCoupling(PositionForceCoupling):
         return passivity_control(force, v_s, self.port_s.e_out, inbox.e_port, self.h)
 
 
+class ReserveGain:
+    """A port's gain g in [0, 1] on the coupling's force, (n_sim,), following its energy
+    reserve R = budget - e_out [J] (what the other port has put in, less what this port
+    has given out): g rises toward min(R / E_ref, 1) with the time constant ``rise`` and
+    falls to it at once.
+
+    This is the reference-energy idea of Ryu, Preusche, Hannaford & Hirzinger (2005, IEEE
+    TCST): the controller dissipates so that the port's energy follows a reference
+    gradually, instead of letting the output run until the budget is spent and then
+    cutting the force along the velocity. The plain controller's cut switches with the
+    sign of a noisy sensed velocity; this gain depends on the reserve alone, which moves
+    at most at the port's output power: as g <= R / E_ref, a step's output h g p_out stays
+    within R while p_out <= E_ref / h (0.1 W for 1e-4 J at 1 ms, far above the
+    milliwatts a hand-driven link carries), so the reserve decays smoothly toward zero and
+    the hard controller behind it (:func:`passivity_control`, kept for the guarantee)
+    does not act."""
+
+    def __init__(self, n_sim: int, h: float, reference_energy: float, rise: float) -> None:
+        self.g = np.zeros(n_sim)
+        self.e_ref = reference_energy
+        self.a = 1.0 - np.exp(-h / rise)
+
+    def apply(self, force: np.ndarray, v: np.ndarray, e_out: np.ndarray,
+              budget: np.ndarray, h: float) -> np.ndarray:
+        """g force, then :func:`passivity_control` (n_sim, 3) [N]."""
+        target = np.minimum(np.maximum(budget - e_out, 0.0) / self.e_ref, 1.0)
+        self.g += self.a * (target - self.g)
+        np.minimum(self.g, target, out=self.g)
+        return passivity_control(self.g[:, None] * force, v, e_out, budget, h)
+
+
+class ReferenceEnergyCoupling(PositionForceCoupling):
+    """:class:`PassivityCoupling`'s two-port bookkeeping (each side sends ``e_port``, each
+    limits its own output to what the other's latest packet says came in), with each
+    port's force scaled by a :class:`ReserveGain` before the passivity controller, and a
+    damping ``master_damping`` at the master: F_m = -g_m k_f F_s - b_m v_m. The damping is
+    the link's energy source (the trainer's work on it, b_m |v_m|^2 >= 0, is booked at the
+    master's port and becomes the slave's budget); without it both gains start at zero
+    and no energy ever enters. The guarantee is :class:`PassivityCoupling`'s: the link's
+    energy stays >= 0 for any delay, jitter or loss."""
+
+    name = "tdpa-ref"
+
+    def __init__(self, settings: LinkSettings, n_sim: int, h: float, x0: np.ndarray) -> None:
+        super().__init__(settings, n_sim, h, x0)
+        self.gain_m = ReserveGain(n_sim, h, settings.reference_energy, settings.gain_rise)
+        self.gain_s = ReserveGain(n_sim, h, settings.reference_energy, settings.gain_rise)
+
+    def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
+        f = super().master_force(x_m, v_m, inbox)
+        f = self.gain_m.apply(f, v_m, self.port_m.e_out, inbox.e_port, self.h)
+        return f - self.s.master_damping * v_m
+
+    def slave_force(self, force: np.ndarray, v_s: np.ndarray, inbox: Inbox) -> np.ndarray:
+        return self.gain_s.apply(force, v_s, self.port_s.e_out, inbox.e_port, self.h)
+
+
 class WaveCoupling(Coupling):
     """Wave variables (Niemeyer & Slotine 1991, 2004), per tip axis, wave impedance b.
 
@@ -323,5 +392,5 @@ class WaveCoupling(Coupling):
 
 
 COUPLINGS = {c.name: c for c in (PositionCoupling, PositionForceCoupling, WaveCoupling,
-                                 PassivityCoupling)}
+                                 PassivityCoupling, ReferenceEnergyCoupling)}
 """The couplings by name."""
