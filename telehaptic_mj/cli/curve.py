@@ -8,7 +8,12 @@ import re
 from pathlib import Path
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.cli.paths import (
+    check_distinct,
+    check_input_file,
+    check_output_path,
+    check_suffix,
+)
 from telehaptic_mj.errors import OptionError
 
 _HELP = "make a curve file (a line graph to feel) from a function y = f(x) or from x, y data"
@@ -34,6 +39,11 @@ mark. The files are checked as `telehaptic run` checks any curve (both devices r
 every point, no gaps); errors are one line (exit code 2)."""
 
 
+MAX_REACH = 1.0
+"""[m] How far from the origin a graph may reach: far beyond both PHANToMs' workspaces
+(~0.2 m), which the curve check then enforces with its own message."""
+
+
 def _range(text: str) -> tuple[float, float]:
     """``A:B`` -> (A, B), two finite numbers with A < B."""
     try:
@@ -57,7 +67,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-\d*\.?\d+(e-?\d+)?:")
     src = p.add_mutually_exclusive_group(required=True)
     src.add_argument("--expr", metavar="F", help="the graph y = F(x), x and y in metres")
-    src.add_argument("--csv", type=Path, metavar="PATH", help="x, y data, two columns")
+    src.add_argument("--csv", type=options.path, metavar="PATH", help="x, y data, two columns")
     p.add_argument("--x", type=_range, metavar="A:B", default=(-0.06, 0.06),
                    help="x range of --expr [m] (default -0.06:0.06)")
     fit = p.add_mutually_exclusive_group()
@@ -81,7 +91,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--ticks", type=_range_pair, metavar="DX:DY",
                    help="with --axes: one bump per tick, every DX and DY (graph units: metres "
                         "for --expr, data units for --csv)")
-    p.add_argument("--out", type=Path, metavar="FILE", required=True,
+    p.add_argument("--out", type=options.path, metavar="FILE", required=True,
                    help="the curve file to write (.json)")
     p.set_defaults(func=run)
 
@@ -104,8 +114,7 @@ def run(args: argparse.Namespace) -> int:
     from telehaptic_mj.world import authoring
 
     out: Path = args.out
-    if out.suffix != ".json":
-        raise OptionError(f"--out {out}: a curve file's name must end in .json")
+    check_suffix("--out", out, ".json", "a curve file is JSON")
     name = args.name or out.stem
     axis_paths = {k: out.with_name(f"{out.stem}_{k}.json") for k in ("xaxis", "yaxis")}
     outputs = {"--out": out, **({f"--axes ({k})": v for k, v in axis_paths.items()}
@@ -113,6 +122,7 @@ def run(args: argparse.Namespace) -> int:
     for option, path in outputs.items():
         check_output_path(option, path)
     check_distinct(outputs, {"--csv": args.csv})
+    check_input_file("--csv", args.csv)
     if args.ticks is not None and not args.axes:
         raise OptionError("--ticks: needs --axes")
 
@@ -126,6 +136,12 @@ def run(args: argparse.Namespace) -> int:
         source_points = graph
     else:
         data = authoring.read_csv_points(args.csv)
+        with np.errstate(over="ignore"):
+            span = np.ptp(data, axis=0)
+        if not (np.isfinite(data).all() and np.isfinite(span).all()):
+            # Refused before --fit divides by the span (an overflow there writes nonsense).
+            raise OptionError(f"--csv {args.csv}: the data's range is too large for a "
+                              "number (beyond 1e308)")
         if args.scale is not None:
             graph = authoring.scale_points(data, args.scale)
             k = args.scale
@@ -142,6 +158,12 @@ def run(args: argparse.Namespace) -> int:
             ticks_m = (abs(float(scale_xy[0, 0])) * args.ticks[0],
                        abs(float(scale_xy[0, 1])) * args.ticks[1])
 
+    # A graph beyond any desk's reach is refused before the primitives are laid: lengths
+    # of ~1e300 m overflow the arc length (the curve check refuses it later in any case).
+    reach = float(np.max(np.abs(graph))) if np.isfinite(graph).all() else math.inf
+    if not reach <= MAX_REACH:
+        raise OptionError(f"the graph reaches {reach:g} m from the origin; a curve lies "
+                          f"within {MAX_REACH:g} m of it (metres: 0.06 is 60 mm)")
     prim = authoring.Primitives(
         primitive=args.primitive, radius=1e-3 * args.radius, major_radius=1e-3 * args.ring,
         minor_radius=1e-3 * args.wall,

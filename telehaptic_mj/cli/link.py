@@ -13,7 +13,13 @@ from pathlib import Path
 from typing import Any
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_output_path
+from telehaptic_mj.cli.paths import (
+    check_distinct,
+    check_output_path,
+    check_suffix,
+    human,
+    write_json,
+)
 from telehaptic_mj.errors import OptionError, PeerLost
 
 HELP = "run the master and the slave as two processes over UDP, or sweep the link's delay"
@@ -71,23 +77,26 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help=options.DURATION_HELP)
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
                    help="trainee and channel seed (default 0)")
-    p.add_argument("--delay", type=options.number("delay", strict=False), default=0.0,
-                   metavar="MS", help="round-trip delay [ms], half each way (default 0)")
+    p.add_argument("--delay", type=options.real("delay", 0.0, 1e3 * MAX_DELAY, "ms"),
+                   default=0.0, metavar="MS",
+                   help="round-trip delay [ms], half each way (default 0)")
     p.add_argument("--jitter", type=_fraction("jitter"), default=0.0, metavar="F",
                    help="each packet's delay spread uniformly by +- F of it (default 0)")
     p.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.0, metavar="F",
                    help="share of packets lost (default 0)")
-    p.add_argument("--burst", type=options.number("burst", strict=False), default=0.0,
+    p.add_argument("--burst", type=_burst, default=0.0,
                    metavar="N", help="mean burst of lost packets (> 1; 0: independent)")
     p.add_argument("--duplicate", type=_fraction("duplicate"), default=0.0, metavar="F",
                    help="share of packets sent twice (default 0)")
     p.add_argument("--no-jitter-buffer", action="store_true",
                    help="use the newest packet as it arrives (no playout delay)")
-    p.add_argument("--wave-b", type=options.positive("wave impedance"), default=10.0,
+    p.add_argument("--wave-b", default=10.0,
+                   type=options.real("wave impedance", 0.0, MAX_WAVE_B, "N s/m", low_open=True,
+                                     why="far above a hand's ~10 N s/m"),
                    metavar="NS/M", help="wave impedance b [N s/m] (default 10)")
-    p.add_argument("--silence", type=options.positive("silence"), default=100.0,
+    p.add_argument("--silence", type=_ms("silence"), default=100.0,
                    metavar="MS", help="no packet for this long: the peer is silent (100)")
-    p.add_argument("--ramp", type=options.positive("ramp"), default=100.0, metavar="MS",
+    p.add_argument("--ramp", type=_ms("ramp"), default=100.0, metavar="MS",
                    help="the link force's ramp to zero when the peer is silent (100)")
 
 
@@ -95,12 +104,38 @@ def _side_options(p: argparse.ArgumentParser) -> None:
     _common(p)
     p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
                    help="simulated time in step with the peer, or the wall clock at 1 kHz")
-    p.add_argument("--peer-timeout", type=options.positive("peer timeout"), default=1.0,
+    p.add_argument("--peer-timeout", default=1.0,
+                   type=options.real("peer timeout", 0.0, MAX_PEER_TIMEOUT, "s", low_open=True),
                    metavar="S", help="wall seconds of silence after which the peer is lost")
-    p.add_argument("--json", type=Path, metavar="PATH", help="write this side's report")
-    p.add_argument("--trace", type=Path, metavar="PATH",
+    p.add_argument("--json", type=options.path, metavar="PATH", help="write this side's report")
+    p.add_argument("--trace", type=options.path, metavar="PATH",
                    help="write this side's per-step tip, link force, reference, torques "
                         "and ramp as .npz")
+
+
+MAX_DELAY = 10.0
+"""[s] The longest round trip taken: the channel's own limit (ChannelModel checks it too)."""
+MAX_WAVE_B = 1e4
+"""[N s/m] The largest wave impedance taken: 1000x the default."""
+MAX_MS = 1e4
+"""[ms] The longest silence and ramp taken: as long as the longest delay."""
+MAX_PEER_TIMEOUT = 600.0
+"""[s] The longest wall-clock wait for a silent peer: ten minutes."""
+MAX_BURST = 1e4
+"""[packets] The longest mean burst of losses taken: ten seconds of packets at 1 kHz."""
+
+
+def _ms(kind: str):
+    return options.real(kind, 0.0, MAX_MS, "ms", low_open=True)
+
+
+def _burst(text: str) -> float:
+    """A mean burst of lost packets: 0 (independent losses) or in (1, MAX_BURST]."""
+    v = options.real("burst", 0.0, MAX_BURST, "packets")(text)
+    if 0.0 < v <= 1.0:
+        raise argparse.ArgumentTypeError(
+            f"burst must be 0 (independent losses) or > 1 packets, got {text}")
+    return v
 
 
 def _fraction(kind: str, below_one: bool = False):
@@ -124,7 +159,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     m.set_defaults(func=main_side, role="master")
     s = which.add_parser("slave", help="the trainee's side", description=DESCRIPTION,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
-    s.add_argument("--listen", required=True, type=options.integer("port", 1), metavar="PORT",
+    s.add_argument("--listen", required=True, type=options.port, metavar="PORT",
                    help="the UDP port to wait on")
     s.add_argument("--bind", default="127.0.0.1", metavar="HOST",
                    help="the address to listen on (default 127.0.0.1)")
@@ -135,9 +170,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(r)
     r.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep")
-    r.add_argument("--port", type=options.integer("port", 1), default=0, metavar="PORT",
+    r.add_argument("--port", type=options.port, default=0, metavar="PORT",
                    help="the slave's port (default: a free one)")
-    r.add_argument("--json", type=Path, metavar="PATH", help="write both sides' reports")
+    r.add_argument("--json", type=options.path, metavar="PATH", help="write both sides' reports")
     r.set_defaults(func=main_run)
     w = which.add_parser("sweep", help="every coupling against round-trip delay, lockstep",
                          description=DESCRIPTION,
@@ -154,10 +189,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--jitter", type=_fraction("jitter"), default=0.2, metavar="F")
     w.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.05,
                    metavar="F")
-    w.add_argument("--burst", type=options.number("burst", strict=False), default=4.0,
+    w.add_argument("--burst", type=_burst, default=4.0,
                    metavar="N")
-    w.add_argument("--json", type=Path, metavar="PATH", help="write the rows as JSON")
-    w.add_argument("--out", type=Path, metavar="DIR",
+    w.add_argument("--json", type=options.path, metavar="PATH", help="write the rows as JSON")
+    w.add_argument("--out", type=options.path, metavar="DIR",
                    help="draw the figure: DIR/link_delay.png and DIR/link.md")
     w.add_argument("--quiet", action="store_true", help="no line per run")
     w.set_defaults(func=main_sweep)
@@ -173,8 +208,6 @@ def _config(args: argparse.Namespace):
     if args.compensation != "case":
         over["compensation"] = args.compensation
     config = case_config(args.case, **over)
-    if args.burst and args.burst <= 1.0:
-        raise OptionError(f"--burst {args.burst:g}: 0 (independent losses) or > 1 packets")
     channel = ChannelModel(delay=args.delay / 2e3, jitter=args.jitter, loss=args.loss,
                            burst=args.burst, duplicate=args.duplicate)
     playout = 0.0 if args.no_jitter_buffer else channel.delay * (1.0 + channel.jitter)
@@ -201,24 +234,30 @@ def main_side(args: argparse.Namespace) -> int:
 
     import numpy as np
 
-    from telehaptic_mj.io import atomic_write_json, atomic_write_with
+    from telehaptic_mj.io import atomic_write_with
     from telehaptic_mj.net.udp import parse_hostport, run_side
     from telehaptic_mj.sim.actors import build_actors
 
+    check_suffix("--trace", args.trace, ".npz", "a trace is a numpy archive")
     for opt, path in (("--json", args.json), ("--trace", args.trace)):
         if path is not None:
             check_output_path(opt, path)
-    peer = parse_hostport(args.peer) if args.role == "master" else None
+    check_distinct({"--json": args.json, "--trace": args.trace}, {})
+    peer = _resolve(parse_hostport(args.peer)) if args.role == "master" else None
     config, settings, channel = _config(args)
     digest = _digest(args, config, settings, channel)
-    actors = build_actors(config)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         if args.role == "slave":
+            # Bound before the scene is built: a port in use or a bad --bind fails at once.
             try:
                 sock.bind((args.bind, args.listen))
-            except OSError as exc:
-                raise OptionError(f"--listen {args.listen}: cannot bind ({exc.strerror})") from None
+            except (OSError, ValueError, UnicodeError) as exc:
+                why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+                raise OptionError(
+                    f"--listen {args.listen} --bind {args.bind!r}: cannot bind ({why})"
+                ) from None
+        actors = build_actors(config)
 
         def say(line: str) -> None:
             print(f"telehaptic link {args.role}: {line}", file=sys.stderr, flush=True)
@@ -233,7 +272,7 @@ def main_side(args: argparse.Namespace) -> int:
         out["reference_error_rms_mm"] = float(
             1e3 * np.sqrt(np.mean(np.sum((tr["x_ref"] - tr["tip"]) ** 2, axis=-1))))
     if args.json is not None:
-        atomic_write_json(args.json, out)
+        write_json("--json", args.json, out)
     if args.trace is not None:
         atomic_write_with(args.trace, lambda fh: np.savez(fh, **tr))
     dropped = sum(v for k, v in rep.counts.items() if k in _DROPS)
@@ -242,7 +281,7 @@ def main_side(args: argparse.Namespace) -> int:
     if rep.rate_hz is not None:
         line += (f", {rep.rate_hz:.1f} Hz achieved, period jitter {rep.period_jitter_ms:.3f} ms, "
                  f"latest start {rep.max_late_ms:.2f} ms")
-    print(f"{args.role}: {line}")
+    print(f"{args.role}: {line}", file=human(args.json))
     if rep.failure is not None:
         from telehaptic_mj.errors import SimulationUnstable
 
@@ -254,6 +293,21 @@ def main_side(args: argparse.Namespace) -> int:
             f"ramped to zero over {args.ramp:g} ms and the run stopped at step {rep.steps_done}"
             + ("" if args.json is None else f"; {args.json} holds what was done"))
     return 0
+
+
+def _resolve(peer: tuple[str, int]) -> tuple[str, int]:
+    """The peer's IPv4 address, looked up once before the run: a name that does not
+    resolve is refused in one line (else every send fails silently and the handshake
+    waits out its timeout)."""
+    import socket
+
+    host, port = peer
+    try:
+        info = socket.getaddrinfo(host, port, socket.AF_INET, socket.SOCK_DGRAM)
+    except (OSError, ValueError, UnicodeError) as exc:
+        why = getattr(exc, "strerror", None) or str(exc) or type(exc).__name__
+        raise OptionError(f"--peer {host}:{port}: cannot resolve {host!r} ({why})") from None
+    return info[0][4][0], port
 
 
 _DROPS = ("malformed", "wrong_version", "non_finite", "duplicate", "out_of_order", "stale",
@@ -282,8 +336,6 @@ def _free_port() -> int:
 
 
 def main_run(args: argparse.Namespace) -> int:
-    from telehaptic_mj.io import atomic_write_json
-
     if args.json is not None:
         check_output_path("--json", args.json)
     _config(args)  # bad options fail here, before any process starts
@@ -303,15 +355,14 @@ def main_run(args: argparse.Namespace) -> int:
         reports = {r: json.loads(f.read_text()) for r, f in files.items() if f.exists()}
     result = {"exit_codes": codes, "wall_s": wall, **reports}
     if args.json is not None:
-        atomic_write_json(args.json, result)
+        write_json("--json", args.json, result)
     print(f"link run: both sides done in {wall:.1f} s wall (exit codes master "
-          f"{codes['master']}, slave {codes['slave']})")
+          f"{codes['master']}, slave {codes['slave']})", file=human(args.json))
     bad = [c for c in codes.values() if c != 0]
     return max(bad) if bad else 0
 
 
 def main_sweep(args: argparse.Namespace) -> int:
-    from telehaptic_mj.io import atomic_write_json
     from telehaptic_mj.net.couplings import COUPLINGS
     from telehaptic_mj.net.sweep import delay_sweep, first_unstable
     from telehaptic_mj.sim.cases import case_config
@@ -321,6 +372,10 @@ def main_sweep(args: argparse.Namespace) -> int:
     if args.out is not None:
         from telehaptic_mj.cli.paths import check_output_dir
 
+        # --json on the figure's folder or one of its files would be lost to the figure.
+        check_distinct({"--json": args.json, "--out": args.out,
+                        "--out (figure)": args.out / "link_delay.png",
+                        "--out (notes)": args.out / "link.md"}, {})
         check_output_dir("--out", args.out)
     try:
         delays = [float(x) / 1e3 for x in args.delays.split(",") if x.strip()]
@@ -329,6 +384,8 @@ def main_sweep(args: argparse.Namespace) -> int:
     if not delays or any(not (0.0 <= d <= 10.0) for d in delays):
         raise OptionError(f"--delays {args.delays!r}: each in [0, 10000] ms")
     couplings = [c.strip() for c in args.couplings.split(",") if c.strip()]
+    if not couplings:
+        raise OptionError(f"--couplings {args.couplings!r}: name at least one coupling")
     for c in couplings:
         if c not in COUPLINGS:
             raise OptionError(f"--couplings: unknown {c!r}; choose from {', '.join(COUPLINGS)}")
@@ -337,7 +394,7 @@ def main_sweep(args: argparse.Namespace) -> int:
 
     def progress(name: str, rtt: float, row: dict[str, Any]) -> None:
         if not args.quiet:
-            print(_row_line(row), flush=True)
+            print(_row_line(row), file=human(args.json), flush=True)
 
     rows = delay_sweep(config, couplings, delays, jitter=args.jitter, loss=args.loss,
                        burst=args.burst, progress=progress)
@@ -345,14 +402,14 @@ def main_sweep(args: argparse.Namespace) -> int:
     sweep = {"rows": rows, "first_unstable_round_trip_s": summary,
              "duration_s": args.duration, "seed": args.seed, "compensation": args.compensation}
     if args.json is not None:
-        atomic_write_json(args.json, sweep)
+        write_json("--json", args.json, sweep)
     if args.out is not None:
         from telehaptic_mj.outputs.link_figure import write_link_figure
 
         write_link_figure(args.out, sweep)
     for c, d in summary.items():
         print(f"{c}: " + ("stable at every delay" if d is None else
-                          f"unstable from {1e3 * d:g} ms round trip"))
+                          f"unstable from {1e3 * d:g} ms round trip"), file=human(args.json))
     return 0
 
 

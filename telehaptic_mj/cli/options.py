@@ -4,6 +4,7 @@
   :func:`in_range` (a run parameter's range, shared with the sweep), :func:`number` and
   :func:`positive` (no upper bound), :func:`integer`,
   :data:`duration`, :data:`speed`, :data:`forgetting_factor`, :data:`seed`, :data:`count`,
+  :func:`port`,
   :func:`case_key`, :func:`path` (not empty);
 * :data:`DURATION_HELP`, :data:`SPEED_HELP`, :data:`MAX_SIMULATED`.
 """
@@ -105,6 +106,14 @@ def integer(kind: str, low: int) -> Callable[[str], int]:
         return value
 
     return parse
+
+
+def port(text: str) -> int:
+    """An argparse type: a TCP or UDP port, an integer in 1..65535."""
+    value = integer("port", 1)(text)
+    if value > 65535:
+        raise argparse.ArgumentTypeError(f"port must be at most 65535, got {text}")
+    return value
 
 
 seed = integer("seed", 0)

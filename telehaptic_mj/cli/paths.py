@@ -10,6 +10,8 @@ another of its outputs.
 
 from __future__ import annotations
 
+import errno
+import os
 import sys
 import tempfile
 from pathlib import Path
@@ -77,9 +79,11 @@ def check_output_path(option: str, path: Path) -> None:
     replace. A symlink is followed: the file it points to is checked (and replaced)."""
     try:
         _check_output_path(option, path)
-    except OSError as exc:  # a name too long, a symlink loop, ...
+    except OSError as exc:  # a name too long, ...
         why = exc.strerror or type(exc).__name__
         raise OptionError(f"{option} {path}: cannot be written ({why})") from None
+    except RuntimeError:  # Path.resolve's "Symlink loop"
+        raise OptionError(f"{option} {path}: cannot be written (a symlink loop)") from None
 
 
 def _check_output_path(option: str, path: Path) -> None:
@@ -100,6 +104,28 @@ def _check_output_path(option: str, path: Path) -> None:
     _check_folder(option, path, target.parent)
 
 
+def check_input_file(option: str, path: Path | None) -> None:
+    """Fail (exit 2) if the input ``path`` exists but is neither a regular file nor a
+    folder (a FIFO would block the read forever, a device reads as endless or empty
+    bytes); a missing file or a folder is left to the reader's own message."""
+    if path is None:
+        return
+    try:
+        odd = path.exists() and not path.is_file() and not path.is_dir()
+    except OSError as exc:  # a name too long, ...
+        why = exc.strerror or type(exc).__name__
+        raise OptionError(f"{option} {path}: cannot be read ({why})") from None
+    if not odd and path.is_symlink() and not path.exists():
+        try:
+            os.stat(path)
+        except OSError as exc:  # a dangling link is left to the reader's "no such file"
+            if exc.errno == errno.ELOOP:
+                raise OptionError(f"{option} {path}: cannot be read (a symlink loop)") from None
+    if odd:
+        raise OptionError(f"{option} {path}: is not a regular file (a device, FIFO or "
+                          "socket); give a file")
+
+
 def check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | None]) -> None:
     """Fail (exit 2) if two outputs of one command, or an output and one of its inputs,
     are the same file (after following symlinks): the second write would destroy the
@@ -111,18 +137,28 @@ def check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | Non
         raise OptionError(f"an output or input path cannot be used ({why})") from None
 
 
+
 def _check_distinct(outputs: dict[str, Path | None], inputs: dict[str, Path | None]) -> None:
     seen: dict[Path, str] = {}
     for option, path in inputs.items():
         if path is not None:
-            seen[path.resolve()] = f"the input {option}"
+            seen[_resolve(option, path)] = f"the input {option}"
     for option, path in outputs.items():
         if path is None or is_stdout(path):
             continue
-        key = path.resolve()
+        key = _resolve(option, path)
         if key in seen:
             raise OptionError(f"{option} {path}: is the same file as {seen[key]}")
         seen[key] = option
+
+
+def _resolve(option: str, path: Path) -> Path:
+    """``path`` with its symlinks followed; a symlink loop is refused naming the option
+    (Python's ``Path.resolve`` raises RuntimeError for one)."""
+    try:
+        return path.resolve()
+    except RuntimeError:
+        raise OptionError(f"{option} {path}: cannot be used (a symlink loop)") from None
 
 
 def check_output_dir(option: str, folder: Path) -> None:

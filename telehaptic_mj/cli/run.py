@@ -10,6 +10,7 @@ from typing import Any
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import (
     check_distinct,
+    check_input_file,
     check_output_path,
     check_suffix,
     human,
@@ -222,6 +223,7 @@ def main(args: argparse.Namespace) -> int:
         check_output_path("--trace", trace_path)
     check_distinct({"--json": args.json, "--rrd": args.rrd, "--trace": trace_path},
                    {"--curve": args.curve})
+    check_input_file("--curve", args.curve)
     n_seeds = len(args.seed or (0,))
     if args.seed and len(set(args.seed)) != n_seeds:
         raise OptionError(f"--seed: a seed appears twice in {args.seed}; each seed runs once")

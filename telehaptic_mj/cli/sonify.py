@@ -3,10 +3,9 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.cli.paths import check_distinct, check_input_file, check_output_path
 from telehaptic_mj.errors import OptionError
 
 _HELP = "render a run's slave tip as sound (.wav): pitch from height, pan from x, clicks"
@@ -27,19 +26,32 @@ the thesis's, cubic_spheres, or cubic_tori for a tube case).
   telehaptic sonify out/case3.npz --out out/case3.wav"""
 
 
+MAX_RATE = 192_000
+"""[Hz] The highest audio sample rate taken: the highest common one (a higher one only
+makes the file, which is held in memory, larger)."""
+
+
+def _rate(text: str) -> int:
+    value = options.integer("rate", 8000)(text)
+    if value > MAX_RATE:
+        raise argparse.ArgumentTypeError(f"rate must be at most {MAX_RATE} Hz, got {text}")
+    return value
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "sonify", help=_HELP, description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("trace", type=Path, metavar="TRACE", help="a trace file of run --trace")
-    p.add_argument("--out", type=Path, metavar="FILE", required=True, help="the .wav to write")
+    p.add_argument("trace", type=options.path, metavar="TRACE", help="a trace file of run --trace")
+    p.add_argument("--out", type=options.path, metavar="FILE", required=True,
+                   help="the .wav to write")
     p.add_argument("--case", metavar="K", help="which case of the trace (default: the first)")
     p.add_argument("--seed", type=options.seed, metavar="N",
                    help="which seed of the trace (default: the first)")
-    p.add_argument("--curve", type=Path, metavar="PATH", help="the curve file the run used")
-    p.add_argument("--rate", type=options.integer("rate", 8000), default=22050, metavar="HZ",
-                   help="audio sample rate [Hz] (default 22050, at least 8000)")
+    p.add_argument("--curve", type=options.path, metavar="PATH", help="the curve file the run used")
+    p.add_argument("--rate", type=_rate, default=22050, metavar="HZ",
+                   help=f"audio sample rate [Hz] (default 22050, 8000 to {MAX_RATE})")
     p.set_defaults(func=run)
 
 
@@ -55,6 +67,8 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError(f"--out {args.out}: the sound file's name must end in .wav")
     check_output_path("--out", args.out)
     check_distinct({"--out": args.out}, {"TRACE": args.trace, "--curve": args.curve})
+    check_input_file("TRACE", args.trace)
+    check_input_file("--curve", args.curve)
     tr = load_trace(args.trace)
     cases = [str(c) for c in tr["cases"]]
     case = cases[0] if args.case is None else args.case

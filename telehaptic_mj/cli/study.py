@@ -3,10 +3,15 @@
 from __future__ import annotations
 
 import argparse
-from pathlib import Path
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.cli.paths import (
+    check_distinct,
+    check_input_file,
+    check_output_path,
+    human,
+    write_json,
+)
 from telehaptic_mj.errors import OptionError
 
 _HELP = "the thesis's user study (Figure 5.15) with simulated trainees exploring alone"
@@ -33,24 +38,42 @@ simulated user-second and condition on one core."""
 SWEEPABLE = ("speed", "drift", "heading", "reaction", "memory", "press")
 
 
+MAX_USERS = 1000
+"""Users per group, at most: each costs about a second of computing per simulated
+second and condition."""
+MIN_TIME_LIMIT = 0.01
+"""[s] The shortest time limit: ten steps of the 1 kHz loop (a user needs at least one
+step for a trace to measure)."""
+
+
+def _users(text: str) -> int:
+    value = options.integer("users", 1)(text)
+    if value > MAX_USERS:
+        raise argparse.ArgumentTypeError(f"users must be at most {MAX_USERS}, got {text}")
+    return value
+
+
 def register(subparsers: argparse._SubParsersAction) -> None:
     p = subparsers.add_parser(
         "study", help=_HELP, description=_DESCRIPTION,
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
-    p.add_argument("--users", type=options.integer("users", 1), default=8, metavar="N",
+    p.add_argument("--users", type=_users, default=8, metavar="N",
                    help="users per group (default 8, the thesis's 3 + 5)")
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
                    help="first user's seed (default 0)")
-    p.add_argument("--time-limit", type=options.positive("time limit"), default=90.0,
+    p.add_argument("--time-limit", default=90.0,
+                   type=options.real("time limit", MIN_TIME_LIMIT, options.MAX_SIMULATED, "s",
+                                     why="at least ten steps of the 1 kHz loop; each user's "
+                                         "trace is held in memory"),
                    metavar="S", help="a user not done by then is censored (default 90 s)")
-    p.add_argument("--curve", type=Path, metavar="PATH",
+    p.add_argument("--curve", type=options.path, metavar="PATH",
                    help="a sphere or tube curve file (its companion is built; default the "
                         "thesis's cubic)")
     p.add_argument("--sweep", choices=SWEEPABLE, metavar="NAME",
                    help=f"also run with NAME x0.5 and x2 ({', '.join(SWEEPABLE)})")
-    p.add_argument("--json", type=Path, metavar="PATH", help="write every number as JSON")
-    p.add_argument("--figure", type=Path, metavar="PNG",
+    p.add_argument("--json", type=options.path, metavar="PATH", help="write every number as JSON")
+    p.add_argument("--figure", type=options.path, metavar="PNG",
                    help="write Figure 5.15 redrawn (ours beside the thesis's) as PNG")
     p.set_defaults(func=run)
 
@@ -81,7 +104,6 @@ def _table(summary: dict, reductions: dict, thesis: tuple[float, float]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from telehaptic_mj.io import atomic_write_json
     from telehaptic_mj.sim import study
     from telehaptic_mj.sim.cases import curve_pair
     from telehaptic_mj.world.curve_files import load_curve
@@ -93,6 +115,7 @@ def run(args: argparse.Namespace) -> int:
             raise OptionError(f"--figure {args.figure}: the figure's name must end in .png")
         check_output_path("--figure", args.figure)
     check_distinct({"--json": args.json, "--figure": args.figure}, {"--curve": args.curve})
+    check_input_file("--curve", args.curve)
     spheres, tube = curve_pair(None if args.curve is None else load_curve(args.curve))
     out: dict = {"users": args.users, "seed": args.seed, "time_limit_s": args.time_limit,
                  "thesis_reductions_percent": list(study.THESIS_REDUCTIONS),
@@ -100,13 +123,14 @@ def run(args: argparse.Namespace) -> int:
     summary = study.run_study(spheres, tube, args.users, args.seed, time_limit=args.time_limit)
     red = study.reductions(summary)
     out.update(summary=summary, reductions_percent=red)
-    print(_table(summary, red, study.THESIS_REDUCTIONS))
+    say = human(args.json)  # stderr while the JSON goes to stdout (--json -)
+    print(_table(summary, red, study.THESIS_REDUCTIONS), file=say)
     if args.figure is not None:
         from telehaptic_mj.io import atomic_write_bytes
         from telehaptic_mj.outputs.study_figure import study_figure
 
         atomic_write_bytes(args.figure, study_figure(summary, red, study.THESIS_REDUCTIONS))
-        print(f"wrote {args.figure}")
+        print(f"wrote {args.figure}", file=say)
     if args.sweep is not None:
         out["sweep"] = {"parameter": args.sweep, "runs": {}}
         for factor in (0.5, 2.0):
@@ -115,9 +139,8 @@ def run(args: argparse.Namespace) -> int:
             s = study.run_study(spheres, tube, args.users, args.seed, pops, args.time_limit)
             r = study.reductions(s)
             out["sweep"]["runs"][f"x{factor:g}"] = {"summary": s, "reductions_percent": r}
-            print(f"\n{args.sweep} x{factor:g}:")
-            print(_table(s, r, study.THESIS_REDUCTIONS))
-    if args.json is not None:
-        atomic_write_json(args.json, out)
-        print(f"wrote {args.json}")
+            print(f"\n{args.sweep} x{factor:g}:", file=say)
+            print(_table(s, r, study.THESIS_REDUCTIONS), file=say)
+    if args.json is not None and write_json("--json", args.json, out):
+        print(f"wrote {args.json}", file=say)
     return 0

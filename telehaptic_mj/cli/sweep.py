@@ -7,7 +7,7 @@ import os
 import sys
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_distinct, check_output_path
+from telehaptic_mj.cli.paths import check_distinct, check_input_file, check_output_path
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sim.grid import PARAMS, parse_param, write_csv
@@ -173,6 +173,7 @@ def main(args: argparse.Namespace) -> int:
         raise OptionError(f"--out {args.out}: the table is CSV; its name must end in .csv")
     check_output_path("--out", args.out)
     check_distinct({"--out": args.out}, {"--curve": args.curve})
+    check_input_file("--curve", args.curve)
     params = [parse_param(text) for text in args.param]
     if args.speed is not None and any(name == "speed" for name, _ in params):
         raise OptionError("--speed and --param speed=...: give the trainer's speed once")

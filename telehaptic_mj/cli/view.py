@@ -42,12 +42,8 @@ examples:
 """
 
 
-def port(text: str) -> int:
-    """A TCP port: an integer in 1..65535."""
-    value = options.integer("port", 1)(text)
-    if value > 65535:
-        raise argparse.ArgumentTypeError(f"port must be at most 65535, got {text}")
-    return value
+port = options.port
+"""A TCP port: an integer in 1..65535."""
 
 
 def check_port_free(number: int, option: str) -> None:

@@ -15,6 +15,7 @@ flags of row i are those of the step that ended at t (:class:`telehaptic_mj.sim.
 from __future__ import annotations
 
 import os
+import zipfile
 from collections.abc import Sequence
 from pathlib import Path
 
@@ -118,7 +119,12 @@ def load_trace(path: str | os.PathLike[str]) -> dict[str, np.ndarray]:
             out = {k: data[k] for k in data.files}
     except FileNotFoundError:
         raise InputError(f"{path}: no such file") from None
-    except (OSError, ValueError) as exc:
+    except ValueError as exc:
+        # numpy reads a file that is not an archive as a pickle, and its refusal advises
+        # loading it "unsafely": say what the file is not instead.
+        why = "not a NumPy .npz archive" if "pickle" in str(exc) else str(exc)
+        raise InputError(f"{path}: not a readable trace ({why})") from None
+    except (OSError, EOFError, zipfile.BadZipFile) as exc:
         raise InputError(f"{path}: not a readable trace ({exc})") from None
     missing = sorted({"cases", "time", *SERIES, *CONTACTS} - set(out))
     if missing:
