@@ -34,7 +34,7 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sim.config import ROW_FIELDS, RunConfig, shared_part
-from telehaptic_mj.world.hands import TraineeHand, TrainerHand
+from telehaptic_mj.world.hands import TraineeDraw, TraineeHand, TrainerHand
 from telehaptic_mj.world.scene import HandMass, Scene, build_scene, set_pose
 
 
@@ -197,32 +197,21 @@ def build_actors(
         path_curve, c.plan(), n_steps, h, TIP_RADIUS, press, c.trainer
     )
     # The directions of the trainee's pushes: across the path where the intent is (the
-    # path's tangent, so the same on the way back; a push's sign is drawn anyway).
-    across = _across(path_curve, trainer.tangent)
-    # Nothing needs the per-step tangent after this (24 B a step: 43 MB in a 30 min run).
-    trainer.tangent = None
+    # path's tangent, so the same on the way back; a push's sign is drawn anyway). The
+    # hands make their plans a chunk at a time as the loop reaches them, the trainee's
+    # from the trainer's chunk of the same steps, so memory does not grow with the run.
+
+    def across(c0: int, c1: int) -> np.ndarray:
+        return _across(path_curve, trainer.tangent_between(c0, c1))
+
     # Each simulation draws its trainee from its own seed, so a row's numbers do not
-    # depend on which other rows share the batch; filled in place (no concatenated copy).
-    wander = push = None
-    for k, r in enumerate(rows):
-        one = TraineeHand.draw(
-            np.random.default_rng(r.seeds[0]), n_steps, 1, h, r.behaviour, r.trainee, across
-        )
-        if len(rows) == 1:
-            wander, push = one.wander, one.push
-            break
-        if wander is None:
-            wander = np.empty((n_steps, len(rows), 3))
-            push = np.empty((n_steps, len(rows), 3))
-        wander[:, k] = one.wander[:, 0]
-        push[:, k] = one.push[:, 0]
-    del across
-    if c.curve is None:
-        # Free space holds nothing to explore: the trainee goes along passively (the
-        # wander and pushes are exploration of a felt curve).
-        wander[...] = 0.0
-        push[...] = 0.0
-    trainee = TraineeHand(wander, push, [r.trainee for r in rows], c.behaviour, h)
+    # depend on which other rows share the batch. Free space holds nothing to explore:
+    # the trainee goes along passively (the wander and pushes are exploration of a felt
+    # curve).
+    draws = [TraineeDraw(np.random.default_rng(r.seeds[0]), n_steps, 1, h, r.behaviour, across)
+             for r in rows]
+    trainee = TraineeHand.streamed(draws, [r.trainee for r in rows], c.behaviour, h,
+                                   passive=c.curve is None)
     return Actors(
         config=c, scene=scene, profiles=profiles, h=h, n_steps=n_steps, n_sim=len(rows),
         start=path_curve.start_point(TIP_RADIUS), trainer=trainer, trainee=trainee, rows=rows,

@@ -16,18 +16,28 @@ B = 6.45 N s/m, K = 135 N/m.
   across the path), as the thesis's blind users did (Section 5.2.4).
 
 All per-step methods work on arrays with a leading axis of simulations and write into
-preallocated outputs; the random parts are drawn once, before the run.
+preallocated outputs. The plans (the trainer's intent, the trainee's wander and pushes) are
+made :data:`PLAN_CHUNK` steps at a time as the run reaches them, so a run's memory does not
+grow with its length; the random streams are drawn in the order a whole-run draw takes them,
+so the numbers are the same whatever the chunk.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+import copy
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
 from numba import njit
 
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.world.curves import _CHUNK as _CURVE_CHUNK
+
+PLAN_CHUNK = 2 * _CURVE_CHUNK
+"""Steps of a hand's plan made at a time (16 s at 1 kHz). A multiple of the curve's
+arc-length inversion batch, so every step's inversion runs in the same batch of steps as in
+a whole-run evaluation (numpy's vectorised loops then see the same arrays)."""
 
 
 @njit(cache=True)
@@ -171,8 +181,10 @@ class TrainerPlan:
 class TrainerHand:
     """Impedance from the trainer's intent to the master tip, along the curve.
 
-    ``target`` (n_steps, 3) and ``target_vel`` (n_steps, 3) are the intent point and its
-    velocity [m, m/s], computed once for the whole run.
+    The intent point and its velocity [m, m/s] per step come from a plan of the whole run
+    (``target``, ``target_vel`` (n_steps, 3)), or, for :meth:`along_curve`, are made
+    :data:`PLAN_CHUNK` steps at a time as :meth:`force` reaches them (the attributes then
+    make the whole run's on demand: for inspection, not for the loop).
     """
 
     def __init__(
@@ -181,16 +193,76 @@ class TrainerHand:
         path_vel: np.ndarray,
         impedance: HandImpedance,
     ) -> None:
-        self.target = np.ascontiguousarray(path_points, dtype=float)
-        self.target_vel = np.ascontiguousarray(path_vel, dtype=float)
+        target = np.ascontiguousarray(path_points, dtype=float)
+        vel = np.ascontiguousarray(path_vel, dtype=float)
         self.k = impedance.stiffness
         self.b = impedance.damping
-        self.tangent: np.ndarray | None = None
-        """Unit path tangent at the intent point per step (n_steps, 3), for a curve, in
-        the direction of increasing arc length (on the way back too)."""
-        self.leg: np.ndarray | None = None
+        self.n_steps = target.shape[0]
+        self._make: Callable[[int, int], tuple[np.ndarray, ...]] | None = None
+        # The chunk held: steps [_c0, _c1) of the intent, its velocity, tangent and leg.
+        self._c0, self._c1 = 0, self.n_steps
+        self._chunk: tuple[np.ndarray, ...] = (target, vel, None, None)
+
+    @classmethod
+    def _planned(
+        cls, make: Callable[[int, int], tuple[np.ndarray, ...]], n_steps: int,
+        impedance: HandImpedance,
+    ) -> TrainerHand:
+        """A hand whose plan ``make(c0, c1)`` (intent, velocity, tangent, leg of steps
+        [c0, c1)) is made chunk by chunk."""
+        hand = cls(np.zeros((0, 3)), np.zeros((0, 3)), impedance)
+        hand.n_steps, hand._make = n_steps, make
+        hand._c0 = hand._c1 = 0
+        return hand
+
+    def chunk(self, step: int) -> tuple[np.ndarray, ...]:
+        """The plan's chunk holding ``step``: (first step, intent (k, 3) [m], its velocity
+        (k, 3) [m/s], unit tangent (k, 3) or None, leg (k,) or None)."""
+        if not self._c0 <= step < self._c1:
+            if self._make is None:
+                raise IndexError(f"step {step} is outside the plan's {self.n_steps} steps")
+            c0 = step - step % PLAN_CHUNK
+            c1 = min(c0 + PLAN_CHUNK, self.n_steps)
+            self._chunk = self._make(c0, c1)
+            self._c0, self._c1 = c0, c1
+        return (self._c0, *self._chunk)
+
+    def tangent_between(self, c0: int, c1: int) -> np.ndarray | None:
+        """The unit tangents of steps [c0, c1) (k, 3) (None: no curve): the chunk held
+        when it is that one, made afresh otherwise."""
+        if (c0, c1) == (self._c0, self._c1):
+            return self._chunk[2]
+        if self._make is None:
+            tan = self._chunk[2]
+            return None if tan is None else tan[c0:c1]
+        return self._make(c0, c1)[2]
+
+    def _whole(self, k: int) -> np.ndarray | None:
+        if self._make is None:
+            return self._chunk[k]
+        return self._make(0, self.n_steps)[k]
+
+    @property
+    def target(self) -> np.ndarray:
+        """The intent point of every step (n_steps, 3) [m]."""
+        return self._whole(0)
+
+    @property
+    def target_vel(self) -> np.ndarray:
+        """The intent's velocity at every step (n_steps, 3) [m/s]."""
+        return self._whole(1)
+
+    @property
+    def tangent(self) -> np.ndarray | None:
+        """Unit path tangent at the intent point per step (n_steps, 3), for a curve, in the
+        direction of increasing arc length (on the way back too)."""
+        return self._whole(2)
+
+    @property
+    def leg(self) -> np.ndarray | None:
         """The plan's leg per step (n_steps,) int (:meth:`TrainerPlan.progress`): 0 the
         first rest, odd forward passes, even passes back, each with the rest after it."""
+        return self._whole(3)
 
     @classmethod
     def along_curve(
@@ -211,34 +283,37 @@ class TrainerHand:
         touches; for a tube it runs along the tube's centre line. ``tangent`` is the
         path's unit tangent at the intent point, in the direction of increasing arc
         length whichever way the intent travels (``leg``): what lies across the path is
-        the same both ways.
+        the same both ways. Along a curve every step's values depend on its time alone,
+        so the plan is made in chunks; along ``free_path`` (velocities by central
+        differences over the whole path) it is made whole.
         """
-        t = np.arange(n_steps) * timestep
-        prog, prog_rate, leg = plan.progress(t)
         if curve is not None:
             length = curve.length
-            s = prog * length
-            pts, tan = curve.point_and_tangent_at(s)
             offset = curve.ride_offset(tip_radius)
             normal = np.asarray(curve.touch_normal, dtype=float)
-            if offset > 0.0:
-                pts = pts + (offset - press_depth) * normal
-            vel = tan * (prog_rate * length)[:, None]
-            hand = cls(pts, vel, impedance)
-            hand.tangent = tan
-            hand.leg = leg
-            return hand
-        else:
-            if free_path is None:
-                raise OptionError("a free-space run needs a path for the trainer to follow")
-            # Piecewise-linear path in free space, by arc length.
-            seg = np.linalg.norm(np.diff(free_path, axis=0), axis=1)
-            cum = np.concatenate([[0.0], np.cumsum(seg)])
-            s = prog * cum[-1]
-            pts = np.stack([np.interp(s, cum, free_path[:, i]) for i in range(3)], axis=1)
-            vel = np.gradient(pts, timestep, axis=0)
+
+            def make(c0: int, c1: int) -> tuple[np.ndarray, ...]:
+                t = np.arange(c0, c1) * timestep
+                prog, prog_rate, leg = plan.progress(t)
+                pts, tan = curve.point_and_tangent_at(prog * length)
+                if offset > 0.0:
+                    pts = pts + (offset - press_depth) * normal
+                vel = tan * (prog_rate * length)[:, None]
+                return pts, vel, tan, leg
+
+            return cls._planned(make, n_steps, impedance)
+        if free_path is None:
+            raise OptionError("a free-space run needs a path for the trainer to follow")
+        t = np.arange(n_steps) * timestep
+        prog, _, leg = plan.progress(t)
+        # Piecewise-linear path in free space, by arc length.
+        seg = np.linalg.norm(np.diff(free_path, axis=0), axis=1)
+        cum = np.concatenate([[0.0], np.cumsum(seg)])
+        s = prog * cum[-1]
+        pts = np.stack([np.interp(s, cum, free_path[:, i]) for i in range(3)], axis=1)
+        vel = np.gradient(pts, timestep, axis=0)
         hand = cls(pts, vel, impedance)
-        hand.leg = leg
+        hand._chunk = (hand._chunk[0], hand._chunk[1], None, leg)
         return hand
 
     def force(self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, out: np.ndarray) -> np.ndarray:
@@ -246,8 +321,11 @@ class TrainerHand:
 
         ``x_tip``, ``v_tip``: (n_sim, 3) tip position [m] and velocity [m/s].
         """
-        _impedance_kernel(self.k, self.b, self.target[step], self.target_vel[step], x_tip, v_tip,
-                          out)
+        if not self._c0 <= step < self._c1:
+            self.chunk(step)
+        target, vel = self._chunk[0], self._chunk[1]
+        k = step - self._c0
+        _impedance_kernel(self.k, self.b, target[k], vel[k], x_tip, v_tip, out)
         return out
 
 
@@ -285,14 +363,122 @@ class TraineeBehaviour:
             raise OptionError("trainee wander_time, push_time and press_time must be > 0")
 
 
+class TraineeDraw:
+    """One generator's share of the trainee: the wander and pushes of ``n_sim``
+    simulations, made chunk by chunk in the order a whole-run draw takes its numbers.
+
+    A whole-run draw takes, from ``rng``: the wander's noise (n_steps, n_sim, 3) standard
+    normals, the wander's start (n_sim, 3), then each simulation's push starts, and each
+    push's sign and peak. Splitting a draw of standard normals into consecutive draws gives
+    the same numbers (numpy's generators fill arrays element by element), so the draw
+    steps a copy of ``rng`` over the noise up front (drawn and dropped, a chunk at a time)
+    to take the later numbers where the whole draw takes them, and keeps a copy of the
+    generator from before the noise to draw it again chunk by chunk as the run goes. The
+    wander's recursion carries its state across chunks. ``across(c0, c1)``: the unit
+    vectors across the path of steps [c0, c1) (k, 3).
+    """
+
+    def __init__(
+        self,
+        rng: np.random.Generator,
+        n_steps: int,
+        n_sim: int,
+        timestep: float,
+        behaviour: TraineeBehaviour,
+        across: Callable[[int, int], np.ndarray],
+    ) -> None:
+        self.n_steps, self.n_sim, self.across = n_steps, n_sim, across
+        # Ornstein-Uhlenbeck, exact discretisation: w+ = a w + s sqrt(1 - a^2) xi.
+        self.a = np.exp(-timestep / behaviour.wander_time)
+        self.scale = behaviour.wander_std * np.sqrt(1 - self.a * self.a)
+        self._noise_start = copy.deepcopy(rng)
+        for c0 in range(0, n_steps, PLAN_CHUNK):
+            rng.standard_normal((min(PLAN_CHUNK, n_steps - c0), n_sim, 3))
+        self._w0 = rng.standard_normal((n_sim, 3)) * behaviour.wander_std
+        duration = n_steps * timestep
+        width = int(round(behaviour.push_time / timestep))
+        self.pulse = 0.5 * (1.0 - np.cos(2.0 * np.pi * np.arange(width) / max(width - 1, 1)))
+        self.width = width
+        self.starts: list[np.ndarray] = []
+        """Each simulation's push starts [steps], sorted (n_push,) int."""
+        self.amps: list[np.ndarray] = []
+        """Each simulation's push sign times peak [N] (n_push,)."""
+        for _ in range(n_sim):
+            # One push at a time (a hand does not start a second push mid-push): the
+            # starts are sorted uniform draws over the time the pushes leave free, each
+            # shifted by the pushes before it, so pulses never overlap.
+            n_push = min(int(round(behaviour.push_rate * duration)), n_steps // width)
+            free = n_steps - n_push * width
+            starts = np.sort(rng.integers(0, free + 1, size=n_push)) + width * np.arange(n_push)
+            amps = np.empty(n_push)
+            for j in range(n_push):
+                sign = rng.choice((-1.0, 1.0))
+                amps[j] = sign * (behaviour.push_force * rng.uniform(0.75, 1.0))
+            self.starts.append(starts)
+            self.amps.append(amps)
+        self.reset()
+
+    def reset(self) -> None:
+        """Back to the run's first step."""
+        self._rng = copy.deepcopy(self._noise_start)
+        self._w = self._w0
+        self.next = 0  # the first step of the next chunk
+
+    def _wander(self, n: int) -> np.ndarray:
+        """The next ``n`` steps of wander (n, n_sim, 3) [m]."""
+        noise = self._rng.standard_normal((n, self.n_sim, 3))
+        noise *= self.scale  # in place: no second copy of the chunk
+        wander = noise  # each row overwritten after its noise is used
+        w = self._w
+        for i in range(n):  # once per chunk, not per control step
+            w = self.a * w + noise[i]
+            wander[i] = w
+        self._w = w
+        return wander
+
+    def _push(self, c0: int, c1: int) -> np.ndarray:
+        """The pushes of steps [c0, c1) (k, n_sim, 3) [N]."""
+        push = np.zeros((c1 - c0, self.n_sim, 3))
+        across = None
+        for sim in range(self.n_sim):
+            starts, amps = self.starts[sim], self.amps[sim]
+            for j in range(np.searchsorted(starts, c0 - self.width, side="right"),
+                           np.searchsorted(starts, c1, side="left")):
+                start = int(starts[j])
+                stop = min(start + self.width, self.n_steps)
+                lo, hi = max(start, c0), min(stop, c1)
+                if lo >= hi:
+                    continue
+                if across is None:
+                    across = self.across(c0, c1)
+                shape = amps[j] * self.pulse[lo - start : hi - start]
+                push[lo - c0 : hi - c0, sim] += shape[:, None] * across[lo - c0 : hi - c0]
+        return push
+
+    def make(self, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The wander [m] and pushes [N] of steps [c0, c1), each (k, n_sim, 3). Chunks come
+        in order; an earlier ``c0`` starts the streams again from the run's start."""
+        if c0 < self.next:
+            self.reset()
+        while self.next < c0:  # a chunk skipped: its noise is drawn all the same
+            self._wander(min(PLAN_CHUNK, c0 - self.next))
+            self.next = min(self.next + PLAN_CHUNK, c0)
+        wander = self._wander(c1 - c0)
+        self.next = c1
+        return wander, self._push(c0, c1)
+
+
 class TraineeHand:
     """The trainee's hand on the slave tip: goes along, wanders, pushes off the path.
 
     Force on the tip: F = K w(t) - B v_tip + p(t), with w the wander offset of the intent
-    from the stylus (the trainee goes with the guidance) and p the push pulses; both are
-    drawn up front: ``wander`` and ``push`` of shape (n_steps, n_sim, 3) [m], [N].
-    ``impedance`` is the hand of every simulation, or one per simulation (a batch whose
-    rows differ in the trainee's stiffness and damping; the mass is the scene's).
+    from the stylus (the trainee goes with the guidance) and p the push pulses, of shape
+    (n_steps, n_sim, 3) [m], [N]: given whole (``wander``, ``push``), or drawn
+    :data:`PLAN_CHUNK` steps at a time from :class:`TraineeDraw` as :meth:`force` reaches
+    them (:meth:`streamed`; ``wander`` and ``push`` then draw the whole run's on demand,
+    for inspection). ``impedance`` is the hand of every simulation, or one per simulation
+    (a batch whose rows differ in the trainee's stiffness and damping; the mass is the
+    scene's).
     """
 
     def __init__(
@@ -304,8 +490,11 @@ class TraineeHand:
         timestep: float = 0.001,
     ) -> None:
         b = behaviour or TraineeBehaviour()
-        self.wander = wander
-        self.push = push
+        self.n_steps = wander.shape[0]
+        self._draws: list[TraineeDraw] | None = None
+        self._passive = False
+        self._c0, self._c1 = 0, self.n_steps
+        self._wander, self._push = wander, push
         n_sim = wander.shape[1]
         rows = [impedance] * n_sim if isinstance(impedance, HandImpedance) else list(impedance)
         if len(rows) != n_sim:
@@ -321,6 +510,67 @@ class TraineeHand:
         """The contour-following press [N], (n_sim, 3): the hand's state."""
 
     @classmethod
+    def streamed(
+        cls,
+        draws: Sequence[TraineeDraw],
+        impedance: HandImpedance | Sequence[HandImpedance],
+        behaviour: TraineeBehaviour | None = None,
+        timestep: float = 0.001,
+        passive: bool = False,
+    ) -> TraineeHand:
+        """A hand whose simulations take their wander and pushes from ``draws`` in order
+        (each draw's ``n_sim`` simulations, side by side), chunk by chunk. ``passive``: no
+        wander and no pushes (the trainee goes along; the draws give only the shape)."""
+        n_steps = draws[0].n_steps
+        n_sim = sum(d.n_sim for d in draws)
+        hand = cls(np.zeros((0, n_sim, 3)), np.zeros((0, n_sim, 3)), impedance, behaviour,
+                   timestep)
+        hand.n_steps, hand._draws, hand._passive = n_steps, list(draws), passive
+        hand._c0 = hand._c1 = 0
+        return hand
+
+    def _make(self, c0: int, c1: int) -> tuple[np.ndarray, np.ndarray]:
+        """The wander and pushes of steps [c0, c1) (k, n_sim, 3), from the draws."""
+        shape = (c1 - c0, self.press.shape[0], 3)
+        if self._passive:
+            return np.zeros(shape), np.zeros(shape)
+        parts = [d.make(c0, c1) for d in self._draws]
+        if len(parts) == 1:
+            return parts[0]
+        return (np.concatenate([p[0] for p in parts], axis=1),
+                np.concatenate([p[1] for p in parts], axis=1))
+
+    def _whole(self, k: int) -> np.ndarray:
+        if self._draws is None:
+            return (self._wander, self._push)[k]
+        out = self._make(0, self.n_steps)[k]
+        # The loop's chunk is made again from the start when it next needs one.
+        self._c0 = self._c1 = 0
+        return out
+
+    @property
+    def wander(self) -> np.ndarray:
+        """The wander offset of every step (n_steps, n_sim, 3) [m]."""
+        return self._whole(0)
+
+    @property
+    def push(self) -> np.ndarray:
+        """The push force of every step (n_steps, n_sim, 3) [N]."""
+        return self._whole(1)
+
+    def chunk(self, step: int) -> tuple[int, np.ndarray, np.ndarray]:
+        """The chunk holding ``step``: (first step, wander (k, n_sim, 3) [m], pushes
+        (k, n_sim, 3) [N])."""
+        if not self._c0 <= step < self._c1:
+            if self._draws is None:
+                raise IndexError(f"step {step} is outside the plan's {self.n_steps} steps")
+            c0 = step - step % PLAN_CHUNK
+            c1 = min(c0 + PLAN_CHUNK, self.n_steps)
+            self._wander, self._push = self._make(c0, c1)
+            self._c0, self._c1 = c0, c1
+        return self._c0, self._wander, self._push
+
+    @classmethod
     def draw(
         cls,
         rng: np.random.Generator,
@@ -331,35 +581,11 @@ class TraineeHand:
         impedance: HandImpedance,
         across: np.ndarray,
     ) -> TraineeHand:
-        """Draw a run's wander and pushes. ``across`` (n_steps, 3): unit vectors across the
-        path at each step (the directions a push takes, with a random sign per push)."""
-        # Ornstein-Uhlenbeck, exact discretisation: w+ = a w + s sqrt(1 - a^2) xi.
-        a = np.exp(-timestep / behaviour.wander_time)
-        scale = behaviour.wander_std * np.sqrt(1 - a * a)
-        noise = rng.standard_normal((n_steps, n_sim, 3))
-        noise *= scale  # in place: a long run's draw is tens of MB
-        wander = np.empty((n_steps, n_sim, 3))
-        w = rng.standard_normal((n_sim, 3)) * behaviour.wander_std
-        for i in range(n_steps):  # once per run, not per control step
-            w = a * w + noise[i]
-            wander[i] = w
-        push = np.zeros((n_steps, n_sim, 3))
-        duration = n_steps * timestep
-        width = int(round(behaviour.push_time / timestep))
-        pulse = 0.5 * (1.0 - np.cos(2.0 * np.pi * np.arange(width) / max(width - 1, 1)))
-        for sim in range(n_sim):
-            # One push at a time (a hand does not start a second push mid-push): the
-            # starts are sorted uniform draws over the time the pushes leave free, each
-            # shifted by the pushes before it, so pulses never overlap.
-            n_push = min(int(round(behaviour.push_rate * duration)), n_steps // width)
-            free = n_steps - n_push * width
-            starts = np.sort(rng.integers(0, free + 1, size=n_push)) + width * np.arange(n_push)
-            for start in starts:
-                sign = rng.choice((-1.0, 1.0))
-                peak = behaviour.push_force * rng.uniform(0.75, 1.0)
-                stop = min(start + width, n_steps)
-                shape = sign * peak * pulse[: stop - start]
-                push[start:stop, sim] += shape[:, None] * across[start:stop]
+        """Draw a run's wander and pushes whole (:class:`TraineeDraw`). ``across``
+        (n_steps, 3): unit vectors across the path at each step (the directions a push
+        takes, with a random sign per push)."""
+        d = TraineeDraw(rng, n_steps, n_sim, timestep, behaviour, lambda c0, c1: across[c0:c1])
+        wander, push = d.make(0, n_steps)
         return cls(wander, push, impedance, behaviour, timestep)
 
     def force(
@@ -375,6 +601,9 @@ class TraineeHand:
         ``x_tip``, ``v_tip``: (n_sim, 3) tip position [m] and velocity [m/s]; ``f_env``
         (n_sim, 3): the environment's force on the tip [N], what the hand feels of the
         surfaces."""
-        _trainee_kernel(self.k, self.b, self.wander[step], self.push[step], v_tip, f_env,
+        if not self._c0 <= step < self._c1:
+            self.chunk(step)
+        k = step - self._c0
+        _trainee_kernel(self.k, self.b, self._wander[k], self._push[k], v_tip, f_env,
                         self.press_force, self.press_alpha, self.press_threshold, self.press, out)
         return out
