@@ -21,6 +21,7 @@ from telehaptic_mj.sim.metrics import (
     case_metrics,
     limit_cycle_time,
 )
+from telehaptic_mj.world import hands
 
 EXACT = ("max_tip_error_mm", "contact_fraction", "slave_contact_fraction", "max_torque_ratio",
          "saturated_fraction", "limit_cycle_s", "max_penetration_mm", "max_tube_escape_mm",
@@ -100,10 +101,16 @@ def test_limit_cycle_found_across_chunk_boundaries_at_the_whole_series_time() ->
     assert acc.w == round(LIMIT_CYCLE_WINDOW / h) and acc.k == round(LIMIT_CYCLE_SMOOTH / h)
 
 
-def test_bounded_memory_grows_far_slower_than_the_trace(small_chunks: int) -> None:
+def test_bounded_memory_grows_far_slower_than_the_trace(
+    small_chunks: int, monkeypatch: pytest.MonkeyPatch
+) -> None:
     # Peak traced allocation while running, for 2 s and 6 s: a full trace grows by ~0.8 kB
     # per step (the log row and the metrics' temporaries); the bounded run by its kept rows
-    # (~32 B per step) and the hands' precomputed plans (~130 B per step).
+    # (~32 B per step). The hands make their plans in the run, a chunk at a time: chunks
+    # of 1,024 steps, so a plan chunk (and the curve's inversion temporaries, ~1.8 kB a
+    # step of a chunk) is the same size in both runs, as in a long run.
+    monkeypatch.setattr(hands, "PLAN_CHUNK", 1024)
+
     def peak(duration: float, bounded: bool) -> int:
         loop = TelehapticLoop(loop_module.build_actors(case_config("3", duration=duration)))
         tracemalloc.start()
