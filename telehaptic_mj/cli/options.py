@@ -92,9 +92,13 @@ forgetting_factor = in_range("lambda", LAMBDA)
 """The RLS forgetting factor lambda in (0, 1]."""
 
 
-def integer(kind: str, low: int) -> Callable[[str], int]:
-    """An argparse type: an integer >= ``low``; ``kind`` names it in the message."""
+def integer(
+    kind: str, low: int, high: int | None = None, unit: str = ""
+) -> Callable[[str], int]:
+    """An argparse type: an integer >= ``low`` and, if given, <= ``high`` [``unit``];
+    ``kind`` names it in the message."""
     name = f"{kind} " if kind else ""
+    suffix = f" {unit}" if unit else ""
 
     def parse(text: str) -> int:
         try:
@@ -102,19 +106,17 @@ def integer(kind: str, low: int) -> Callable[[str], int]:
         except ValueError:
             raise argparse.ArgumentTypeError(f"{name}must be an integer, got {text!r}") from None
         if value < low:
-            raise argparse.ArgumentTypeError(f"{name}must be >= {low}, got {text}")
+            raise argparse.ArgumentTypeError(f"{name}must be >= {low}{suffix}, got {text}")
+        if high is not None and value > high:
+            raise argparse.ArgumentTypeError(
+                f"{name}must be at most {high}{suffix}, got {text}")
         return value
 
     return parse
 
 
-def port(text: str) -> int:
-    """An argparse type: a TCP or UDP port, an integer in 1..65535."""
-    value = integer("port", 1)(text)
-    if value > 65535:
-        raise argparse.ArgumentTypeError(f"port must be at most 65535, got {text}")
-    return value
-
+port = integer("port", 1, 65535)
+"""An argparse type: a TCP or UDP port, an integer in 1..65535."""
 
 seed = integer("seed", 0)
 """A trainee seed: an integer >= 0."""

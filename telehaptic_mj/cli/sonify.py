@@ -31,11 +31,7 @@ MAX_RATE = 192_000
 makes the file, which is held in memory, larger)."""
 
 
-def _rate(text: str) -> int:
-    value = options.integer("rate", 8000)(text)
-    if value > MAX_RATE:
-        raise argparse.ArgumentTypeError(f"rate must be at most {MAX_RATE} Hz, got {text}")
-    return value
+_rate = options.integer("rate", 8000, MAX_RATE, "Hz")
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -47,11 +47,7 @@ MIN_TIME_LIMIT = 0.01
 step for a trace to measure)."""
 
 
-def _users(text: str) -> int:
-    value = options.integer("users", 1)(text)
-    if value > MAX_USERS:
-        raise argparse.ArgumentTypeError(f"users must be at most {MAX_USERS}, got {text}")
-    return value
+_users = options.integer("users", 1, MAX_USERS)
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:

@@ -102,11 +102,7 @@ def _axis(kind: str, allow_negative: bool, allow_log: bool, bound: float, unit: 
     return parse
 
 
-def _threads(text: str) -> int:
-    value = options.count(text)
-    if value > _MAX_THREADS:
-        raise argparse.ArgumentTypeError(f"threads must be at most {_MAX_THREADS}, got {text}")
-    return value
+_threads = options.integer("threads", 0, _MAX_THREADS)
 
 
 def register(sub: argparse._SubParsersAction) -> None:

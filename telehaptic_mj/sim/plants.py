@@ -121,13 +121,12 @@ def replay(result: RunResult, plant: str) -> ReplayTrace:
     plant's own tip velocity.
 
     Both plants carry the trainee's hand mass at the tip (M + m J^T J; its weight is carried
-    by the trainee, as in the scene) and the joint damping K. Integration is semi-implicit
-    Euler at h = 1 ms, MuJoCo's step but for the joint damping, which the scene's
-    ``implicitfast`` integrator treats implicitly (K h / M < 1e-2 here; the tests hold the
-    replayed slave to MuJoCo's);
-    see :class:`NonlinearPlant` and :class:`LinearPlant` for the equations. Both plants use
-    MuJoCo's integrator, so the three plants differ in their dynamics only, not in their
-    discretisation.
+    by the trainee, as in the scene) and the joint damping K. Both integrate with
+    semi-implicit Euler at h = 1 ms, MuJoCo's step but for the joint damping, which the
+    scene's ``implicitfast`` integrator treats implicitly (K h / M < 1e-2 here; the tests
+    hold the replayed slave to MuJoCo's), so the two plants and MuJoCo differ in their
+    dynamics, not in their discretisation; see :class:`NonlinearPlant` and
+    :class:`LinearPlant` for the equations.
     """
     if plant not in PLANTS:
         raise OptionError(f"unknown plant {plant!r}; choose one of {', '.join(PLANTS)}")
