@@ -145,8 +145,8 @@ def test_the_kernels_left_to_compile_are_listed_until_a_run_compiles_them(
     env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split()
-    assert "telehaptic_mj.sim.loop._read_sense_kernel" in fresh
-    assert "telehaptic_mj.control.rls.rls_update_kernel" in fresh
+    assert fresh == ["telehaptic_mj.sim.loop._drive",
+                     "telehaptic_mj.devices.closedform._ik_kernel"]
     # After a run in this process (the cache beside the sources), none is.
     simulate(case_config("2", duration=0.01))
     assert kernels_to_compile() == []

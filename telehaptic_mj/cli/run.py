@@ -241,8 +241,8 @@ def main(args: argparse.Namespace) -> int:
     todo = kernels_to_compile()
     if todo:
         # A fresh install compiles the loop's kernels on its first run: say so, not hang.
-        print(f"telehaptic run: compiling the 1 kHz loop's {len(todo)} kernels (once after an "
-              "install or an update; a minute or more)", file=sys.stderr, flush=True)
+        print("telehaptic run: compiling the 1 kHz loop (once after an install or an update; "
+              "a minute or more)", file=sys.stderr, flush=True)
     bar = Progress(enabled=not args.quiet)
     try:
         # Without --trace or --rrd nothing needs every step: the metrics are accumulated as

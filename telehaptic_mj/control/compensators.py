@@ -57,6 +57,11 @@ class Compensator(ABC):
         """trace(P) of the model's estimator per simulation and joint, (n_sim, 3), or None."""
         return None
 
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`compensator_kernel` (the compiled loop's form of
+        :meth:`update` and :meth:`applied`); the base's is mode 0, tau_c = 0."""
+        return _compensator_args(0, self.tau)
+
 
 class NoCompensation(Compensator):
     """tau_c = 0."""
@@ -75,6 +80,9 @@ class FeedforwardCompensation(Compensator):
     def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
         np.negative(tau_env, out=self.tau)
         return self.tau
+
+    def kernel_args(self) -> tuple:
+        return _compensator_args(1, self.tau)
 
 
 @dataclass(frozen=True)
@@ -297,20 +305,28 @@ class RLSCompensation(Compensator):
         self._phi = np.zeros((n_sim, 3, 4))
         self._work = np.zeros(5)
         self._e = np.zeros((n_sim, 3))
-        self._steps = 0
+        self._count = np.zeros(1, dtype=np.int64)  # steps so far (the compiled loop counts too)
 
     def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
         """Update with e(t), tau_env(t-1) and tau_servo(t); return tau_c(t) [N m], (n_sim, 3)."""
         st = self.settings
-        update = self._steps >= 2 and st.adapt  # the regressor needs two steps of history
-        self._steps += 1
+        steps = int(self._count[0])
+        update = steps >= 2 and st.adapt  # the regressor needs two steps of history
+        self._count[0] = steps + 1
         _rls_correction_kernel(
             self.rls.q, self._work, self._e, self._phi, error, tau_env, tau_servo,
             self._hist, self.lam, self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
             st.b1_min,
-            update, self._steps > st.warmup, st.disturbance, self.dead_zone, self.tau,
+            update, steps + 1 > st.warmup, st.disturbance, self.dead_zone, self.tau,
         )
         return self.tau
+
+    def kernel_args(self) -> tuple:
+        st = self.settings
+        return (2, self.tau, self.rls.q, self._work, self._e, self._phi, self._hist, self.lam,
+                self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
+                float(st.b1_min), bool(st.adapt), int(st.warmup), bool(st.disturbance),
+                self.dead_zone, self._count)
 
     def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
         # d(t) = tau_servo(t) + tau_c(t); tau_env(t) is added at the next step.
@@ -322,6 +338,44 @@ class RLSCompensation(Compensator):
     def covariance_trace(self) -> np.ndarray:
         n = self.rls.q.shape[-1] - 1
         return np.trace(self.rls.q[..., :n, :n], axis1=2, axis2=3)
+
+
+def _compensator_args(mode: int, tau: np.ndarray) -> tuple:
+    """:func:`compensator_kernel`'s arguments for a compensator without a model (mode 0:
+    none, 1: feedforward): the RLS arrays are empty placeholders of their types."""
+    z2, z3, z4 = np.zeros((0, 3)), np.zeros((0, 3, 4)), np.zeros((0, 3, 5, 5))
+    return (int(mode), tau, z4, np.zeros(5), z2.copy(), z3, z3.copy(), np.zeros(0), -1.0,
+            z2.copy(), z2.copy(), np.zeros(0), z2.copy(), 0.0, False, 0, False, np.zeros(3),
+            np.zeros(1, dtype=np.int64))
+
+
+@njit(cache=True)
+def compensator_kernel(args: tuple, error: np.ndarray, tau_env: np.ndarray,
+                       tau_servo: np.ndarray) -> np.ndarray:
+    """:meth:`Compensator.update` compiled, for the three compensators (mode 0 none, 1
+    feedforward, 2 RLS; ``args`` from :meth:`Compensator.kernel_args`): tau_c(t) [N m]
+    (n_sim, 3), from e(t), tau_env(t-1), tau_servo(t)."""
+    (mode, tau, q, work, e_buf, phi, hist, lam, p_max, b1_max, b1_lo, rho, k_avail, b1_min,
+     adapt, warmup, disturbance, dead_zone, count) = args
+    if mode == 1:
+        for a in range(tau.shape[0]):
+            for j in range(3):
+                tau[a, j] = -tau_env[a, j]
+    elif mode == 2:
+        steps = count[0]
+        update = steps >= 2 and adapt
+        count[0] = steps + 1
+        _rls_correction_kernel(q, work, e_buf, phi, error, tau_env, tau_servo, hist, lam,
+                               p_max, b1_max, b1_lo, rho, k_avail, b1_min, update,
+                               steps + 1 > warmup, disturbance, dead_zone, tau)
+    return tau
+
+
+@njit(cache=True)
+def compensator_applied_kernel(args: tuple, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
+    """:meth:`Compensator.applied` compiled (``args`` as for :func:`compensator_kernel`)."""
+    if args[0] == 2:
+        _store_torque_kernel(tau_c, tau_servo, args[6])
 
 
 def joint_arx_prior(inertia: np.ndarray, timestep: float) -> np.ndarray:

@@ -20,7 +20,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from telehaptic_mj.control.compensators import Compensator
+from telehaptic_mj.control.compensators import (
+    Compensator,
+    compensator_applied_kernel,
+    compensator_kernel,
+)
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
@@ -73,6 +77,14 @@ class SlaveController:
         """The command before saturation and the DAC's rounding [N m]."""
         self.quantum = np.zeros(3) if torque_quantum is None else np.asarray(torque_quantum)
 
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`controller_kernel`, the compiled form of :meth:`command`
+        (the arrays are this controller's own, updated in place)."""
+        return ((self.kp, self.kd, self.error, self.tau_servo, float(self.c2), float(self.c3),
+                 np.ascontiguousarray(self.limit, dtype=float),
+                 np.ascontiguousarray(self.quantum, dtype=float), self.tau, self.tau_c,
+                 self.tau_cmd), self.compensator.kernel_args())
+
     def command(
         self,
         theta_ref: np.ndarray,
@@ -90,6 +102,25 @@ class SlaveController:
                        self.tau, self.tau_c, self.tau_cmd)
         self.compensator.applied(self.tau_c, self.tau_servo)
         return self.tau
+
+
+@njit(cache=True)
+def controller_kernel(
+    args: tuple,
+    theta_ref: np.ndarray,
+    dtheta_ref: np.ndarray,
+    theta: np.ndarray,
+    dtheta: np.ndarray,
+    tau_env: np.ndarray,
+) -> np.ndarray:
+    """:meth:`SlaveController.command` compiled (``args`` from
+    :meth:`SlaveController.kernel_args`): the joint torques [N m] (n_sim, 3)."""
+    (kp, kd, error, tau_servo, c2, c3, limit, quantum, tau, tau_c, tau_cmd), comp = args
+    _servo_kernel(kp, kd, theta_ref, dtheta_ref, theta, dtheta, error, tau_servo)
+    tc = compensator_kernel(comp, error, tau_env, tau_servo)
+    _finish_kernel(c2, c3, limit, quantum, theta, tau_servo, tc, tau, tau_c, tau_cmd)
+    compensator_applied_kernel(comp, tau_c, tau_servo)
+    return tau
 
 
 @njit(cache=True)

@@ -9,10 +9,11 @@
 
 from __future__ import annotations
 
+import math
 import os
-import sys
 import time
 from collections.abc import Callable
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 
 import mujoco
@@ -20,15 +21,18 @@ import mujoco.batch
 import numpy as np
 from numba import njit
 
-from telehaptic_mj.control.coupling import saturate_quantise
+from telehaptic_mj.control.coupling import controller_kernel, saturate_quantise
 from telehaptic_mj.control.sensing import SensorChain, torque_quantum
 from telehaptic_mj.control.sensing import _sense_kernel as sense_kernel  # fused below
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.sim.actors import Actors, build_actors
+from telehaptic_mj.sim.cbatch import MJB_STEP, CBatch, mjb_step_call
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.sim.metrics import StreamingMetrics
-from telehaptic_mj.world.field import FieldRenderer
+from telehaptic_mj.world.field import FieldRenderer, field_kernel
+from telehaptic_mj.world.hands import _impedance_kernel, slave_hand_kernel
 from telehaptic_mj.world.scene import Scene, last_mujoco_warning
 
 WATCH_EVERY = 10
@@ -39,6 +43,9 @@ MAX_JOINT_SPEED = 50.0
 integration gets there."""
 MAX_PENETRATION = 0.010
 """[m] A tip 10 mm inside a surface (5x the 2 mm design bound) has tunnelled through it."""
+STAGE_VEL = mujoco.mjtStage.mjSTAGE_VEL.value
+"""The stages each step ends with (positions and velocities at the new state: the sensors
+the next step reads)."""
 CHUNK_STEPS = 10_000
 """Steps of the log a bounded-memory run holds before it adds them to its metrics (10 s);
 a run no longer than this keeps its whole trace either way."""
@@ -270,6 +277,256 @@ def _apply_log_kernel(
     _log_kernel(row, out, tau_slave, tau_comp, qpos, rls, tau_cmd, cols)
 
 
+@njit(cache=True)
+def _watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
+                  skip: np.ndarray, geometry: tuple) -> bool:
+    """Whether any simulation not in ``skip`` may fail :meth:`Watchdog.check_rows`: a
+    non-finite state, a joint speed or a tip penetration within a hair (1e-9 relative, 1 nm)
+    of its bound. A superset: the watchdog then judges those steps exactly.
+
+    ``geometry`` (kind, centres (k, 3), tangents (k, 3), radius, major, minor, tip radius):
+    kind 0 no curve, 1 spheres of ``radius``, 2 tori (:func:`telehaptic_mj.world.curves.torus_sdf`).
+    """
+    kind, centres, tangents, radius, major, minor, tip_r = geometry
+    for a in range(qvel.shape[0]):
+        if skip[a]:
+            continue
+        for k in range(qvel.shape[1]):
+            v = qvel[a, k]
+            if not math.isfinite(v) or abs(v) > MAX_JOINT_SPEED * (1.0 - 1e-9):
+                return True
+        for d in range(tips.shape[0]):
+            x0, x1, x2 = (site_xpos[a, tips[d], 0], site_xpos[a, tips[d], 1],
+                          site_xpos[a, tips[d], 2])
+            if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
+                return True
+            for c in range(centres.shape[0]):
+                r0, r1, r2 = x0 - centres[c, 0], x1 - centres[c, 1], x2 - centres[c, 2]
+                if kind == 1:
+                    depth = radius + tip_r - math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+                else:
+                    along = r0 * tangents[c, 0] + r1 * tangents[c, 1] + r2 * tangents[c, 2]
+                    q0 = r0 - along * tangents[c, 0]
+                    q1 = r1 - along * tangents[c, 1]
+                    q2 = r2 - along * tangents[c, 2]
+                    radial = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+                    depth = tip_r - (math.hypot(radial - major, along) - minor)
+                if depth > MAX_PENETRATION - 1e-9:
+                    return True
+    return False
+
+
+@njit(cache=True, nogil=True)
+def _drive(
+    i0: int,
+    i1: int,
+    fn_step: int,
+    batch: int,
+    ids: int,
+    nid: int,
+    stage: int,
+    io: tuple,
+    chain_m: tuple,
+    chain_s: tuple,
+    ref: tuple,
+    trainer: tuple,
+    trainee: tuple,
+    ctl: tuple,
+    field: tuple,
+    apply: tuple,
+    log: np.ndarray,
+    log_c0: int,
+    watch: tuple,
+) -> tuple[int, int]:
+    """Steps ``i0`` .. ``i1 - 1`` of :meth:`TelehapticLoop.run`, each read -> compute ->
+    apply -> ``mjb_step``, in compiled code (the tuples are the components' arrays, each
+    from its ``kernel_args``). Returns (the last step taken, 0) after ``i1 - 1``, or
+    (step, 1) when ``mjb_step`` failed at it, (step, 3) when MuJoCo raised a warning in a
+    simulation at it (``warned`` (n_sim,) holds each one's count of warnings so far), or
+    (step, 2) when the watchdog's pre-check flagged its new state (the caller judges
+    them)."""
+    (qpos, qvel, site_xpos, sensordata, theta_q, theta_v, tips, force_adr, lengths, h, th,
+     dth, tip, tip_prev, vtip, f_env, tau_env) = io
+    (mn, mq, ma, mb, mv, mp, mth, mdth, mtau) = chain_m
+    (sn, sq, sa, sb, sv, sp, sth, sdth, stau) = chain_s
+    (ml1, ml2, sl1, sl2, tip_ref, th_ref, th_ref_prev, alpha_ref, dth_ref) = ref
+    (tk, tb, target, target_vel, t_c0) = trainer
+    (c2m, c3m, lim_m, dac_m, f_m, f_s, act_m, act_s, hand_m, hand_s, ctrl, xfrc, tau_m, row,
+     tau_c, coef, tau_cmd, cols) = apply
+    (watch_every, skip, geometry, warnings, warned) = watch
+    for i in range(i0, i1):
+        # 1. Read, and the sensors.
+        _read_sense_kernel(i, qpos, qvel, site_xpos, sensordata, theta_q, theta_v, tips,
+                           force_adr, lengths, h, th, dth, tip, tip_prev, vtip, f_env, tau_env,
+                           mn, mq, ma, mb, mv, mp, mth, mdth, mtau,
+                           sn, sq, sa, sb, sv, sp, sth, sdth, stau)
+        # 2. Compute. The people act on the true state (they are physics); the
+        # controllers on the sensed one.
+        r = i - t_c0
+        _impedance_kernel(tk, tb, target[r], target_vel[r], tip[:, 0], vtip[:, 0], f_m)
+        slave_hand_kernel(i, trainee, tip[:, 1], vtip[:, 1], f_env[:, 1], f_s)
+        _reference_kernel(ml1, ml2, sl1, sl2, mth, tip_ref, th_ref, th_ref_prev, h, i > 0,
+                          alpha_ref, dth_ref)
+        tau_s = controller_kernel(ctl, th_ref, dth_ref, sth, sdth, stau)
+        field_kernel(field, sth, sdth, tau_s)  # the attractive field, if any
+        # 3. Apply (and the master's gravity compensation); log the state at t and the
+        # commands applied over [t, t + h].
+        _apply_log_kernel(c2m, c3m, lim_m, dac_m, mth, tau_s, f_m, f_s, act_m, act_s, hand_m,
+                          hand_s, ctrl, xfrc, tau_m, row, log[i - log_c0], tau_c, qpos, coef,
+                          tau_cmd, cols)
+        # 4. Step.
+        if mjb_step_call(fn_step, batch, ids, nid, 1, stage) != 0:
+            return i, 1
+        for a in range(warnings.shape[0]):  # a warning (bad qacc ...) resets a simulation
+            total = 0
+            for k in range(warnings.shape[1]):
+                total += warnings[a, k, 1]
+            if total != warned[a]:
+                return i, 3
+        if i % watch_every == 0 and _watch_kernel(qvel, site_xpos, tips, skip, geometry):
+            return i, 2
+    return i1 - 1, 0
+
+
+def _watch_geometry(curve: object | None) -> tuple:
+    """:func:`_watch_kernel`'s ``geometry`` for ``curve`` (None: no curve)."""
+    z = np.zeros((0, 3))
+    if curve is None:
+        return (0, z, z, 0.0, 0.0, 0.0, 0.0)
+    kind = 1 if curve.primitive == "sphere" else 2
+    tangents = np.ascontiguousarray(curve.tangents, dtype=float) if kind == 2 else z
+    return (kind, np.ascontiguousarray(curve.centres, dtype=float), tangents,
+            float(curve.radius or 0.0), float(curve.major_radius or 0.0),
+            float(curve.minor_radius or 0.0), float(TIP_RADIUS))
+
+
+# Where each component's arrays have their axis of simulations (_take): None shared by
+# every row, 0 or 1 the axis, COPY a scratch or counter each group needs its own copy of.
+COPY = "copy"
+_CHAIN_AXES = (1, None, None, 0, 0, 0, 0, 0, 0)
+_REF_AXES = (None, None, None, None, 0, 0, 0, None, 0)
+_IO_AXES = (None,) * 10 + (0,) * 7
+_TRAINEE_AXES = (None, 0, 0, 1, 1, None, None, None, None, 0, None, None, None)
+_CTL_AXES = ((0, 0, 0, 0, None, None, None, None, 0, 0, 0),
+             (None, 0, 0, COPY, 0, 0, 0, 0, None, 0, 0, 0, 0, None, None, None, None, None,
+              COPY))
+_FIELD_AXES = (None, None, None, 0, 0, None, None, None, 0, 0, 0, 0, None, None, 0, None,
+               None, None, 0, None, None)
+_APPLY_AXES = (None, None, None, None, 0, 0, None, None, None, None, None, None, 0, 0, 0, 0,
+               0, None)
+
+
+def _take(args: tuple, axes: tuple, rows: slice) -> tuple:
+    """The rows ``rows`` of a component's arguments (views, so the kernels write through
+    to the whole run's arrays), by ``axes`` (the ``_*_AXES`` tables)."""
+    out = []
+    for x, ax in zip(args, axes, strict=True):
+        if isinstance(ax, tuple):
+            out.append(_take(x, ax, rows))
+        elif ax is None:
+            out.append(x)
+        elif ax == COPY:
+            out.append(x.copy())
+        elif ax == 0:
+            out.append(x[rows])
+        else:
+            out.append(x[:, rows])
+    return tuple(out)
+
+
+def _row_groups(n: int, nthread: int) -> list[slice]:
+    """``n`` simulations in contiguous groups, one per thread (``nthread``; 0: one per CPU),
+    as equal as can be."""
+    threads = nthread if nthread > 0 else (os.cpu_count() or 1)
+    k = max(1, min(threads, n))
+    edges = [n * j // k for j in range(k + 1)]
+    return [slice(a, b) for a, b in zip(edges[:-1], edges[1:], strict=True)]
+
+
+class _Group:
+    """A contiguous group of a run's simulations: a batch of its own (``mjb_step`` on one
+    thread) and its rows of every component's arrays, stepped by :func:`_drive` on a thread
+    of its own. numba releases the interpreter's lock in :func:`_drive` and each row's
+    numbers depend on that row alone, so groups step side by side with no step-by-step
+    synchronisation, and a row's results are those of a batch of one."""
+
+    def __init__(self, model: mujoco.MjModel, rows: slice, qpos0: np.ndarray) -> None:
+        """``qpos0`` (nq,) or (rows, nq): where the simulations start, at rest."""
+        self.rows = rows
+        self.n = rows.stop - rows.start
+        self.batch = CBatch(model, self.n, 1)
+        b = self.batch
+        self.qpos, self.qvel = b.bind("qpos"), b.bind("qvel")
+        self.qpos[:] = qpos0
+        self.qvel[:] = 0.0
+        b.forward(STAGE_VEL)
+        self.ctrl, self.xfrc = b.bind("ctrl"), b.bind("xfrc_applied")
+        self.site_xpos, self.sensordata = b.bind("site_xpos"), b.bind("sensordata")
+        self.warned = b.warnings[:, :, 1].sum(axis=1)  # MuJoCo's warnings so far, (n,)
+        self.live: np.ndarray | None = None  # its simulations still stepped; None: all
+        self.cursor = 0
+        self.done = False
+
+    def fixed(self, io: tuple, chain_m: tuple, chain_s: tuple, ref: tuple, ctl: tuple,
+              field: tuple, apply: tuple, log: np.ndarray, stopped: np.ndarray,
+              geometry: tuple) -> None:
+        """Take the group's rows of the arguments that hold for the whole run."""
+        r = self.rows
+        self.io = (self.qpos, self.qvel, self.site_xpos, self.sensordata,
+                   *_take(io, _IO_AXES, r)[4:])
+        self.chain_m = _take(chain_m, _CHAIN_AXES, r)
+        self.chain_s = _take(chain_s, _CHAIN_AXES, r)
+        self.ref = _take(ref, _REF_AXES, r)
+        self.ctl = _take(ctl, _CTL_AXES, r)
+        self.field = _take(field, _FIELD_AXES, r)
+        ap = _take(apply, _APPLY_AXES, r)
+        self.apply = (*ap[:10], self.ctrl, self.xfrc, *ap[12:])
+        self.log = log[:, r]
+        self.watch = (WATCH_EVERY, stopped[r], geometry, self.batch.warnings, self.warned)
+
+    def hands(self, trainer: tuple, trainee: tuple) -> None:
+        """Take the hands' arguments for the plans' current chunks."""
+        self.trainer = trainer
+        self.trainee = _take(trainee, _TRAINEE_AXES, self.rows)
+
+    def drive(self, stop: int, log_c0: int) -> tuple[int, int]:
+        """:func:`_drive` from the group's cursor to ``stop``."""
+        ids, nid = (0, self.n) if self.live is None else (self.live.ctypes.data, len(self.live))
+        return _drive(self.cursor, stop, MJB_STEP, self.batch.address, ids, nid, STAGE_VEL,
+                      self.io, self.chain_m, self.chain_s, self.ref, self.trainer,
+                      self.trainee, self.ctl, self.field, self.apply, self.log, log_c0,
+                      self.watch)
+
+    def judge(self, step: int, code: int, watchdog: Watchdog, tips: np.ndarray,
+              stopped: np.ndarray) -> list[tuple[int, SimulationUnstable]]:
+        """The failures :func:`_drive`'s ``code`` at ``step`` stands for: (run's row,
+        failure) in order, or none (the watchdog's pre-check flags a superset)."""
+        r0 = self.rows.start
+        if code == 1:  # MuJoCo's error
+            return [(r0 + int(a), SimulationUnstable(step + 1, "MuJoCo state",
+                                                     self.batch.error(int(a))))
+                    for a in self.batch.failed(self.live)]
+        if code == 3:  # MuJoCo warned, and reset the simulation
+            return [(r0 + a, SimulationUnstable(
+                step + 1, "MuJoCo state", f"is bad: MuJoCo raised {what} and reset it"))
+                for a, what in self.batch.warned(self.warned) if not stopped[r0 + a]]
+        if code == 2:
+            return [(r0 + a, why) for a, why in watchdog.check_rows(
+                step + 1, self.qvel, self.site_xpos[:, tips], stopped[self.rows])]
+        return []
+
+    def restrict(self, stopped: np.ndarray) -> None:
+        """Step only the group's simulations that have not stopped."""
+        mine = stopped[self.rows]
+        self.done = bool(mine.all())
+        self.live = np.flatnonzero(~mine).astype(np.int32)
+
+    def settle(self, ctl: tuple) -> None:
+        """Give the controller back the steps its compensator counted (the group's copy)."""
+        count, mine = ctl[1][-1], self.ctl[1][-1]
+        count[0] = max(count[0], mine[0])
+
+
 def _chain_arrays(chain: SensorChain) -> tuple:
     """A sensor chain's arrays in :func:`_read_sense_kernel`'s order."""
     return (chain.noise, chain.quantum, chain.alpha, chain.buf, chain.vel, chain.prev,
@@ -492,16 +749,9 @@ class TelehapticLoop:
         mdev, sdev = sc.master, sc.slave
         trainer, trainee = act.trainer, act.trainee
 
-        batch = mujoco.batch.Batch(m, n, c.nthread, persistent=True)
-        qpos_b = batch.bind("qpos")
-        qvel_b = batch.bind("qvel")
-        qpos_b[:] = act.initial_qpos()
-        qvel_b[:] = 0.0
-        batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
-        ctrl = batch.bind("ctrl")
-        xfrc = batch.bind("xfrc_applied")
-        site_xpos = batch.bind("site_xpos")
-        sensordata = batch.bind("sensordata")
+        # The simulations in contiguous groups of rows, one batch and one thread each.
+        qpos0 = act.initial_qpos()  # (nq,): every simulation starts there
+        groups = [_Group(m, r, qpos0) for r in _row_groups(n, c.nthread)]
 
         # Index maps, resolved once.
         theta_q = np.concatenate([mdev.theta_qpos, sdev.theta_qpos])  # (6,)
@@ -563,7 +813,8 @@ class TelehapticLoop:
             n_kept += sel.shape[0]
             c0 += rows
 
-        np.take(site_xpos, tips, axis=1, out=tip_prev)
+        for g in groups:
+            np.take(g.site_xpos, tips, axis=1, out=tip_prev[g.rows])
         ik(tip_prev[:, 0], th_ref_prev)
         # The log kernel's column starts: commands, correction, qpos, RLS coefficients,
         # the command before saturation.
@@ -584,63 +835,83 @@ class TelehapticLoop:
         row_fail: list[SimulationUnstable | None] = [None] * n
         row_steps = [steps] * n
         stopped = np.zeros(n, dtype=bool)
-        live: np.ndarray | None = None  # the simulations still stepped; None: all
         every = max(steps // 100, 1)
         watchdog = Watchdog(c.curve)
         last_mujoco_warning()  # forget warnings from before this run
-        stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
-        # Batch.step(stage=...) is this call plus argument checks whose Python cost is a
-        # sizeable part of MuJoCo's own step (mujoco is pinned to one release, whose Batch
-        # wraps the compiled batch as ``_b``; telehaptic bench times both).
-        raw_step = batch._b.step
+        # The components' arrays, in the compiled step's layout (_drive), each group's rows
+        # of them. The hands' plans come in chunks: each call of _drive ends at the chunk's
+        # end, at a progress report, at a flush of the log, or at a step the watchdog or
+        # MuJoCo flags.
+        io = (None, None, None, None, theta_q, theta_v, tips, force_adr, lengths, h, th, dth,
+              tip, tip_prev, vtip, f_env, tau_env)
+        ref = (ml1, ml2, float(ik.l1), float(ik.l2), tip_ref, th_ref, th_ref_prev,
+               float(alpha_ref), dth_ref)
+        ctl_args = ctl.kernel_args()
+        field_args = field.kernel_args() if field is not None else FieldRenderer.no_field_args(n)
+        apply = (c2m, c3m, lim_m, dac_m, f_m, f_s, act_m, act_s, hand_m, hand_s, None, None,
+                 tau_m, row, ctl.tau_c, coef, ctl.tau_cmd, cols)
+        geometry = _watch_geometry(c.curve)
+        for g in groups:
+            g.fixed(io, chain_m, chain_s, ref, ctl_args, field_args, apply, log, stopped,
+                    geometry)
+        pool = ThreadPoolExecutor(len(groups)) if len(groups) > 1 else None
         t0 = time.perf_counter()
         i = 0
-        for i in range(steps):
-            # 1. Read, and the sensors.
-            _read_sense_kernel(i, qpos_b, qvel_b, site_xpos, sensordata, theta_q, theta_v,
-                               tips, force_adr, lengths, h, th, dth, tip, tip_prev, vtip, f_env,
-                               tau_env, *chain_m, *chain_s)
-            # 2. Compute. The people act on the true state (they are physics); the
-            # controllers on the sensed one.
-            trainer.force(i, tip[:, 0], vtip[:, 0], f_m)
-            trainee.force(i, tip[:, 1], vtip[:, 1], f_env[:, 1], f_s)
-            _reference_kernel(ml1, ml2, ik.l1, ik.l2, sense_m.theta, tip_ref, th_ref,
-                              th_ref_prev, h, i > 0, alpha_ref, dth_ref)
-            tau_s = ctl.command(th_ref, dth_ref, sense_s.theta, sense_s.dtheta, sense_s.tau_env)
-            if field is not None:  # the attractive field, rendered by the slave's motors
-                field.add_torque(sense_s.theta, sense_s.dtheta, tau_s)
-            # 3. Apply (and the master's gravity compensation); log the state at t and the
-            # commands applied over [t, t + h].
-            _apply_log_kernel(c2m, c3m, lim_m, dac_m, sense_m.theta, tau_s, f_m, f_s, act_m,
-                              act_s, hand_m, hand_s, ctrl, xfrc, tau_m, row, log[i - c0],
-                              ctl.tau_c, qpos_b, coef, ctl.tau_cmd, cols)
-            # 4. Step (``live``: the simulations still stepped; None: all).
-            try:
-                nfail = raw_step(live, 1, stage_vel)
-                if nfail:
-                    batch._check(live, nfail)  # raises SimulationError, naming the warning
-            except mujoco.batch.SimulationError as exc:  # a MuJoCo warning (bad qacc...)
-                failed = [(int(a), SimulationUnstable(i + 1, "MuJoCo state", batch.error(int(a))))
-                          for a in exc.ids]
-            else:
-                failed = (watchdog.check_rows(i + 1, qvel_b, site_xpos[:, tips], stopped)
-                          if i % WATCH_EVERY == 0 else [])
-            if failed:
-                failure = failure or failed[0][1]
-                if not keep_going:
-                    break
-                for a, why in failed:
-                    row_fail[a], row_steps[a], stopped[a] = why, i + 1, True
-                if stopped.all():
-                    break
-                live = np.flatnonzero(~stopped).astype(np.int32)
-            if progress is not None and i % every == 0:
-                progress(i, steps)
-            if i == 0:
-                t0 = time.perf_counter()  # the clock starts after the kernels are compiled
-            if stream and i + 1 - c0 == CHUNK_STEPS:
-                flush(CHUNK_STEPS)
-        else:
+        broke = False
+        try:
+            while i < steps:
+                trainer_args, t_end = trainer.kernel_args(i)
+                trainee_args, s_end = trainee.kernel_args(i)
+                stop = min(steps, t_end, s_end, c0 + CHUNK_STEPS if stream else steps)
+                if i == 0:
+                    stop = 1  # the clock starts after the first step (and the kernels' loading)
+                elif progress is not None:
+                    stop = min(stop, (i + every - 1) // every * every + 1)
+                for g in groups:
+                    g.cursor = i
+                    g.hands(trainer_args, trainee_args)
+                # Every group to ``stop``: a group that a failure stopped early goes on from
+                # the next step (keep_going), or the run ends at the earliest failure.
+                first: tuple[int, int, SimulationUnstable] | None = None
+                pending = [g for g in groups if g.cursor < stop and not g.done]
+                while pending:
+                    ran = (list(pool.map(lambda g, s=stop, c=c0: g.drive(s, c), pending))
+                           if pool is not None and len(pending) > 1
+                           else [g.drive(stop, c0) for g in pending])
+                    nxt = []
+                    for g, (done_at, code) in zip(pending, ran, strict=True):
+                        failed = g.judge(done_at, code, watchdog, tips, stopped)
+                        g.cursor = done_at + 1
+                        if failed:
+                            a, why = failed[0]
+                            if first is None or (done_at, a) < first[:2]:
+                                first = (done_at, a, why)
+                            for a, why in failed:
+                                row_fail[a], row_steps[a], stopped[a] = why, done_at + 1, True
+                            g.restrict(stopped)
+                            if g.cursor < stop and not g.done:
+                                nxt.append(g)
+                    pending = nxt if keep_going else []
+                if first is not None:
+                    i = first[0]
+                    failure = failure or first[2]
+                    if not keep_going or stopped.all():
+                        broke = True
+                        break
+                i = stop - 1
+                if progress is not None and i % every == 0:
+                    progress(i, steps)
+                if i == 0:
+                    t0 = time.perf_counter()  # the clock starts after the kernels are compiled
+                if stream and i + 1 - c0 == CHUNK_STEPS:
+                    flush(CHUNK_STEPS)
+                i += 1
+        finally:
+            if pool is not None:
+                pool.shutdown()
+            for g in groups:
+                g.settle(ctl_args)
+        if not broke:
             i = steps
         wall = time.perf_counter() - t0
         done = steps if failure is None or keep_going else i + 1
@@ -734,19 +1005,16 @@ def simulate(
 
 
 def kernels_to_compile() -> list[str]:
-    """The compiled (numba) kernels of the loop with nothing in numba's on-disk cache yet,
-    by qualified name: after a fresh install all of them, then none. Compiling them takes
-    far longer than a short run (the first call of each compiles it and writes the cache:
-    beside the sources, or in the user's cache directory when the install is read-only);
-    the command line says so before it starts."""
-    from telehaptic_mj.control import compensators, coupling, rls, sensing
-    from telehaptic_mj.world import hands
-
-    todo = set()
-    for module in (closedform, sensing, coupling, compensators, rls, hands, sys.modules[__name__]):
-        for obj in vars(module).values():
-            cache = getattr(obj, "_cache", None)
-            index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
-            if index is not None and not os.path.exists(index):
-                todo.add(f"{obj.py_func.__module__}.{obj.py_func.__qualname__}")
-    return sorted(todo)
+    """The compiled (numba) kernels a run calls with nothing in numba's on-disk cache yet,
+    by qualified name: after a fresh install all of them, then none. They are the loop's
+    step, :func:`_drive` (which compiles every kernel it calls into itself), and the slave's
+    IK the loop starts from. Compiling them takes far longer than a short run (the first
+    call compiles and writes the cache: beside the sources, or in the user's cache directory
+    when the install is read-only); the command line says so before it starts."""
+    todo = []
+    for kernel in (_drive, closedform._ik_kernel):
+        cache = getattr(kernel, "_cache", None)
+        index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
+        if index is not None and not os.path.exists(index):
+            todo.append(f"{kernel.py_func.__module__}.{kernel.py_func.__qualname__}")
+    return todo

@@ -27,7 +27,7 @@ from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sim.actors import Actors, build_actors
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.sim.loop import RunResult, TelehapticLoop
-from telehaptic_mj.world.hands import TrainerHand, _impedance_kernel
+from telehaptic_mj.world.hands import TrainerHand, _impedance_kernel, slave_hand_args
 
 DIRECTIONS: dict[str, tuple[float, float, float]] = {
     "+x": (1.0, 0.0, 0.0),
@@ -98,6 +98,13 @@ class ProbeHand:
         self.k = float(stiffness)
         self.b = float(damping)
         self._rest = np.zeros(3)  # the anchor's velocity
+
+    def kernel_args(self, step: int) -> tuple[tuple, int]:
+        """What the compiled loop needs (mode 1 of
+        :func:`telehaptic_mj.world.hands.slave_hand_args`: this law) for the whole run, and
+        the run's length."""
+        return slave_hand_args(1, push=self.push, anchor=self.anchor, k_s=self.k,
+                               b_s=self.b), int(self.push.shape[0])
 
     def force(
         self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, f_env: np.ndarray, out: np.ndarray

@@ -310,6 +310,20 @@ def _add_torque_kernel(
             tau[a, j] = t
 
 
+@njit(cache=True)
+def field_kernel(args: tuple, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray) -> None:
+    """:meth:`FieldRenderer.add_torque` compiled (``args`` from
+    :meth:`FieldRenderer.kernel_args`, or :meth:`FieldRenderer.no_field_args`: nothing)."""
+    (on, l1, l2, tip, vel, points, normal, depth, w, d, t, hint, window, capture, u, k_spring,
+     b, f_damp_max, force, limit, quantum) = args
+    if not on:
+        return
+    _render_kernel(l1, l2, theta, dtheta, tip, vel)
+    _nearest_kernel(points, normal, depth, tip, w, d, t, hint, window, capture, u)
+    _force_kernel(k_spring, capture, b, f_damp_max, w, d, t, vel, force)
+    _add_torque_kernel(l1, l2, theta, force, limit, quantum, tau)
+
+
 class FieldRenderer:
     """The field as the slave renders it each step (preallocated, no per-step allocation).
 
@@ -335,6 +349,23 @@ class FieldRenderer:
         self.hint = np.full(n_sim, -1, dtype=np.int64)
         """The polyline segment nearest to each tip last step (-1: search all)."""
         self.u = np.zeros(n_sim)
+
+    def kernel_args(self) -> tuple:
+        """The arguments of :func:`field_kernel` (the compiled form of :meth:`add_torque`;
+        the work arrays are this renderer's own)."""
+        p, ln = self.params, self.line
+        return (True, self.l1, self.l2, self.tip, self.vel, ln.points, ln.normal,
+                float(ln.depth), self.w, self.d, self.t, self.hint, SEARCH_WINDOW,
+                float(p.capture), self.u, float(p.stiffness), float(p.damping),
+                float(p.max_damping_force), self.force, self.limit, self.quantum)
+
+    @staticmethod
+    def no_field_args(n_sim: int) -> tuple:
+        """:func:`field_kernel`'s arguments for a run without a field (it adds nothing)."""
+        z1, z2 = np.zeros(0), np.zeros((0, 3))
+        return (False, 0.0, 0.0, z2, z2, z2, np.zeros(3), 0.0, z2, z1, z2,
+                np.zeros(0, dtype=np.int64), 0, 0.0, z1, 0.0, 0.0, 0.0, z2, np.zeros(3),
+                np.zeros(3))
 
     def add_torque(self, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray) -> None:
         """Add the field's J^T F to ``tau`` (n_sim, 3) [N m] in place, saturated and

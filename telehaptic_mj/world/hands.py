@@ -82,6 +82,64 @@ def _trainee_kernel(
             out[a, c] = k[a] * wander[a, c] - b[a] * v[a, c] + push[a, c] + press[a, c]
 
 
+@njit(cache=True)
+def slave_hand_kernel(step: int, args: tuple, x: np.ndarray, v: np.ndarray, f_env: np.ndarray,
+                      out: np.ndarray) -> None:
+    """The force of the hand on the slave tip at ``step`` [N] (n_sim, 3), written to
+    ``out``, for the laws of :func:`slave_hand_args` (``x``, ``v``, ``f_env``: the tip's
+    position [m], velocity [m/s] and the environment's force on it [N], (n_sim, 3))."""
+    (mode, k, b, wander, push, c0, press_force, press_alpha, press_threshold, press, anchor,
+     k_s, b_s) = args
+    r = step - c0
+    if mode == 0:
+        _trainee_kernel(k, b, wander[r], push[r], v, f_env, press_force, press_alpha,
+                        press_threshold, press, out)
+    else:
+        for a in range(x.shape[0]):
+            for c in range(3):
+                f = k_s * (anchor[c] - x[a, c]) + b_s * (0.0 - v[a, c])
+                out[a, c] = f + push[r, a, c]
+
+
+def slave_hand_args(
+    mode: int,
+    *,
+    push: np.ndarray,
+    c0: int = 0,
+    k: np.ndarray | None = None,
+    b: np.ndarray | None = None,
+    wander: np.ndarray | None = None,
+    press_force: float = 0.0,
+    press_alpha: float = 0.0,
+    press_threshold: float = 0.0,
+    press: np.ndarray | None = None,
+    anchor: np.ndarray | None = None,
+    k_s: float = 0.0,
+    b_s: float = 0.0,
+) -> tuple:
+    """The arguments of :func:`slave_hand_kernel`, one layout for every slave-side hand
+    (the compiled loop is compiled once for all of them). ``push`` (L, n_sim, 3) [N]: the
+    pushes of steps [c0, c0 + L).
+
+    * mode 0, the trainee (:class:`TraineeHand`): F = K w - B v + p + c with ``k``, ``b``
+      (n_sim,), the wander ``wander`` (L, n_sim, 3) [m] and the press state ``press``
+      (n_sim, 3), updated in place;
+    * mode 1, a probe: F = K_s (anchor - x) - B_s v + p, ``anchor`` (3,) [m].
+
+    Unused arrays are empty placeholders of the right type."""
+    n = push.shape[1]
+    f = np.float64
+
+    def arr(a: np.ndarray | None, shape: tuple[int, ...]) -> np.ndarray:
+        return np.zeros(shape) if a is None else np.ascontiguousarray(a, dtype=f)
+
+    return (int(mode), arr(k, (n,)), arr(b, (n,)), arr(wander, (1, n, 3)),
+            np.ascontiguousarray(push, dtype=f), int(c0), float(press_force),
+            float(press_alpha), float(press_threshold),
+            press if press is not None else np.zeros((n, 3)), arr(anchor, (3,)),
+            float(k_s), float(b_s))
+
+
 @dataclass(frozen=True)
 class HandImpedance:
     """Mass [kg], stiffness [N/m] and damping [N s/m] of a hand holding a stylus."""
@@ -315,6 +373,17 @@ class TrainerHand:
         hand = cls(pts, vel, impedance)
         hand._chunk = (hand._chunk[0], hand._chunk[1], None, leg)
         return hand
+
+    def kernel_args(self, step: int) -> tuple[tuple, int]:
+        """What the compiled loop needs from ``step`` to the end of the plan's chunk that
+        holds it: ((K [N/m], B [N s/m], the chunk's intent (L, 3) [m] and its velocity
+        (L, 3) [m/s], the chunk's first step), the step after the chunk). The compiled
+        loop applies :meth:`force`'s law (``telehaptic_mj.sim.loop``)."""
+        if not self._c0 <= step < self._c1:
+            self.chunk(step)
+        target = np.ascontiguousarray(self._chunk[0], dtype=float)
+        vel = np.ascontiguousarray(self._chunk[1], dtype=float)
+        return (float(self.k), float(self.b), target, vel, int(self._c0)), int(self._c1)
 
     def force(self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Force of the hand on the master tip [N], shape (n_sim, 3), written to ``out``.
@@ -587,6 +656,17 @@ class TraineeHand:
         d = TraineeDraw(rng, n_steps, n_sim, timestep, behaviour, lambda c0, c1: across[c0:c1])
         wander, push = d.make(0, n_steps)
         return cls(wander, push, impedance, behaviour, timestep)
+
+    def kernel_args(self, step: int) -> tuple[tuple, int]:
+        """What the compiled loop needs from ``step`` to the end of the chunk that holds
+        it, in :func:`slave_hand_args`' layout (mode 0: this law), and the step after the
+        chunk."""
+        if not self._c0 <= step < self._c1:
+            self.chunk(step)
+        return slave_hand_args(
+            0, k=self.k, b=self.b, wander=self._wander, push=self._push, c0=self._c0,
+            press_force=self.press_force, press_alpha=self.press_alpha,
+            press_threshold=self.press_threshold, press=self.press), int(self._c1)
 
     def force(
         self,
