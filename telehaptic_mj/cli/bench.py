@@ -113,9 +113,9 @@ def format_bench(b: Any) -> str:
         f"{number(rec_us, '9.1f', missing='-')}"
         f"{number(b.realtime_factor_recording, '13.1f', missing='-')}"
         f"   {target('realtime_factor_recording')}",
-        f"{'bare mj_step (replayed inputs)':<36}{b.bare_s:9.3f}{b.bare_us_per_step:9.1f}"
+        f"{'bare mj_step (replayed, compiled)':<36}{b.bare_s:9.3f}{b.bare_us_per_step:9.1f}"
         f"{b.bare_realtime_factor:13.1f}",
-        f"{'bare Batch.step (as the loop calls)':<36}{b.batch_s:9.3f}{b.batch_us_per_step:9.1f}"
+        f"{'bare mjb_step (as the loop steps)':<36}{b.batch_s:9.3f}{b.batch_us_per_step:9.1f}"
         f"{b.simulated_s / b.batch_s:13.1f}",
         f"{'loop / bare mj_step':<36}{'':9}{b.loop_over_bare:8.2f}x{'':13}   "
         f"{target('loop_over_bare')}",
@@ -135,7 +135,7 @@ def format_bench(b: Any) -> str:
             f"{'wall [s]':>9}{'us/sim-step':>12}{'x RT (sum)':>12}",
             f"  {'loop':<34}{bb.loop_s:9.3f}{1e6 * bb.loop_s / (bb.steps * bb.n_sim):12.2f}"
             f"{bb.realtime_factor:12.1f}",
-            f"  {'bare Batch.step (replayed inputs)':<34}{bb.bare_s:9.3f}"
+            f"  {'bare mjb_step (replayed inputs)':<34}{bb.bare_s:9.3f}"
             f"{1e6 * bb.bare_s / (bb.steps * bb.n_sim):12.2f}{bb.bare_realtime_factor:12.1f}",
             f"  {'loop rate / bare batched rate':<34}{bb.fraction_of_bare:9.2f}{'':24}   "
             f">= {c.target:g}  {c.status}   (same states: max |qpos difference| "

@@ -29,12 +29,18 @@ from pathlib import Path
 from typing import Any
 
 import mujoco
-import mujoco.batch
 import numpy as np
 
 from telehaptic_mj.outputs.recording import record_run
 from telehaptic_mj.sim.actors import build_actors
 from telehaptic_mj.sim.cases import CASES, case_config
+from telehaptic_mj.sim.cbatch import (
+    MJ_STEP,
+    MJB_STEP,
+    CBatch,
+    batch_replay_kernel,
+    data_replay_kernel,
+)
 from telehaptic_mj.sim.loop import RunResult, TelehapticLoop
 from telehaptic_mj.sim.metrics import case_metrics, summarize, touching
 
@@ -85,7 +91,8 @@ class BatchBench:
     loop_s: float
     """Wall time of the loop over all steps (its first step's time scaled in)."""
     bare_s: float
-    """Wall time of ``Batch.step`` alone, over the same steps."""
+    """Wall time of the bare batched stepping (``mjb_step`` from compiled code), over the
+    same steps."""
     replay_max_qpos_error: float
     """Largest |qpos_bare - qpos_loop| at the last step [rad] over the simulations."""
 
@@ -286,39 +293,49 @@ def _hand_ids(model: mujoco.MjModel) -> tuple[int, int]:
 def time_bare(
     model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray, hand: np.ndarray
 ) -> float:
-    """Wall time [s] of ``mj_step`` over the replayed inputs (:func:`run_benchmark`)."""
+    """Wall time [s] of ``mj_step`` over the replayed inputs (:func:`run_benchmark`),
+    stepped from compiled code as the loop is (:func:`telehaptic_mj.sim.cbatch.data_replay_kernel`):
+    nothing but the input copies beside the physics."""
+    hands = np.array(_hand_ids(model))
+    warm = _initial_data(model, qpos0)  # the kernel's first call loads it (not timed)
+    data_replay_kernel(MJ_STEP, model._address, warm._address, ctrl[:1], hand[:1], warm.ctrl,
+                       warm.xfrc_applied, hands)
     data = _initial_data(model, qpos0)
-    hm, hs = _hand_ids(model)
-    d_ctrl, d_xfrc = data.ctrl, data.xfrc_applied
-    step = mujoco.mj_step
     t0 = time.perf_counter()
-    for i in range(ctrl.shape[0]):
-        d_ctrl[:] = ctrl[i]
-        d_xfrc[hm, :3] = hand[i, 0]
-        d_xfrc[hs, :3] = hand[i, 1]
-        step(model, data)
+    data_replay_kernel(MJ_STEP, model._address, data._address, ctrl, hand, data.ctrl,
+                       data.xfrc_applied, hands)
     return time.perf_counter() - t0
+
+
+def _replay_batch(model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray,
+                  hand: np.ndarray, nthread: int) -> tuple[float, np.ndarray]:
+    """Wall time [s] of the replay of ``ctrl`` (n_steps, nsim, nu) and ``hand``
+    (n_steps, nsim, 2, 3) through ``mjb_step`` (stage mjSTAGE_VEL) on a batch of nsim
+    simulations from ``qpos0`` (nsim, nq), stepped from compiled code as the loop steps it;
+    and the final ``qpos`` (nsim, nq)."""
+    hands = np.array(_hand_ids(model))
+    stage = mujoco.mjtStage.mjSTAGE_VEL.value
+    batch = CBatch(model, ctrl.shape[1], nthread)
+    qpos = batch.bind("qpos")
+    qpos[:] = qpos0
+    batch.bind("qvel")[:] = 0.0
+    batch.forward(stage)
+    args = (batch.bind("ctrl"), batch.bind("xfrc_applied"), hands)
+    warm = CBatch(model, 1, 1)  # the kernel's first call loads it (not timed)
+    batch_replay_kernel(MJB_STEP, warm.address, stage, ctrl[:1, :1], hand[:1, :1],
+                        warm.bind("ctrl"), warm.bind("xfrc_applied"), hands)
+    t0 = time.perf_counter()
+    batch_replay_kernel(MJB_STEP, batch.address, stage, ctrl, hand, *args)
+    return time.perf_counter() - t0, qpos.copy()
 
 
 def time_batch(
     model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray, hand: np.ndarray
 ) -> float:
-    """Wall time [s] of the replay through ``Batch.step`` as the loop calls it."""
-    batch = mujoco.batch.Batch(model, 1, 0, persistent=True)
-    batch.bind("qpos")[:] = qpos0
-    batch.bind("qvel")[:] = 0.0
-    stage = mujoco.mjtStage.mjSTAGE_VEL.value
-    batch.forward(stage=stage)
-    b_ctrl, b_xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
-    hm, hs = _hand_ids(model)
-    raw_step = batch._b.step  # as the loop calls it (Batch.step without its checks)
-    t0 = time.perf_counter()
-    for i in range(ctrl.shape[0]):
-        b_ctrl[0] = ctrl[i]
-        b_xfrc[0, hm, :3] = hand[i, 0]
-        b_xfrc[0, hs, :3] = hand[i, 1]
-        raw_step(None, 1, stage)
-    return time.perf_counter() - t0
+    """Wall time [s] of the replay through ``mjb_step`` on a batch of one, as the loop
+    steps it."""
+    wall, _ = _replay_batch(model, qpos0[None], ctrl[:, None], hand[:, None], 0)
+    return wall
 
 
 def check_replay(
@@ -408,8 +425,9 @@ def time_batch_loop(
     case: str, duration: float, n_sim: int, nthread: int = BATCH_THREADS, **overrides: Any
 ) -> BatchBench:
     """``n_sim`` seeds of ``case`` in one batch of the loop, then the same scene stepped bare
-    in one ``mujoco.batch.Batch`` of ``n_sim`` on ``nthread`` threads, replaying every
-    simulation's inputs from the same initial states (side by side, in this order)."""
+    in one batch of ``n_sim`` on ``nthread`` threads (``mjb_step`` from compiled code, as the
+    loop steps it), replaying every simulation's inputs from the same initial states (side
+    by side, in this order)."""
     config = case_config(case, duration=duration, seeds=tuple(range(n_sim)), nthread=nthread,
                          **overrides)
     actors = build_actors(config)
@@ -419,25 +437,10 @@ def time_batch_loop(
     ctrl = np.zeros((n, n_sim, model.nu))
     ctrl[:, :, actors.scene.master.actuators] = tr.tau_master[:n]
     ctrl[:, :, actors.scene.slave.actuators] = tr.tau_slave[:n]
-    f_m = np.ascontiguousarray(tr.force_trainer[:n])
-    f_s = np.ascontiguousarray(tr.force_trainee[:n])
-    batch = mujoco.batch.Batch(model, n_sim, nthread, persistent=True)
-    qpos = batch.bind("qpos")
-    qpos[:] = tr.qpos[0]
-    batch.bind("qvel")[:] = 0.0
-    stage = mujoco.mjtStage.mjSTAGE_VEL.value
-    batch.forward(stage=stage)
-    b_ctrl, b_xfrc = batch.bind("ctrl"), batch.bind("xfrc_applied")
-    hm, hs = _hand_ids(model)
     # n - 1 steps, so the state after them is the loop's last logged row (checked below).
-    raw_step = batch._b.step  # as the loop calls it
-    t0 = time.perf_counter()
-    for i in range(n - 1):
-        b_ctrl[:] = ctrl[i]
-        b_xfrc[:, hm, :3] = f_m[i]
-        b_xfrc[:, hs, :3] = f_s[i]
-        raw_step(None, 1, stage)
-    bare = (time.perf_counter() - t0) * n / max(n - 1, 1)
+    hand = np.stack([tr.force_trainer[: n - 1], tr.force_trainee[: n - 1]], axis=2)
+    wall, qpos = _replay_batch(model, tr.qpos[0], ctrl[: n - 1], hand, nthread)
+    bare = wall * n / max(n - 1, 1)
     worst = float(np.abs(qpos - tr.qpos[n - 1]).max())
     loop_s = result.wall_time * n / max(n - 1, 1)
     return BatchBench(n_sim=n_sim, nthread=nthread, steps=n, timestep_s=actors.h,
@@ -469,12 +472,11 @@ def run_benchmark(
       at the same steps (:attr:`BenchResult.contact_steps_agree`). Holding
       the devices in contact with constant inputs instead would step a different, easier
       trajectory (resting contacts warm-start the solver); replaying the ``qpos`` trajectory
-      would time state resets, not steps. The only Python in the bare loop is three array
-      copies per step, so the ratio loop/bare is what the controllers, filters,
+      would time state resets, not steps. The bare loop is compiled, as the loop is, and does
+      nothing but copy the inputs, so the ratio loop/bare is what the controllers, filters,
       hands, logging and the watchdog cost;
-    * the same replay through ``mujoco.batch.Batch.step(stage=mjSTAGE_VEL)``, which is how the
-      loop calls the physics (a batch of one simulation): the difference to ``mj_step`` is the
-      batch wrapper's own cost;
+    * the same replay through ``mjb_step(stage=mjSTAGE_VEL)`` on a batch of one, which is how
+      the loop steps the physics: the difference to ``mj_step`` is the batch's own cost;
     * with a recording: the loop's wall time plus
       :func:`telehaptic_mj.outputs.recording.record_run` writing the run's ``.rrd``;
     * ``startup``: the time from starting ``telehaptic run --case 3`` to its first step
