@@ -16,7 +16,7 @@ from __future__ import annotations
 import os
 from dataclasses import dataclass
 
-os.environ.setdefault("MUJOCO_GL", "disable")  # no display needed; silences dm_control's GLFW probe
+os.environ.setdefault("MUJOCO_GL", "disable")  # as the package does (telehaptic_mj/__init__)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
