@@ -55,6 +55,13 @@ Clocks: lockstep (simulated time, each side waits for the peer's step: exactly
 reproducible, the same numbers as one process) or paced (the wall clock at 1 kHz, as with a
 real device; the report gives the achieved rate and its jitter).
 
+The sweep (lockstep, case 3's curve) gives per coupling and round trip: the tips' RMS
+tracking error, the largest drift from the master as the slave plays it, the link's lowest
+energy (negative: generated), stable or not (a watchdog stop or a sustained limit cycle),
+and the trainee's felt stiffness [N/mm]: the project's stiffness probe (1 N pulses on the
+slave's tip along +-x, +-y, +-z, the trainer's hand holding the master) through the same
+coupling and channel, as the mean of the six directions and the softest (--no-felt: skip).
+
 exit codes: 0 ok, 2 bad input or a refused handshake's options, 3 a run went unstable or
 its peer was lost or refused (one line says which).
 """
@@ -197,6 +204,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--json", type=options.path, metavar="PATH", help="write the rows as JSON")
     w.add_argument("--out", type=options.path, metavar="DIR",
                    help="draw the figure: DIR/link_delay.png and DIR/link.md")
+    w.add_argument("--no-felt", action="store_true",
+                   help="skip the trainee's felt stiffness (a 6-direction probe through the "
+                        "same coupling and channel per row, about a fifth of a 12 s row's time)")
     w.add_argument("--quiet", action="store_true", help="no line per run")
     w.set_defaults(func=main_sweep)
 
@@ -400,7 +410,7 @@ def main_sweep(args: argparse.Namespace) -> int:
             print(_row_line(row), file=human(args.json), flush=True)
 
     rows = delay_sweep(config, couplings, delays, jitter=args.jitter, loss=args.loss,
-                       burst=args.burst, progress=progress)
+                       burst=args.burst, felt=not args.no_felt, progress=progress)
     summary = {c: first_unstable(rows, c) for c in couplings}
     sweep = {"rows": rows, "first_unstable_round_trip_s": summary,
              "duration_s": args.duration, "seed": args.seed, "compensation": args.compensation}
@@ -421,4 +431,14 @@ def _row_line(r: dict[str, Any]) -> str:
     return (f"{r['coupling']:>14} {1e3 * r['round_trip_s']:6.0f} ms: tracking "
             f"{r['tracking_rms_mm']:6.2f} mm rms, drift max {drift:>6} mm, energy min "
             f"{r['energy_min_J']:+.2e} J, {'stable' if r['stable'] else 'UNSTABLE'}"
-            + ("" if r["failure"] is None else f" ({r['failure']})"))
+            + ("" if r["failure"] is None else f" ({r['failure']})") + _felt_text(r))
+
+
+def _felt_text(r: dict[str, Any]) -> str:
+    """The row's felt stiffness: the mean of the six probe directions and the softest."""
+    if "felt_mean_n_per_mm" not in r:
+        return ""
+    if r["felt_mean_n_per_mm"] is None:
+        return f", felt stiffness: no fit ({r.get('felt_failure')})"
+    return (f", felt {r['felt_mean_n_per_mm']:.3f} N/mm mean of +-x,y,z "
+            f"(softest {r['felt_min_n_per_mm']:.3f})")

@@ -2,7 +2,8 @@
 
 * :func:`link_metrics` — one lockstep run's figures (tracking, drift, energy, stability);
 * :func:`delay_sweep` — those for each coupling and round-trip delay, through a channel
-  with the same jitter and loss both ways;
+  with the same jitter and loss both ways, and the trainee's felt stiffness through the
+  same channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`);
 * :func:`first_unstable` — the smallest delay at which a coupling's run is unstable.
 
 A run is stable when the watchdog never stops it (joint speed, penetration, MuJoCo's
@@ -21,6 +22,7 @@ import numpy as np
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import COUPLINGS, LinkSettings
+from telehaptic_mj.net.felt import felt_stiffness_seeds, felt_summary
 from telehaptic_mj.net.lockstep import LinkResult, run_lockstep
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.sim.metrics import limit_cycle_time
@@ -33,6 +35,8 @@ def _delayed(x: np.ndarray, d: int) -> np.ndarray:
     """x(t - d h), the first row held before the start, (n_steps, n_sim, 3)."""
     if d == 0:
         return x
+    if d >= len(x):  # a run shorter than the delay: nothing has arrived yet
+        return np.repeat(x[:1], len(x), axis=0)
     return np.concatenate([np.repeat(x[:1], d, axis=0), x[: len(x) - d]])
 
 
@@ -86,13 +90,20 @@ def delay_sweep(
     burst: float = 4.0,
     settings: LinkSettings | None = None,
     jitter_buffer: bool = True,
+    felt: bool = True,
     progress: Callable[[str, float, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """One lockstep run per coupling and round-trip delay [s], the same channel both
     ways (one-way delay half the round trip, ``jitter``, ``loss`` in bursts of ``burst``
     packets); the rows of :func:`link_metrics`. ``jitter_buffer``: each side plays packets
     out at the channel's longest one-way delay, delay (1 + jitter) (otherwise the newest
-    packet wins as it arrives, and the reference jumps with the jitter)."""
+    packet wins as it arrives, and the reference jumps with the jitter).
+
+    ``felt``: each row also probes the trainee's felt stiffness through the same coupling
+    and channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`, the row's channel
+    seed, 1 N pulses along +-x, +-y, +-z): ``felt_n_per_mm`` per direction,
+    ``felt_mean_n_per_mm`` their mean and ``felt_min_n_per_mm`` the softest [N/mm] (None
+    if the probe's run stopped before its hold; ``felt_failure`` says why)."""
     base = settings or LinkSettings()
     rows = []
     for name in couplings:
@@ -103,10 +114,23 @@ def delay_sweep(
             res = run_lockstep(config, s, ch, ch)
             row = link_metrics(res)
             row.update(jitter=jitter, loss=loss, burst=burst, playout_s=playout)
+            if felt:
+                row.update(_felt_columns(config, s, ch))
             rows.append(row)
             if progress is not None:
                 progress(name, rtt, row)
     return rows
+
+
+def _felt_columns(config: RunConfig, settings: LinkSettings, channel: ChannelModel
+                  ) -> dict[str, Any]:
+    """The felt-stiffness columns of a row (the first seed's channel)."""
+    k = felt_stiffness_seeds(config, settings, channel, config.seeds[:1])[0]
+    mean, softest = felt_summary(k)
+    return {"felt_n_per_mm": {d: (None if not np.isfinite(v) else v) for d, v in k.items()
+                              if d != "failure"},
+            "felt_mean_n_per_mm": mean, "felt_min_n_per_mm": softest,
+            "felt_failure": k["failure"]}
 
 
 def first_unstable(rows: Sequence[dict[str, Any]], coupling: str) -> float | None:
