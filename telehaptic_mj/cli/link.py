@@ -148,6 +148,30 @@ def _burst(text: str) -> float:
     return v
 
 
+MAX_SEEDS = 64
+"""The most seeds one link sweep takes (they run as one batch)."""
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    """Seeds as ``A..B`` (A to B, both in) or as ``telehaptic sweep --seeds`` takes them
+    (comma-separated integers >= 0); each at most once."""
+    from telehaptic_mj.cli.sweep import _seeds
+
+    if ".." in text:
+        lo, _, hi = text.partition("..")
+        a, b = options.seed(lo.strip()), options.seed(hi.strip())
+        if b < a:
+            raise argparse.ArgumentTypeError(f"seed range {text!r}: the end is below the start")
+        out = tuple(range(a, b + 1))
+    else:
+        out = _seeds(text)
+    if len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"a seed appears twice in {text!r}; each runs once")
+    if len(out) > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"{len(out)} seeds in {text!r}: at most {MAX_SEEDS}")
+    return out
+
+
 def _fraction(kind: str, below_one: bool = False):
     def parse(text: str) -> float:
         v = options.number(kind, strict=False)(text)
@@ -189,7 +213,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     w.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP)
-    w.add_argument("--seed", type=options.seed, default=0, metavar="N")
+    seeds = w.add_mutually_exclusive_group()
+    seeds.add_argument("--seeds", type=_seed_list, default=(0,), metavar="A..B|N,...",
+                       help="seeds, a range A..B (both ends in) or a comma list (default 0): "
+                            "each seed draws its own trainee and channel; a row gives the mean "
+                            "and the worst seed, stable only if every seed is")
+    seeds.add_argument("--seed", type=lambda t: (options.seed(t),), dest="seeds",
+                       metavar="N", help="one seed (the same as --seeds N)")
     w.add_argument("--compensation", choices=("none", "rls"), default="none",
                    help="the slave's compensation in every run (default none)")
     w.add_argument("--delays", default="0,50,100,200,400,700,1000", metavar="MS,...",
@@ -402,8 +432,17 @@ def main_sweep(args: argparse.Namespace) -> int:
     for c in couplings:
         if c not in COUPLINGS:
             raise OptionError(f"--couplings: unknown {c!r}; choose from {', '.join(COUPLINGS)}")
-    config = case_config("3", duration=args.duration, seeds=(args.seed,),
+    if args.duration * len(args.seeds) > options.MAX_SIMULATED:
+        raise OptionError(
+            f"--duration {args.duration:g} s x {len(args.seeds)} seeds: at most "
+            f"{options.MAX_SIMULATED:g} simulated seconds per run (the traces are held in "
+            "memory); use fewer seeds")
+    config = case_config("3", duration=args.duration, seeds=args.seeds,
                          compensation=args.compensation)
+
+    if len(args.seeds) > 1 and not args.quiet:
+        print(f"seeds {', '.join(map(str, args.seeds))}: each figure is the mean over the "
+              "seeds, the worst seed's in brackets", file=human(args.json))
 
     def progress(name: str, rtt: float, row: dict[str, Any]) -> None:
         if not args.quiet:
@@ -413,7 +452,8 @@ def main_sweep(args: argparse.Namespace) -> int:
                        burst=args.burst, felt=not args.no_felt, progress=progress)
     summary = {c: first_unstable(rows, c) for c in couplings}
     sweep = {"rows": rows, "first_unstable_round_trip_s": summary,
-             "duration_s": args.duration, "seed": args.seed, "compensation": args.compensation}
+             "duration_s": args.duration, "seeds": list(args.seeds),
+             "compensation": args.compensation}
     if args.json is not None:
         write_json("--json", args.json, sweep)
     if args.out is not None:
@@ -427,10 +467,21 @@ def main_sweep(args: argparse.Namespace) -> int:
 
 
 def _row_line(r: dict[str, Any]) -> str:
-    drift = "-" if r["drift_max_mm"] is None else f"{r['drift_max_mm']:.2f}"
+    """A row as one line; with several seeds the mean, the worst seed in brackets."""
+    several = len(r.get("seeds", ())) > 1
+
+    def cell(key: str, fmt: str) -> str:
+        v = r.get(key)
+        text = "-" if v is None else format(v, fmt)
+        if several:
+            w = r.get(key + "_worst")
+            text += " (" + ("-" if w is None else format(w, fmt)) + ")"
+        return text
+
     return (f"{r['coupling']:>14} {1e3 * r['round_trip_s']:6.0f} ms: tracking "
-            f"{r['tracking_rms_mm']:6.2f} mm rms, drift max {drift:>6} mm, energy min "
-            f"{r['energy_min_J']:+.2e} J, {'stable' if r['stable'] else 'UNSTABLE'}"
+            f"{cell('tracking_rms_mm', '6.2f')} mm rms, drift max {cell('drift_max_mm', '6.2f')} "
+            f"mm, energy min {cell('energy_min_J', '+.2e')} J, "
+            f"{'stable' if r['stable'] else 'UNSTABLE'}"
             + ("" if r["failure"] is None else f" ({r['failure']})") + _felt_text(r))
 
 

@@ -1,6 +1,7 @@
 """The link against delay: every coupling over a range of round-trip delays.
 
 * :func:`link_metrics` — one lockstep run's figures (tracking, drift, energy, stability);
+* :func:`combine_seeds` — a row from several seeds' figures: the mean and the worst seed;
 * :func:`delay_sweep` — those for each coupling and round-trip delay, through a channel
   with the same jitter and loss both ways, and the trainee's felt stiffness through the
   same channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`);
@@ -40,8 +41,8 @@ def _delayed(x: np.ndarray, d: int) -> np.ndarray:
     return np.concatenate([np.repeat(x[:1], d, axis=0), x[: len(x) - d]])
 
 
-def link_metrics(res: LinkResult) -> dict[str, Any]:
-    """One run's figures (first simulation's seed; SI units but mm in the names' _mm):
+def link_metrics(res: LinkResult, sim: int = 0) -> dict[str, Any]:
+    """One run's figures for its simulation ``sim`` (SI units but mm in the names' _mm):
 
     tracking_rms_mm — RMS |x_master(t) - x_slave(t)| of the true tips over the run;
     drift_rms_mm, drift_max_mm — the same against the master's tip as the slave's side
@@ -53,15 +54,17 @@ def link_metrics(res: LinkResult) -> dict[str, Any]:
     tr = res.trace
     h = float(tr.time[1] - tr.time[0]) if len(tr.time) > 1 else 1e-3
     d = int(round(max(res.forward.delay, res.settings.playout) / h))
-    tm, ts = tr.tip_master[:, :1], tr.tip_slave[:, :1]
+    k = slice(sim, sim + 1)
+    tm, ts = tr.tip_master[:, k], tr.tip_slave[:, k]
     err = np.linalg.norm(tm - ts, axis=-1)
     drift = np.linalg.norm(_delayed(tm, d) - ts, axis=-1)[d:]
-    energy = tr.energy()[:, 0]
-    lc_s = limit_cycle_time(tr.tau_slave[:, :1], PHANTOM_15.torque_limit_array, h)[0]
-    lc_m = limit_cycle_time(tr.tau_master[:, :1], PHANTOM_DESKTOP.torque_limit_array, h)[0]
+    energy = tr.energy()[:, sim]
+    lc_s = limit_cycle_time(tr.tau_slave[:, k], PHANTOM_15.torque_limit_array, h)[0]
+    lc_m = limit_cycle_time(tr.tau_master[:, k], PHANTOM_DESKTOP.torque_limit_array, h)[0]
     lc = np.nanmin([lc_s, lc_m]) if np.isfinite([lc_s, lc_m]).any() else None
     return {
         "coupling": res.settings.coupling,
+        "seed": int(res.config.seeds[sim]),
         "round_trip_s": res.forward.delay + res.backward.delay,
         "steps_done": int(tr.steps_done),
         "tracking_rms_mm": 1e3 * float(np.sqrt(np.mean(err**2))),
@@ -69,16 +72,70 @@ def link_metrics(res: LinkResult) -> dict[str, Any]:
         "drift_max_mm": 1e3 * float(drift.max()) if drift.size else None,
         "energy_min_J": float(energy.min()),
         "energy_end_J": float(energy[-1]),
-        "force_master_max_N": float(np.linalg.norm(tr.force_master[:, 0], axis=-1).max()),
-        "force_slave_max_N": float(np.linalg.norm(tr.force_slave[:, 0], axis=-1).max()),
+        "force_master_max_N": float(np.linalg.norm(tr.force_master[:, sim], axis=-1).max()),
+        "force_slave_max_N": float(np.linalg.norm(tr.force_slave[:, sim], axis=-1).max()),
         "limit_cycle_s": None if lc is None else float(lc),
         "failure": None if res.failure is None else f"{res.failed_side}: {res.failure}",
         "stable": res.failure is None and lc is None,
-        "packets_accepted": res.counts_slave[0].accepted,
-        "packets_dropped": res.counts_slave[0].dropped(),
-        "silent_events": sum(1 for e in res.events if e[3] == "silent"),
+        "packets_accepted": res.counts_slave[sim].accepted,
+        "packets_dropped": res.counts_slave[sim].dropped(),
+        "silent_events": sum(1 for e in res.events if e[3] == "silent" and e[2] == sim),
         "wall_s": res.wall_time,
     }
+
+
+_MEAN = ("tracking_rms_mm", "drift_rms_mm", "drift_max_mm", "energy_min_J", "energy_end_J",
+         "felt_mean_n_per_mm")
+_WORST = {"tracking_rms_mm": max, "drift_max_mm": max, "energy_min_J": min,
+          "felt_min_n_per_mm": min}
+
+
+def combine_seeds(per_seed: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """One row from the rows of the same run's seeds: each of :data:`_MEAN` the mean over
+    the seeds; ``*_worst`` the worst seed's (largest tracking error and drift, lowest
+    energy); ``felt_min_n_per_mm`` the softest over every seed and direction,
+    ``felt_n_per_mm`` each direction's mean over the seeds; the force maxima the largest,
+    ``steps_done`` the fewest, ``limit_cycle_s`` the earliest, the packet counts and
+    silences summed; ``stable`` only if every seed is; ``failure`` the first seed's that
+    failed; ``per_seed`` the rows themselves. A figure that is None for some seed (a drift
+    over a run shorter than the delay, a felt stiffness without a fit) is None in the
+    row."""
+    first = per_seed[0]
+    row: dict[str, Any] = {k: first[k] for k in ("coupling", "round_trip_s", "wall_s")}
+    row["seeds"] = [r["seed"] for r in per_seed]
+
+    def values(key: str) -> list[float] | None:
+        v = [r.get(key) for r in per_seed]
+        return None if any(x is None for x in v) else v
+
+    for key in _MEAN:
+        if key in first:
+            v = values(key)
+            row[key] = None if v is None else float(np.mean(v))
+    for key, worst in _WORST.items():
+        if key in first:
+            v = values(key)
+            row[key + "_worst" if key != "felt_min_n_per_mm" else key] = (
+                None if v is None else float(worst(v)))
+    if "felt_n_per_mm" in first:
+        dirs = first["felt_n_per_mm"]
+        row["felt_n_per_mm"] = {d: None if any(r["felt_n_per_mm"][d] is None for r in per_seed)
+                                else float(np.mean([r["felt_n_per_mm"][d] for r in per_seed]))
+                                for d in dirs}
+    row["steps_done"] = min(r["steps_done"] for r in per_seed)
+    for key in ("force_master_max_N", "force_slave_max_N"):
+        row[key] = max(r[key] for r in per_seed)
+    lcs = [r["limit_cycle_s"] for r in per_seed if r["limit_cycle_s"] is not None]
+    row["limit_cycle_s"] = min(lcs) if lcs else None
+    for key in ("packets_accepted", "packets_dropped", "silent_events"):
+        row[key] = sum(r[key] for r in per_seed)
+    row["stable"] = all(r["stable"] for r in per_seed)
+    row["failure"] = next((r["failure"] for r in per_seed if r["failure"] is not None), None)
+    if "felt_failure" in first:
+        row["felt_failure"] = next((r["felt_failure"] for r in per_seed
+                                    if r["felt_failure"] is not None), None)
+    row["per_seed"] = list(per_seed)
+    return row
 
 
 def delay_sweep(
@@ -95,13 +152,19 @@ def delay_sweep(
 ) -> list[dict[str, Any]]:
     """One lockstep run per coupling and round-trip delay [s], the same channel both
     ways (one-way delay half the round trip, ``jitter``, ``loss`` in bursts of ``burst``
-    packets); the rows of :func:`link_metrics`. ``jitter_buffer``: each side plays packets
-    out at the channel's longest one-way delay, delay (1 + jitter) (otherwise the newest
-    packet wins as it arrives, and the reference jumps with the jitter).
+    packets), every seed of ``config`` in it (each seed draws its own trainee and its own
+    channel); the rows of :func:`combine_seeds` over :func:`link_metrics`.
+    ``jitter_buffer``: each side plays packets out at the channel's longest one-way delay,
+    delay (1 + jitter) (otherwise the newest packet wins as it arrives, and the reference
+    jumps with the jitter).
+
+    The seeds run as one batch, each as it would alone; a watchdog stop ends a batch for
+    all its simulations, so a row whose batch stopped runs each seed again alone, and
+    every seed's figures are its own run's.
 
     ``felt``: each row also probes the trainee's felt stiffness through the same coupling
-    and channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`, the row's channel
-    seed, 1 N pulses along +-x, +-y, +-z): ``felt_n_per_mm`` per direction,
+    and channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`, each seed's channel,
+    1 N pulses along +-x, +-y, +-z): per seed ``felt_n_per_mm`` per direction,
     ``felt_mean_n_per_mm`` their mean and ``felt_min_n_per_mm`` the softest [N/mm] (None
     if the probe's run stopped before its hold; ``felt_failure`` says why)."""
     base = settings or LinkSettings()
@@ -112,20 +175,26 @@ def delay_sweep(
             playout = ch.delay * (1.0 + ch.jitter) if jitter_buffer else 0.0
             s = dataclasses.replace(base, coupling=name, playout=playout)
             res = run_lockstep(config, s, ch, ch)
-            row = link_metrics(res)
-            row.update(jitter=jitter, loss=loss, burst=burst, playout_s=playout)
+            if res.failure is not None and len(config.seeds) > 1:
+                per_seed = [link_metrics(run_lockstep(
+                    dataclasses.replace(config, seeds=(seed,)), s, ch, ch))
+                    for seed in config.seeds]
+            else:
+                per_seed = [link_metrics(res, a) for a in range(len(config.seeds))]
             if felt:
-                row.update(_felt_columns(config, s, ch))
+                for r, k in zip(per_seed, felt_stiffness_seeds(config, s, ch, config.seeds),
+                                strict=True):
+                    r.update(_felt_columns(k))
+            row = combine_seeds(per_seed)
+            row.update(jitter=jitter, loss=loss, burst=burst, playout_s=playout)
             rows.append(row)
             if progress is not None:
                 progress(name, rtt, row)
     return rows
 
 
-def _felt_columns(config: RunConfig, settings: LinkSettings, channel: ChannelModel
-                  ) -> dict[str, Any]:
-    """The felt-stiffness columns of a row (the first seed's channel)."""
-    k = felt_stiffness_seeds(config, settings, channel, config.seeds[:1])[0]
+def _felt_columns(k: dict[str, Any]) -> dict[str, Any]:
+    """The felt-stiffness columns of one seed from its probe's result."""
     mean, softest = felt_summary(k)
     return {"felt_n_per_mm": {d: (None if not np.isfinite(v) else v) for d, v in k.items()
                               if d != "failure"},

@@ -70,6 +70,14 @@ def figure_link_delay(rows: Sequence[dict[str, Any]]) -> Figure:
     return fig
 
 
+def _seeds_text(sweep: dict[str, Any]) -> str:
+    seeds = sweep.get("seeds", [sweep.get("seed", "?")])
+    if len(seeds) == 1:
+        return f"seed {seeds[0]}"
+    return (f"seeds {', '.join(map(str, seeds))} (each figure the mean over the seeds, "
+            "a run unstable if any seed is)")
+
+
 def write_link_figure(out_dir: str | Path, sweep: dict[str, Any]) -> list[Path]:
     """``link_delay.png`` and ``link.md`` in ``out_dir`` from a ``telehaptic link sweep``
     JSON (its ``rows``)."""
@@ -81,7 +89,7 @@ def write_link_figure(out_dir: str | Path, sweep: dict[str, Any]) -> list[Path]:
     lines = [
         "# The networked link against delay", "",
         "![link against delay](link_delay.png)", "",
-        f"Lockstep runs of {sweep.get('duration_s', '?')} s, seed {sweep.get('seed', '?')}, "
+        f"Lockstep runs of {sweep.get('duration_s', '?')} s, {_seeds_text(sweep)}, "
         f"slave compensation {sweep.get('compensation', '?')}; each direction delayed by half "
         f"the round trip, +-{100 * r0['jitter']:g} % uniform jitter, {100 * r0['loss']:g} % "
         f"loss in bursts of {r0['burst']:g} packets, a jitter buffer at the longest one-way "
