@@ -108,6 +108,11 @@ def _common(p: argparse.ArgumentParser) -> None:
                    metavar="MS", help="no packet for this long: the peer is silent (100)")
     p.add_argument("--ramp", type=_ms("ramp"), default=100.0, metavar="MS",
                    help="the link force's ramp to zero when the peer is silent (100)")
+    p.add_argument("--predict", choices=("none", "model"), default="none",
+                   help="what the master feels of the slave: its force as the packets say "
+                        "(none, default), or the force of the slave the master predicts "
+                        "across the delay with the slave's RLS model (model; for "
+                        "position-force, tdpa, tdpa-ref; needs the jitter buffer)")
 
 
 def _side_options(p: argparse.ArgumentParser) -> None:
@@ -234,6 +239,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--json", type=options.path, metavar="PATH", help="write the rows as JSON")
     w.add_argument("--out", type=options.path, metavar="DIR",
                    help="draw the figure: DIR/link_delay.png and DIR/link.md")
+    w.add_argument("--predict", default="none", metavar="P,...",
+                   help="none, model or none,model: run the couplings whose master feels "
+                        "the slave's force (position-force, tdpa, tdpa-ref) also with the "
+                        "master's model of the slave predicting across the delay, same seeds "
+                        "and channels (default none)")
     w.add_argument("--no-felt", action="store_true",
                    help="skip the trainee's felt stiffness (a 6-direction probe through the "
                         "same coupling and channel per row, about a fifth of a 12 s row's time)")
@@ -255,8 +265,25 @@ def _config(args: argparse.Namespace):
                            burst=args.burst, duplicate=args.duplicate)
     playout = 0.0 if args.no_jitter_buffer else channel.delay * (1.0 + channel.jitter)
     settings = LinkSettings(coupling=args.coupling, wave_impedance=args.wave_b,
-                            silence=args.silence / 1e3, ramp=args.ramp / 1e3, playout=playout)
+                            silence=args.silence / 1e3, ramp=args.ramp / 1e3, playout=playout,
+                            predict=args.predict)
+    _check_predict(settings, args.no_jitter_buffer and channel.delay > 0)
     return config, settings, channel
+
+
+def _check_predict(settings: Any, no_buffer: bool) -> None:
+    """--predict's one-line refusals: a coupling it does not apply to, no jitter buffer."""
+    from telehaptic_mj.net.predict import check_predict
+
+    try:
+        check_predict(settings)
+    except OptionError as exc:
+        raise OptionError(f"--predict {settings.predict} --coupling {settings.coupling}: "
+                          f"{exc}") from None
+    if settings.predict != "none" and no_buffer:
+        raise OptionError("--predict model --no-jitter-buffer: the predictor takes the "
+                          "slave's forward delay as the jitter buffer's playout; keep the "
+                          "buffer")
 
 
 def _digest(args: argparse.Namespace, config: Any, settings: Any, channel: Any) -> bytes:
@@ -364,7 +391,7 @@ def _forwarded(args: argparse.Namespace) -> list[str]:
            "--delay", repr(args.delay), "--jitter", repr(args.jitter), "--loss",
            repr(args.loss), "--burst", repr(args.burst), "--duplicate", repr(args.duplicate),
            "--wave-b", repr(args.wave_b), "--silence", repr(args.silence), "--ramp",
-           repr(args.ramp), "--clock", args.clock]
+           repr(args.ramp), "--clock", args.clock, "--predict", args.predict]
     if args.no_jitter_buffer:
         out.append("--no-jitter-buffer")
     return out
@@ -432,6 +459,14 @@ def main_sweep(args: argparse.Namespace) -> int:
     for c in couplings:
         if c not in COUPLINGS:
             raise OptionError(f"--couplings: unknown {c!r}; choose from {', '.join(COUPLINGS)}")
+    predicts = [p.strip() for p in args.predict.split(",") if p.strip()]
+    if not predicts or any(p not in ("none", "model") for p in predicts) or len(
+            set(predicts)) != len(predicts):
+        raise OptionError(f"--predict {args.predict!r}: none, model or none,model")
+    if "model" in predicts and not any(c in ("position-force", "tdpa", "tdpa-ref")
+                                       for c in couplings):
+        raise OptionError("--predict model: none of --couplings feels the slave's force "
+                          "(position-force, tdpa, tdpa-ref)")
     if args.duration * len(args.seeds) > options.MAX_SIMULATED:
         raise OptionError(
             f"--duration {args.duration:g} s x {len(args.seeds)} seeds: at most "
@@ -449,8 +484,10 @@ def main_sweep(args: argparse.Namespace) -> int:
             print(_row_line(row), file=human(args.json), flush=True)
 
     rows = delay_sweep(config, couplings, delays, jitter=args.jitter, loss=args.loss,
-                       burst=args.burst, felt=not args.no_felt, progress=progress)
-    summary = {c: first_unstable(rows, c) for c in couplings}
+                       burst=args.burst, felt=not args.no_felt, predicts=predicts,
+                       progress=progress)
+    summary = {_label(c, p): first_unstable(rows, c, p)
+               for c, p in dict.fromkeys((r["coupling"], r["predict"]) for r in rows)}
     sweep = {"rows": rows, "first_unstable_round_trip_s": summary,
              "duration_s": args.duration, "seeds": list(args.seeds),
              "compensation": args.compensation}
@@ -478,11 +515,17 @@ def _row_line(r: dict[str, Any]) -> str:
             text += " (" + ("-" if w is None else format(w, fmt)) + ")"
         return text
 
-    return (f"{r['coupling']:>14} {1e3 * r['round_trip_s']:6.0f} ms: tracking "
+    return (f"{_label(r['coupling'], r.get('predict', 'none')):>20} "
+            f"{1e3 * r['round_trip_s']:6.0f} ms: tracking "
             f"{cell('tracking_rms_mm', '6.2f')} mm rms, drift max {cell('drift_max_mm', '6.2f')} "
             f"mm, energy min {cell('energy_min_J', '+.2e')} J, "
             f"{'stable' if r['stable'] else 'UNSTABLE'}"
             + ("" if r["failure"] is None else f" ({r['failure']})") + _felt_text(r))
+
+
+def _label(coupling: str, predict: str) -> str:
+    """A coupling's name, with ``+model`` when the master predicts the slave."""
+    return coupling if predict == "none" else f"{coupling}+{predict}"
 
 
 def _felt_text(r: dict[str, Any]) -> str:

@@ -65,6 +65,11 @@ class LinkSettings:
     master_damping: float = 5.0
     """[N s/m] ``tdpa-ref``: the damping the trainer feels at the master, the energy source
     of the link (the trainer's work against it is what the slave may spend)."""
+    predict: str = "none"
+    """What the master feels of the slave: ``"none"``, the slave's force as its latest
+    packet says, or ``"model"``, the force of the slave the master predicts across the
+    delay (:class:`telehaptic_mj.net.predict.SlavePredictor`; the couplings of
+    :data:`telehaptic_mj.net.predict.PREDICTABLE`)."""
 
     def __post_init__(self) -> None:
         if self.coupling not in COUPLINGS:
@@ -202,6 +207,9 @@ class Coupling:
         self.alpha = 1.0 - np.exp(-2.0 * np.pi * fc * h) if fc > 0 else 1.0
         self.felt = np.zeros((n_sim, 3))
         """The master's low-passed feedback (a force [N] or a wave)."""
+        self.predictor = None
+        """A :class:`telehaptic_mj.net.predict.SlavePredictor` whose force the master
+        feels instead of the packet's (None: the packet's)."""
 
     def _low_pass(self, x: np.ndarray) -> np.ndarray:
         self.felt += self.alpha * (x - self.felt)
@@ -254,7 +262,8 @@ class PositionForceCoupling(Coupling):
     bilateral = True
 
     def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
-        return -self.s.force_scale * self._low_pass(inbox.f)
+        f = inbox.f if self.predictor is None else self.predictor.feedback(x_m, inbox)
+        return -self.s.force_scale * self._low_pass(f)
 
 
 class PassivityCoupling(PositionForceCoupling):

@@ -26,6 +26,7 @@ from telehaptic_mj.control.sensing import torque_quantum
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
+from telehaptic_mj.net.predict import SlavePredictor, check_predict
 from telehaptic_mj.sim.actors import Actors
 from telehaptic_mj.sim.loop import Watchdog
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
@@ -193,6 +194,12 @@ class MasterSide(_Side):
 
     role = "master"
 
+    def __init__(self, actors: Actors, settings: LinkSettings) -> None:
+        super().__init__(actors, settings)
+        check_predict(settings)
+        if settings.predict == "model":
+            self.coupling.predictor = SlavePredictor(actors, settings)
+
     def compute(self, step: int) -> None:
         """Step 2: the trainer's hand and the master's torques, from the inbox."""
         self.actors.trainer.force(step, self.tip, self.vtip, self.hand_force)
@@ -220,6 +227,11 @@ class SlaveSide(_Side):
         self.alpha = self.chain.alpha
         self.kp = np.asarray(actors.config.gains.kp, dtype=float)
         self._ik = closedform.IKKernel(self.params, self.n)
+        check_predict(settings)
+        self.sends_model = settings.predict == "model" and actors.config.compensation == "rls"
+        """Whether the packets carry the RLS filters' coefficients, one joint per step in
+        the (here unused) wave fields: [a1, a2, b1] in w, b2 in e_wave, joint seq mod 3
+        (:mod:`telehaptic_mj.net.predict`)."""
 
     def _tip_stiffness(self) -> np.ndarray:
         """The servo's stiffness at the tip, J^-T Kp J^-1 (n_sim, 3, 3) [N/m], at the sensed
@@ -263,3 +275,7 @@ class SlaveSide(_Side):
             self.tau[:] = _saturate_quantise(t, self.limit, self.quantum)
         self.link_force[:] = f2
         c.slave_sent(f2, self.v_sensed)
+        if self.sends_model:
+            coef = self.controller.compensator.coefficients()[:, step % 3]
+            c.out_w[:] = coef[:, :3]
+            c.out_e_wave[:] = coef[:, 3]

@@ -7,6 +7,9 @@
   same channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`);
 * :func:`first_unstable` — the smallest delay at which a coupling's run is unstable.
 
+With ``predicts`` the sweep runs the bilateral couplings once more with the master's
+prediction of the slave (:mod:`telehaptic_mj.net.predict`), on the same seeds and channels.
+
 A run is stable when the watchdog never stops it (joint speed, penetration, MuJoCo's
 state) and neither device's torque shows a sustained limit cycle
 (:func:`telehaptic_mj.sim.metrics.limit_cycle_time`).
@@ -21,10 +24,12 @@ from typing import Any
 import numpy as np
 
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP
+from telehaptic_mj.errors import OptionError
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import COUPLINGS, LinkSettings
 from telehaptic_mj.net.felt import felt_stiffness_seeds, felt_summary
 from telehaptic_mj.net.lockstep import LinkResult, run_lockstep
+from telehaptic_mj.net.predict import PREDICTABLE
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.sim.metrics import limit_cycle_time
 
@@ -148,6 +153,7 @@ def delay_sweep(
     settings: LinkSettings | None = None,
     jitter_buffer: bool = True,
     felt: bool = True,
+    predicts: Sequence[str] = ("none",),
     progress: Callable[[str, float, dict[str, Any]], None] | None = None,
 ) -> list[dict[str, Any]]:
     """One lockstep run per coupling and round-trip delay [s], the same channel both
@@ -166,14 +172,25 @@ def delay_sweep(
     and channel (:func:`telehaptic_mj.net.felt.felt_stiffness_seeds`, each seed's channel,
     1 N pulses along +-x, +-y, +-z): per seed ``felt_n_per_mm`` per direction,
     ``felt_mean_n_per_mm`` their mean and ``felt_min_n_per_mm`` the softest [N/mm] (None
-    if the probe's run stopped before its hold; ``felt_failure`` says why)."""
+    if the probe's run stopped before its hold; ``felt_failure`` says why).
+
+    ``predicts``: each coupling once per prediction (``"none"``, ``"model"``:
+    :mod:`telehaptic_mj.net.predict`), ``"model"`` only for the couplings of
+    :data:`telehaptic_mj.net.predict.PREDICTABLE`, with the same seeds and channels; the
+    row's ``predict`` says which. The model takes the slave's forward delay as the
+    playout, so it needs ``jitter_buffer`` (or no delay)."""
     base = settings or LinkSettings()
     rows = []
-    for name in couplings:
+    runs = [(name, p) for name in couplings for p in predicts
+            if p == "none" or name in PREDICTABLE]
+    for name, predict in runs:
         for rtt in round_trips:
             ch = ChannelModel(delay=rtt / 2.0, jitter=jitter, loss=loss, burst=burst)
             playout = ch.delay * (1.0 + ch.jitter) if jitter_buffer else 0.0
-            s = dataclasses.replace(base, coupling=name, playout=playout)
+            if predict != "none" and not jitter_buffer and rtt > 0:
+                raise OptionError("the slave predictor needs the jitter buffer (its forward "
+                                  "delay is the playout)")
+            s = dataclasses.replace(base, coupling=name, playout=playout, predict=predict)
             res = run_lockstep(config, s, ch, ch)
             if res.failure is not None and len(config.seeds) > 1:
                 per_seed = [link_metrics(run_lockstep(
@@ -186,7 +203,8 @@ def delay_sweep(
                                 strict=True):
                     r.update(_felt_columns(k))
             row = combine_seeds(per_seed)
-            row.update(jitter=jitter, loss=loss, burst=burst, playout_s=playout)
+            row.update(predict=predict, jitter=jitter, loss=loss, burst=burst,
+                       playout_s=playout)
             rows.append(row)
             if progress is not None:
                 progress(name, rtt, row)
@@ -202,7 +220,10 @@ def _felt_columns(k: dict[str, Any]) -> dict[str, Any]:
             "felt_failure": k["failure"]}
 
 
-def first_unstable(rows: Sequence[dict[str, Any]], coupling: str) -> float | None:
-    """The smallest round trip [s] at which ``coupling``'s run is unstable (None: none)."""
-    bad = [r["round_trip_s"] for r in rows if r["coupling"] == coupling and not r["stable"]]
+def first_unstable(rows: Sequence[dict[str, Any]], coupling: str, predict: str = "none"
+                   ) -> float | None:
+    """The smallest round trip [s] at which ``coupling``'s run with ``predict`` is unstable
+    (None: none)."""
+    bad = [r["round_trip_s"] for r in rows if r["coupling"] == coupling
+           and r.get("predict", "none") == predict and not r["stable"]]
     return min(bad) if bad else None

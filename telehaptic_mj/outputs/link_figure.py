@@ -26,7 +26,8 @@ def figure_link_delay(rows: Sequence[dict[str, Any]]) -> Figure:
     generated), and, when the rows have it, the trainee's felt stiffness [N/mm] (the mean
     of the probe's six directions, solid; the softest, dotted) with the slave PHANToM's
     1.86 N/mm as a reference line; a cross marks an unstable run (watchdog or limit
-    cycle)."""
+    cycle). One line per coupling, dashed for its runs with the master predicting the
+    slave (the rows' ``predict``)."""
     panels = [("tracking_rms_mm", "tracking error, RMS [mm]"),
               ("drift_max_mm", "drift from the delayed master, max [mm]"),
               ("energy_min_J", "link energy, lowest [J]")]
@@ -34,19 +35,23 @@ def figure_link_delay(rows: Sequence[dict[str, Any]]) -> Figure:
         panels.append(("felt_mean_n_per_mm", "felt stiffness [N/mm] (dotted: softest)"))
     fig = Figure(figsize=(3.5 * len(panels), 3.4), layout="constrained")
     axes = fig.subplots(1, len(panels))
-    names = list(dict.fromkeys(r["coupling"] for r in rows))
+    lines = list(dict.fromkeys((r["coupling"], r.get("predict", "none")) for r in rows))
     for ax, (key, label) in zip(axes, panels, strict=True):
-        for name in names:
-            rs = sorted((r for r in rows if r["coupling"] == name),
+        for name, predict in lines:
+            rs = sorted((r for r in rows if r["coupling"] == name
+                         and r.get("predict", "none") == predict),
                         key=lambda r: r["round_trip_s"])
             x = [1e3 * r["round_trip_s"] for r in rs]
             y = [float("nan") if r.get(key) is None else r[key] for r in rs]
             color = COLORS.get(name, "0.3")
-            ax.plot(x, y, marker="o", markersize=3, color=color, label=name)
+            plain = predict == "none"
+            ax.plot(x, y, marker="o" if plain else "s", markersize=3, color=color,
+                    linestyle="-" if plain else "--",
+                    label=name if plain else f"{name} + {predict}")
             if key == "felt_mean_n_per_mm":
                 soft = [float("nan") if r.get("felt_min_n_per_mm") is None
                         else r["felt_min_n_per_mm"] for r in rs]
-                ax.plot(x, soft, linestyle=":", color=color)
+                ax.plot(x, soft, linestyle=":", color=color, alpha=1.0 if plain else 0.5)
             bad = [(xi, yi) for xi, yi, r in zip(x, y, rs, strict=True) if not r["stable"]]
             if bad:
                 ax.plot(*zip(*bad, strict=True), linestyle="none", marker="x", markersize=8,
@@ -108,6 +113,8 @@ def write_link_figure(out_dir: str | Path, sweep: dict[str, Any]) -> list[Path]:
         for r in felt:
             m, lo = r["felt_mean_n_per_mm"], r["felt_min_n_per_mm"]
             cell = "no fit" if m is None else f"{m:.3f} / {lo:.3f}"
-            lines.append(f"| {r['coupling']} | {1e3 * r['round_trip_s']:g} ms | {cell} |")
+            name = r["coupling"] + ("" if r.get("predict", "none") == "none"
+                                    else f" + {r['predict']}")
+            lines.append(f"| {name} | {1e3 * r['round_trip_s']:g} ms | {cell} |")
     md = atomic_write_bytes(out / "link.md", ("\n".join(lines) + "\n").encode())
     return [png, md]

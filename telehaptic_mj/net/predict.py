@@ -1,0 +1,178 @@
+"""Model-mediated feedback across the delay: the master predicts the slave (a Smith predictor).
+
+* :class:`SlavePredictor` — on the master's side, a model of the slave's servo loop, driven
+  by the master's own sensed tip as the slave will get it, so the master feels the force
+  of the slave it predicts instead of the one the slave had a round trip ago;
+* :data:`PREDICTS`, :data:`PREDICTABLE` — the options and the couplings they apply to.
+
+The model is the slave's RLS model (:class:`telehaptic_mj.control.compensators.
+RLSCompensation`): per joint the ARX(2, 2, 1) model
+
+    e(t) = -a1 e(t-1) - a2 e(t-2) + b1 d(t-1) + b2 d(t-2),  e = theta_ref - theta,
+
+of the joint's response to its torque d, read as the joint's own dynamics,
+
+    theta(t+1) = -a1 theta(t) - a2 theta(t-1) - b1 d(t) - b2 d(t-1),
+
+closed by the slave's PD servo on the slave's inverse kinematics of the master's tip,
+d = Kp (theta_ref - theta) + Kd (dtheta_ref - dtheta) (gravity taken as compensated,
+the RLS correction itself left out), and the link's force on the slave's tip
+F^ = J(theta)^-T d. The coefficients start at the filters' prior (the Chapter 3 model of
+each joint with the nominal hand at the tip, what both sides know from the shared
+configuration); with the slave's RLS on, the slave sends its filters' current
+coefficients back, one joint per packet in the state packet's wave fields (unused by the
+couplings this applies to), and the model takes them as they come.
+
+The feedback is the Smith predictor's (Smith 1957; in teleoperation the local model of the
+remote side is the model-mediated idea, Mitra & Niemeyer 2008, surveyed by Passenberg,
+Peer & Buss 2010):
+
+    F_fb(i) = F^(i) + [F_s(k) - F^(k - P)],
+
+F^(i) the model's force at master step i (the slave's force at i + P, P the forward playout
+delay, once it has the master's tip of step i), F_s(k) the slave's force in its newest
+packet (sent at its step k) and F^(k - P) what the model said of that same slave step.
+With a perfect model and no trainee the bracket is zero and the master feels the slave
+without the delay; the trainee's push and the model's errors come through the bracket,
+a one-way delay late.
+
+Passivity: the prediction changes only what the master is told to feel. The energy
+observers still book the real port flows (the force each device really gets against its
+sensed velocity) and the passivity controllers still limit each port's output to the
+energy the other port reported, so ``tdpa`` and ``tdpa-ref`` keep their guarantee; the
+predicted force can do work on the master that the slave's port did not put in, and the
+master's controller then takes it out (it acts more, not less).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from telehaptic_mj.devices import closedform
+from telehaptic_mj.errors import OptionError
+from telehaptic_mj.net.couplings import Inbox, LinkSettings
+from telehaptic_mj.sim.actors import Actors
+
+PREDICTS = ("none", "model")
+"""``LinkSettings.predict``: no prediction, or :class:`SlavePredictor`."""
+PREDICTABLE = ("position-force", "tdpa", "tdpa-ref")
+"""The couplings whose master feels the slave's force, the ones a predicted slave changes
+(``position``'s master feels nothing; a wave's passivity rests on the wave the slave
+returns, which a prediction would replace)."""
+
+
+def check_predict(settings: LinkSettings) -> None:
+    """Refuse a prediction that a coupling cannot use (one line, OptionError)."""
+    if settings.predict not in PREDICTS:
+        raise OptionError(f"unknown prediction {settings.predict!r}; choose one of "
+                          f"{', '.join(PREDICTS)}")
+    if settings.predict != "none" and settings.coupling not in PREDICTABLE:
+        raise OptionError(f"prediction {settings.predict!r} applies to the couplings whose "
+                          f"master feels the slave's force ({', '.join(PREDICTABLE)}), not "
+                          f"{settings.coupling!r}")
+
+
+class SlavePredictor:
+    """The master's model of the slave's servo loop over a batch, (n_sim, 3) arrays.
+
+    :meth:`feedback` is called once per master step with the master's sensed tip and the
+    inbox of the slave's packets; it returns F_fb [N] (module docstring)."""
+
+    def __init__(self, actors: Actors, settings: LinkSettings) -> None:
+        prior = actors.rls_prior()
+        if prior is None:
+            raise OptionError("prediction 'model' needs the RLS filters' prior model "
+                              "(RLSSettings.prior)")
+        self.coef = np.array(prior, dtype=float)
+        """[a1, a2, b1, b2] per simulation and joint, (n_sim, 3, 4)."""
+        self.receives = actors.config.compensation == "rls"
+        """Whether the slave sends its filters' coefficients (its RLS is on)."""
+        p = actors.scene.slave.params
+        self.n, self.h = actors.n_sim, actors.h
+        self.lead = int(round(settings.playout / self.h))
+        """P [steps]: the slave acts on the master's tip this much later."""
+        self.kp = np.array([r.gains.kp for r in actors.rows], dtype=float)
+        self.kd = np.array([r.gains.kd for r in actors.rows], dtype=float)
+        self.limit = p.torque_limit_array
+        self._ik = closedform.IKKernel(p, self.n)
+        self._lengths = (float(p.l1), float(p.l2))
+        th0 = np.broadcast_to(closedform.ik(p, actors.start), (self.n, 3))
+        self.theta = th0.copy()
+        self.theta_prev = th0.copy()
+        self.theta_ref = np.zeros((self.n, 3))
+        self.theta_ref_prev = th0.copy()
+        self.d_prev = np.zeros((self.n, 3))
+        fc = actors.profiles[1].velocity_cutoff
+        self.alpha = 1.0 - np.exp(-2.0 * np.pi * fc * self.h) if fc > 0 else 1.0
+        """The slave's velocity filter (its sensing chain's): the servo damps on filtered
+        rates, its own and the reference's, and so does the model."""
+        self.dref = np.zeros((self.n, 3))
+        self.dtheta = np.zeros((self.n, 3))
+        self.force_hist = np.zeros((actors.n_steps, self.n, 3))
+        """F^ per master step [N]."""
+        self.x = np.zeros((self.n, 3))
+        """The model's slave tip [m] at the latest step."""
+        self.correction = np.zeros((self.n, 3))
+        """The bracket F_s(k) - F^(k - P) of the latest step [N]."""
+        self.step = 0
+        self._seq_seen = np.full(self.n, -1, dtype=np.int64)
+        self._rows = np.arange(self.n)
+
+    def _take_coefficients(self, inbox: Inbox) -> None:
+        new = (inbox.seq >= 0) & (inbox.seq != self._seq_seen)
+        self._seq_seen[:] = inbox.seq
+        if not (self.receives and new.any()):
+            return
+        rows = self._rows[new]
+        joint = inbox.seq[new] % 3
+        self.coef[rows, joint, :3] = inbox.w[new]
+        self.coef[rows, joint, 3] = inbox.e_wave[new]
+
+    def feedback(self, x_m: np.ndarray, inbox: Inbox) -> np.ndarray:
+        """F_fb (n_sim, 3) [N] at this master step, from the master's sensed tip ``x_m``
+        (n_sim, 3) [m] and the slave's newest state; advances the model one step."""
+        i, h = self.step, self.h
+        self.step += 1
+        self._take_coefficients(inbox)
+        self._ik(x_m, self.theta_ref)
+        if i > 0:
+            self.dref += self.alpha * ((self.theta_ref - self.theta_ref_prev) / h - self.dref)
+        self.theta_ref_prev[:] = self.theta_ref
+        self.dtheta += self.alpha * ((self.theta - self.theta_prev) / h - self.dtheta)
+        d = self.kp * (self.theta_ref - self.theta) + self.kd * (self.dref - self.dtheta)
+        np.clip(d, -self.limit, self.limit, out=d)  # the slave's motors saturate too
+        jt = np.swapaxes(_jac(self._lengths, self.theta), -1, -2)
+        singular = np.abs(np.linalg.det(jt)) < closedform.SINGULAR_DET
+        jt = np.where(singular[:, None, None], np.eye(3), jt)
+        f_hat = np.linalg.solve(jt, d[..., None])[..., 0]
+        f_hat[singular] = 0.0
+        self.force_hist[i] = f_hat
+        closedform.fk_kernel(*self._lengths, self.theta, self.x)
+        a1, a2, b1, b2 = (self.coef[..., c] for c in range(4))
+        new = -a1 * self.theta - a2 * self.theta_prev - b1 * d - b2 * self.d_prev
+        self.theta_prev[:] = self.theta
+        self.theta[:] = new
+        self.d_prev[:] = d
+        # The slave's step k acted on the master's tip of step k - P; before the first
+        # packet the slave held its start with no link force.
+        k = inbox.seq
+        j = np.clip(k - self.lead, 0, max(i, 0))
+        past = self.force_hist[j, self._rows]
+        self.correction[:] = np.where(((k >= 0) & (k - self.lead >= 0))[:, None],
+                                      inbox.f - past, 0.0)
+        return f_hat + self.correction
+
+
+def _jac(lengths: tuple[float, float], theta: np.ndarray) -> np.ndarray:
+    """The tip Jacobian (n, 3, 3) [m/rad] of :func:`telehaptic_mj.devices.closedform.jac_tip`
+    at angles (n, 3)."""
+    l1, l2 = lengths
+    s1, c1 = np.sin(theta[:, 0]), np.cos(theta[:, 0])
+    s2, c2 = np.sin(theta[:, 1]), np.cos(theta[:, 1])
+    s3, c3 = np.sin(theta[:, 2]), np.cos(theta[:, 2])
+    rho = l1 * c2 + l2 * s3
+    out = np.empty((theta.shape[0], 3, 3))
+    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = c1 * rho, -l1 * s1 * s2, l2 * s1 * c3
+    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = 0.0, l1 * c2, l2 * s3
+    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = -s1 * rho, -l1 * c1 * s2, l2 * c1 * c3
+    return out
