@@ -77,9 +77,6 @@ examples:
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", type=options.case_key, default="3", metavar="K",
                    help="the case whose curve, trainer and trainee the link runs (default 3)")
-    p.add_argument("--coupling",
-                   choices=("position", "position-force", "wave", "tdpa", "tdpa-ref"),
-                   default="position", help="how the sides are coupled (default position)")
     p.add_argument("--compensation", choices=("none", "rls", "case"), default="case",
                    help="the slave's compensation: the case's (default; RLS for case 3), "
                         "none, or rls")
@@ -87,9 +84,21 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help=options.DURATION_HELP)
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
                    help="trainee and channel seed (default 0)")
-    p.add_argument("--delay", type=options.real("delay", 0.0, 1e3 * MAX_DELAY, "ms"),
-                   default=0.0, metavar="MS",
+    add_link_options(p)
+
+
+def add_link_options(p: argparse._ActionsContainer, delay: str = "--delay") -> None:
+    """The coupling's and the channel's options (every side and ``link run``; ``telehaptic
+    run --link udp`` adds them with the round trip as ``delay``, its own --delay being the
+    sensing's)."""
+    p.add_argument("--coupling",
+                   choices=("position", "position-force", "wave", "tdpa", "tdpa-ref"),
+                   default="position", help="how the sides are coupled (default position)")
+    p.add_argument(delay, dest=delay.lstrip("-").replace("-", "_"), default=0.0, metavar="MS",
+                   type=options.real("delay", 0.0, 1e3 * MAX_DELAY, "ms"),
                    help="round-trip delay [ms], half each way (default 0)")
+    p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
+                   help="simulated time in step with the peer, or the wall clock at 1 kHz")
     p.add_argument("--jitter", type=_fraction("jitter"), default=0.0, metavar="F",
                    help="each packet's delay spread uniformly by +- F of it (default 0)")
     p.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.0, metavar="F",
@@ -117,8 +126,6 @@ def _common(p: argparse.ArgumentParser) -> None:
 
 def _side_options(p: argparse.ArgumentParser) -> None:
     _common(p)
-    p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
-                   help="simulated time in step with the peer, or the wall clock at 1 kHz")
     p.add_argument("--peer-timeout", default=1.0,
                    type=options.real("peer timeout", 0.0, MAX_PEER_TIMEOUT, "s", low_open=True),
                    metavar="S", help="wall seconds of silence after which the peer is lost")
@@ -208,7 +215,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                          description=DESCRIPTION,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(r)
-    r.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep")
     r.add_argument("--port", type=options.port, default=0, metavar="PORT",
                    help="the slave's port (default: a free one)")
     r.add_argument("--json", type=options.path, metavar="PATH", help="write both sides' reports")

@@ -8,6 +8,7 @@ import sys
 from typing import Any
 
 from telehaptic_mj.cli import options
+from telehaptic_mj.cli.link import add_link_options
 from telehaptic_mj.cli.paths import (
     check_distinct,
     check_input_file,
@@ -50,6 +51,9 @@ A run that stays finite but is physically implausible is marked "suspect" (the J
 device's workspace, the tip error exceeds the span of the curve's path, or the tip error
 sits in a sustained limit cycle (telehaptic_mj.sim.plausibility).
 
+--link udp runs the case over the networked link instead: the master and the slave as two
+processes over loopback UDP, as `telehaptic link run` (the options under "networked link").
+
 exit codes: 0 ok, 1 internal error, 2 bad input (one line says what), 3 a run went
 unstable or is suspect (the JSON is still written, marked "failed" or "suspect"), 130
 interrupted.
@@ -62,6 +66,8 @@ examples:
   telehaptic run --case 3 --duration 60 --speed 0.1  # half of one slow pass
   telehaptic run --all --rrd out/cases.rrd    # then: telehaptic view out/cases.rrd
   telehaptic run --case 3 --trace out/case3.npz   # per-step arrays (README: the trace)
+  telehaptic run --case 3 --link udp --coupling tdpa --link-delay 200 --jitter 0.2
+      # master and slave as two processes over loopback UDP (= telehaptic link run)
 """
 def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser(
@@ -126,7 +132,45 @@ def register(sub: argparse._SubParsersAction) -> None:
                         "and applied torque, hand forces, contact flags, surface, seeds; "
                         "telehaptic_mj.outputs.tracefile.load_trace reads it)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.set_defaults(func=main)
+    link = p.add_argument_group(
+        "networked link",
+        "--link udp runs the case as `telehaptic link run` does: the master and the slave\n"
+        "as two processes over loopback UDP, each with its own scene (the case's curve,\n"
+        "trainer, trainee and compensation), then a summary (--json: both sides' reports).\n"
+        "The link's options, with the round trip as --link-delay (--delay stays the\n"
+        "sensing's and is not taken with --link):")
+    link.add_argument("--link", choices=("udp",),
+                      help="run the case over the networked link (one case, one seed)")
+    add_link_options(link, delay="--link-delay")
+    link.add_argument("--port", type=options.port, default=0, metavar="PORT",
+                      help="the slave's port (default: a free one)")
+    p.set_defaults(func=main, run_only_defaults={
+        a.dest: (a.option_strings[0], a.default) for a in p._actions if a.dest in _RUN_ONLY})
+
+
+_RUN_ONLY = ("all", "curve", "speed", "contact_k", "contact_b", "lam", "sensing", "delay",
+             "noise", "rrd", "trace")
+"""What ``telehaptic run`` takes and ``--link udp`` does not (the link runs the case's
+defaults and writes --json only)."""
+
+
+def main_link(args: argparse.Namespace) -> int:
+    """``--link udp``: the case through :func:`telehaptic_mj.cli.link.main_run`."""
+    from telehaptic_mj.cli.link import main_run
+
+    for dest, (flag, default) in args.run_only_defaults.items():
+        if getattr(args, dest) != default:
+            raise OptionError(f"{flag} is not taken with --link udp (the link runs the "
+                              "case's curve, contact and sensing as they are; see `telehaptic "
+                              "link run --help`)")
+    if args.case is None:
+        raise OptionError("--link udp runs one case: give --case K")
+    seeds = args.seed or [0]
+    if len(seeds) > 1:
+        raise OptionError(f"--link udp runs one seed, got --seed {seeds}")
+    link = argparse.Namespace(**vars(args))
+    link.seed, link.compensation, link.delay = seeds[0], "case", args.link_delay
+    return main_run(link)
 
 
 def _overrides(args: argparse.Namespace) -> dict[str, Any]:
@@ -203,6 +247,8 @@ def format_table(report: dict[str, Any]) -> str:
 
 
 def main(args: argparse.Namespace) -> int:
+    if getattr(args, "link", None) is not None:
+        return main_link(args)
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
     from telehaptic_mj.sim.cases import curves_for
