@@ -7,8 +7,9 @@
 * ``fig5_9.png``, ``fig5_14.png`` — two figures of ``telehaptic report`` (the slave's angles
   with their reference on top, the relative errors beside the thesis's reductions);
 * ``zwidth_atlas.png`` — ``telehaptic zwidth`` on its default grid, both devices;
-* ``link_delay.png`` — ``telehaptic link sweep`` (12 s, seed 0, the default ±20 % jitter
-  and 5 % loss) over the round trips 0, 100, 400 and 1,000 ms, every coupling;
+* ``link_delay.png`` — ``telehaptic link sweep`` (12 s, seeds 0-2, the default ±20 % jitter
+  and 5 % loss) over the round trips 0, 100, 400 and 1,000 ms, every coupling, the
+  bilateral ones also with the master predicting the slave (``--predict none,model``);
 * ``study.png`` — ``telehaptic study`` (8 users per group): Figure 5.15 redrawn.
 
 Usage: ``python scripts/make_readme_images.py [--skip-browser] [--only NAME ...]`` from the
@@ -95,8 +96,8 @@ def command_images() -> dict[str, Callable[[], None]]:
 
     def link() -> None:
         with tempfile.TemporaryDirectory() as tmp:
-            telehaptic("link", "sweep", "--quiet", "--duration", "12",
-                       "--delays", "0,100,400,1000", "--out", tmp)
+            telehaptic("link", "sweep", "--quiet", "--duration", "12", "--seeds", "0..2",
+                       "--predict", "none,model", "--delays", "0,100,400,1000", "--out", tmp)
             shutil.copyfile(Path(tmp) / "link_delay.png", OUT / "link_delay.png")
         shrink(OUT / "link_delay.png")
 

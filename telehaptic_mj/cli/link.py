@@ -61,6 +61,15 @@ energy (negative: generated), stable or not (a watchdog stop or a sustained limi
 and the trainee's felt stiffness [N/mm]: the project's stiffness probe (1 N pulses on the
 slave's tip along +-x, +-y, +-z, the trainer's hand holding the master) through the same
 coupling and channel, as the mean of the six directions and the softest (--no-felt: skip).
+--seeds A..B runs every seed of a row in one batch, each with its own trainee and channel:
+a row is the mean and the worst seed (in brackets), stable only if every seed is.
+
+--predict model: the master feels the force of the slave it predicts across the delay (a
+Smith predictor on the slave's RLS model of its joints, closed by the slave's servo and
+driven by the master's own tip) instead of the slave's delayed force, corrected by the
+difference between what the slave reported and what the model said of that step. For the
+couplings whose master feels the slave's force (position-force, tdpa, tdpa-ref); the energy
+observers still book the real port flows. In the sweep, --predict none,model runs both.
 
 exit codes: 0 ok, 2 bad input or a refused handshake's options, 3 a run went unstable or
 its peer was lost or refused (one line says which).
@@ -71,6 +80,8 @@ examples:
   telehaptic link slave --listen 9500 --json out/slave.json &
   telehaptic link master --peer 127.0.0.1:9500 --json out/master.json
   telehaptic link sweep --duration 12 --json out/link_sweep.json
+  telehaptic link sweep --seeds 0..2 --predict none,model --delays 0,100,400,1000 \
+      --json out/link_sweep.json --out out/link
 """
 
 

@@ -32,6 +32,11 @@ offset  type    field
 132     I       CRC-32 of bytes 0..131
 ======  ======  =========================================================================
 
+With ``--predict model`` and the slave's RLS on, a slave's packet for a coupling that has no
+waves (``position-force``, ``tdpa``, ``tdpa-ref``) carries in ``w`` and ``e_wave`` the RLS
+coefficients [a1, a2, b1] and b2 of joint ``seq`` mod 3 instead
+(:mod:`telehaptic_mj.net.predict`); both sides know it from the handshake's configuration.
+
 A bye packet (a side ends its run) and a tick (the lockstep clock over UDP: the sender
 has sent everything due up to step ``seq``) have no payload. A hello packet holds the
 sender's role (B: 0 master, 1 slave), the loop rate (I, Hz) and the SHA-256 of
