@@ -136,3 +136,41 @@ def test_a_prediction_that_cannot_apply_is_refused_in_one_line(argv: list[str],
     assert p.returncode == 2, p.stderr
     lines = [ln for ln in p.stderr.splitlines() if ln.strip()]
     assert lines and needle in lines[-1] and "Traceback" not in p.stderr
+
+
+def test_loop_radius_is_the_models_own_rate_of_decay_and_unstable_sets_are_refused() -> None:
+    # The reference for loop_radius is the predictor itself: its joints, pushed off a
+    # reference held still, decay (or grow) by the loop's spectral radius per step. The
+    # envelope over a 50-step window, 200 steps apart, gives r^200 (late enough for the
+    # slowest mode to lead, early enough to stay far above rounding: r ~ 0.97 leaves
+    # ~1e-4 of the push); 5e-3 on r is the window's share of an oscillation's envelope.
+    from telehaptic_mj.net.predict import loop_radius
+
+    cfg = case_config("3", duration=2.5, compensation="rls")
+    act = build_actors(cfg)
+    model = SlavePredictor(act, LinkSettings(coupling="tdpa", predict="model"))
+    inbox = Inbox(1, act.start)
+    x0 = act.start[None, :].copy()
+    model.theta += 2e-4  # rad, far below the torque limits' reach
+    model.theta_prev += 2e-4
+    err = []
+    for _ in range(400):
+        model.feedback(x0, inbox)
+        err.append(np.abs(model.theta - model.theta_ref)[0])
+    err = np.array(err)
+    rate = (err[350:400].max(axis=0) / err[150:200].max(axis=0)) ** (1 / 200)
+    r = loop_radius(model.coef[0], model.kp[0], model.kd[0], model.alpha, model.h)
+    assert np.all(r < 1.0)
+    assert np.allclose(rate, r, atol=5e-3), (rate, r)
+    # A set the slave's filters reached under a delayed link (b2 a hundred times b1, a2
+    # above one): its loop runs away, and the model keeps the joint's last set.
+    bad = np.array([-1.982, 1.01518, -2.2015e-4, 3.0954e-3])
+    assert loop_radius(bad[None], model.kp[0, :1], model.kd[0, :1], model.alpha,
+                       model.h)[0] > 1.0
+    before = model.coef.copy()
+    inbox.seq[:] = 3  # joint 0
+    inbox.w[:] = bad[:3]
+    inbox.e_wave[:] = bad[3]
+    f = model.feedback(x0, inbox)
+    assert np.array_equal(model.coef, before) and model.rejected == 1
+    assert np.all(np.isfinite(f))

@@ -21,7 +21,8 @@ F^ = J(theta)^-T d. The coefficients start at the filters' prior (the Chapter 3 
 each joint with the nominal hand at the tip, what both sides know from the shared
 configuration); with the slave's RLS on, the slave sends its filters' current
 coefficients back, one joint per packet in the state packet's wave fields (unused by the
-couplings this applies to), and the model takes them as they come.
+couplings this applies to), and the model takes them as they come if its servo loop stays
+stable with them (:func:`loop_radius` < 1; otherwise it keeps the joint's last ones).
 
 The feedback is the Smith predictor's (Smith 1957; in teleoperation the local model of the
 remote side is the model-mediated idea, Mitra & Niemeyer 2008, surveyed by Passenberg,
@@ -115,6 +116,10 @@ class SlavePredictor:
         self.correction = np.zeros((self.n, 3))
         """The bracket F_s(k) - F^(k - P) of the latest step [N]."""
         self.step = 0
+        self.accepted = 0
+        """Coefficient sets from the slave the model took (one joint each)."""
+        self.rejected = 0
+        """Those it refused: with them the model's servo loop would be unstable."""
         self._seq_seen = np.full(self.n, -1, dtype=np.int64)
         self._rows = np.arange(self.n)
 
@@ -125,8 +130,16 @@ class SlavePredictor:
             return
         rows = self._rows[new]
         joint = inbox.seq[new] % 3
-        self.coef[rows, joint, :3] = inbox.w[new]
-        self.coef[rows, joint, 3] = inbox.e_wave[new]
+        coef = np.concatenate([inbox.w[new], inbox.e_wave[new, None]], axis=1)
+        changed = np.any(coef != self.coef[rows, joint], axis=1)
+        if not changed.any():
+            return
+        rows, joint, coef = rows[changed], joint[changed], coef[changed]
+        ok = loop_radius(coef, self.kp[rows, joint], self.kd[rows, joint], self.alpha,
+                         self.h) < 1.0
+        self.coef[rows[ok], joint[ok]] = coef[ok]
+        self.accepted += int(ok.sum())
+        self.rejected += int((~ok).sum())
 
     def feedback(self, x_m: np.ndarray, inbox: Inbox) -> np.ndarray:
         """F_fb (n_sim, 3) [N] at this master step, from the master's sensed tip ``x_m``
@@ -161,6 +174,32 @@ class SlavePredictor:
         self.correction[:] = np.where(((k >= 0) & (k - self.lead >= 0))[:, None],
                                       inbox.f - past, 0.0)
         return f_hat + self.correction
+
+
+def loop_radius(coef: np.ndarray, kp: np.ndarray, kd: np.ndarray, alpha: float, h: float
+                ) -> np.ndarray:
+    """The spectral radius (m,) of the model's servo loop of one joint, linearised about
+    rest without saturation, for ARX coefficients ``coef`` (m, 4) = [a1, a2, b1, b2] and
+    gains ``kp``, ``kd`` (m,) [N m/rad, N m s/rad]: the state [theta(t), theta(t-1),
+    v(t-1), d(t-1)] steps by
+
+        v(t) = (1 - alpha) v(t-1) + alpha (theta(t) - theta(t-1)) / h,
+        d(t) = -kp theta(t) - kd v(t),
+        theta(t+1) = -a1 theta(t) - a2 theta(t-1) - b1 d(t) - b2 d(t-1);
+
+    below one, the model follows a reference; at or above, it runs away (the RLS's
+    equation-error estimate need not describe a joint a simulation can step)."""
+    a1, a2, b1, b2 = (coef[:, c] for c in range(4))
+    m = coef.shape[0]
+    # v(t) and d(t) as rows over the state x = [theta, theta_prev, v_prev, d_prev].
+    v = np.stack([np.full(m, alpha / h), np.full(m, -alpha / h), np.full(m, 1.0 - alpha),
+                  np.zeros(m)], axis=1)
+    d = -kp[:, None] * np.eye(4)[0] - kd[:, None] * v
+    theta = (-a1[:, None] * np.eye(4)[0] - a2[:, None] * np.eye(4)[1] - b1[:, None] * d
+             - b2[:, None] * np.eye(4)[3])
+    a = np.zeros((m, 4, 4))
+    a[:, 0], a[:, 1, 0], a[:, 2], a[:, 3] = theta, 1.0, v, d
+    return np.abs(np.linalg.eigvals(a)).max(axis=1)
 
 
 def _jac(lengths: tuple[float, float], theta: np.ndarray) -> np.ndarray:
