@@ -74,7 +74,10 @@ def test_the_bracket_is_zero_when_the_slave_is_the_model() -> None:
 def test_with_rls_on_the_master_predicts_with_the_slaves_coefficients(monkeypatch) -> None:
     # The slave sends its filters' coefficients, joint seq mod 3 per packet; at the end of
     # a perfect-link run the master's model holds, for each joint, those of the last packet
-    # of that joint it got (sent at the run's last three steps but one), bit for bit.
+    # of that joint it got (sent at the run's last three steps but one), bit for bit - if
+    # its servo loop is stable with them (loop_radius < 1); if not, not those.
+    from telehaptic_mj.net.predict import loop_radius
+
     sides: dict[str, object] = {}
     sent: list[np.ndarray] = []
 
@@ -96,13 +99,16 @@ def test_with_rls_on_the_master_predicts_with_the_slaves_coefficients(monkeypatc
     cfg = dataclasses.replace(cfg, rls=dataclasses.replace(cfg.rls, dead_zone=0.0))
     res = run_lockstep(cfg, LinkSettings(coupling="tdpa", predict="model"))
     assert res.failure is None
-    coef = sides["master"].coupling.predictor.coef
+    model = sides["master"].coupling.predictor
     n = res.trace.steps_done
     for k in (n - 2, n - 3, n - 4):
-        assert np.array_equal(coef[:, k % 3], sent[k][:, k % 3]), k
-    # And they are the slave's identified ones, not the prior it started from.
-    prior = build_actors(cfg).rls_prior()
-    assert not np.array_equal(coef, prior)
+        j = k % 3
+        stable = loop_radius(sent[k][:, j], model.kp[:, j], model.kd[:, j], model.alpha,
+                             model.h)[0] < 1.0
+        assert np.array_equal(model.coef[:, j], sent[k][:, j]) == stable, k
+    # The model took sets of the slave's identified ones, not only its prior.
+    assert res.predictor["accepted"][0] > 0
+    assert not np.array_equal(model.coef, build_actors(cfg).rls_prior())
 
 
 def test_tdpa_with_prediction_stays_passive_at_1s_round_trip() -> None:
@@ -172,5 +178,13 @@ def test_loop_radius_is_the_models_own_rate_of_decay_and_unstable_sets_are_refus
     inbox.w[:] = bad[:3]
     inbox.e_wave[:] = bad[3]
     f = model.feedback(x0, inbox)
-    assert np.array_equal(model.coef, before) and model.rejected == 1
+    assert np.array_equal(model.coef, before) and model.rejected[0] == 1
     assert np.all(np.isfinite(f))
+    # A model that runs off all the same (here: pushed 0.5 rad away) goes back on its
+    # reference, with the prior, in the same step.
+    model.theta[0, 1] += 0.5
+    model.coef[0, 2, 3] = 1.0
+    model.feedback(x0, inbox)
+    assert model.resets[0] == 1
+    assert np.array_equal(model.theta, model.theta_ref)
+    assert np.array_equal(model.coef, model.prior)

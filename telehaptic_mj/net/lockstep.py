@@ -69,6 +69,9 @@ class LinkResult:
     wall_time: float = 0.0
     sent: tuple[int, int] = (0, 0)
     """Packets the master and the slave sent (per simulation)."""
+    predictor: dict[str, np.ndarray] | None = None
+    """With ``predict="model"``: per simulation the slave's coefficient sets the master's
+    model took and refused, and its resets (:class:`telehaptic_mj.net.predict.SlavePredictor`)."""
 
 
 def run_lockstep(
@@ -147,6 +150,9 @@ def run_lockstep(
         events=sorted(events), failure=failure, failed_side=failed,
         wall_time=time.perf_counter() - t0,
         sent=(sum(p is not None for p in sent_m[0]), sum(p is not None for p in sent_s[0])),
+        predictor=None if (pr := m_side.coupling.predictor) is None else {
+            "accepted": pr.accepted.copy(), "rejected": pr.rejected.copy(),
+            "resets": pr.resets.copy()},
     )
 
 

@@ -22,7 +22,8 @@ each joint with the nominal hand at the tip, what both sides know from the share
 configuration); with the slave's RLS on, the slave sends its filters' current
 coefficients back, one joint per packet in the state packet's wave fields (unused by the
 couplings this applies to), and the model takes them as they come if its servo loop stays
-stable with them (:func:`loop_radius` < 1; otherwise it keeps the joint's last ones).
+stable with them (:func:`loop_radius` < 1; otherwise it keeps the joint's last ones); a
+model that runs off all the same goes back on its reference with the prior.
 
 The feedback is the Smith predictor's (Smith 1957; in teleoperation the local model of the
 remote side is the model-mediated idea, Mitra & Niemeyer 2008, surveyed by Passenberg,
@@ -54,6 +55,9 @@ from telehaptic_mj.errors import OptionError
 from telehaptic_mj.net.couplings import Inbox, LinkSettings
 from telehaptic_mj.sim.actors import Actors
 
+MAX_MODEL_ERROR = 0.2
+"""[rad] A model joint this far from its reference has run off (the slave's own tracking
+error is a few mrad); the model is put back on the reference."""
 PREDICTS = ("none", "model")
 """``LinkSettings.predict``: no prediction, or :class:`SlavePredictor`."""
 PREDICTABLE = ("position-force", "tdpa", "tdpa-ref")
@@ -116,10 +120,14 @@ class SlavePredictor:
         self.correction = np.zeros((self.n, 3))
         """The bracket F_s(k) - F^(k - P) of the latest step [N]."""
         self.step = 0
-        self.accepted = 0
-        """Coefficient sets from the slave the model took (one joint each)."""
-        self.rejected = 0
+        self.prior = self.coef.copy()
+        self.accepted = np.zeros(self.n, dtype=np.int64)
+        """Coefficient sets from the slave the model took (one joint each), per simulation."""
+        self.rejected = np.zeros(self.n, dtype=np.int64)
         """Those it refused: with them the model's servo loop would be unstable."""
+        self.resets = np.zeros(self.n, dtype=np.int64)
+        """Times the model ran off (a joint more than :data:`MAX_MODEL_ERROR` from its
+        reference, or not finite) and was put back on its reference with the prior."""
         self._seq_seen = np.full(self.n, -1, dtype=np.int64)
         self._rows = np.arange(self.n)
 
@@ -138,8 +146,8 @@ class SlavePredictor:
         ok = loop_radius(coef, self.kp[rows, joint], self.kd[rows, joint], self.alpha,
                          self.h) < 1.0
         self.coef[rows[ok], joint[ok]] = coef[ok]
-        self.accepted += int(ok.sum())
-        self.rejected += int((~ok).sum())
+        np.add.at(self.accepted, rows[ok], 1)
+        np.add.at(self.rejected, rows[~ok], 1)
 
     def feedback(self, x_m: np.ndarray, inbox: Inbox) -> np.ndarray:
         """F_fb (n_sim, 3) [N] at this master step, from the master's sensed tip ``x_m``
@@ -166,6 +174,17 @@ class SlavePredictor:
         self.theta_prev[:] = self.theta
         self.theta[:] = new
         self.d_prev[:] = d
+        # Coefficients that each pass loop_radius can still, switching every few steps,
+        # drive the model away; a model that far from its reference predicts nothing.
+        with np.errstate(invalid="ignore"):
+            lost = ~(np.abs(self.theta - self.theta_ref).max(axis=1) <= MAX_MODEL_ERROR)
+        if lost.any():
+            for arr in (self.theta, self.theta_prev):
+                arr[lost] = self.theta_ref[lost]
+            self.dtheta[lost] = 0.0
+            self.d_prev[lost] = 0.0
+            self.coef[lost] = self.prior[lost]
+            self.resets[lost] += 1
         # The slave's step k acted on the master's tip of step k - P; before the first
         # packet the slave held its start with no link force.
         k = inbox.seq

@@ -55,7 +55,9 @@ def link_metrics(res: LinkResult, sim: int = 0) -> dict[str, Any]:
     without one), |x_master(t - T1) - x_slave(t)|, from T1 on: what the slave could
     follow at best; energy_min_J, energy_end_J — the link's energy (both ports' observers)
     at its lowest and at the end, negative: generated; limit_cycle_s — when a sustained
-    limit cycle starts (None: none); stable — no watchdog stop and no limit cycle."""
+    limit cycle starts (None: none); stable — no watchdog stop and no limit cycle; with the
+    master predicting the slave, model_sets_accepted, model_sets_rejected, model_resets
+    (:class:`telehaptic_mj.net.predict.SlavePredictor`)."""
     tr = res.trace
     h = float(tr.time[1] - tr.time[0]) if len(tr.time) > 1 else 1e-3
     d = int(round(max(res.forward.delay, res.settings.playout) / h))
@@ -86,6 +88,9 @@ def link_metrics(res: LinkResult, sim: int = 0) -> dict[str, Any]:
         "packets_dropped": res.counts_slave[sim].dropped(),
         "silent_events": sum(1 for e in res.events if e[3] == "silent" and e[2] == sim),
         "wall_s": res.wall_time,
+        **({} if res.predictor is None else {
+            f"model_sets_{k}" if k != "resets" else "model_resets": int(v[sim])
+            for k, v in res.predictor.items()}),
     }
 
 
@@ -100,11 +105,11 @@ def combine_seeds(per_seed: Sequence[dict[str, Any]]) -> dict[str, Any]:
     the seeds; ``*_worst`` the worst seed's (largest tracking error and drift, lowest
     energy); ``felt_min_n_per_mm`` the softest over every seed and direction,
     ``felt_n_per_mm`` each direction's mean over the seeds; the force maxima the largest,
-    ``steps_done`` the fewest, ``limit_cycle_s`` the earliest, the packet counts and
-    silences summed; ``stable`` only if every seed is; ``failure`` the first seed's that
-    failed; ``per_seed`` the rows themselves. A figure that is None for some seed (a drift
-    over a run shorter than the delay, a felt stiffness without a fit) is None in the
-    row."""
+    ``steps_done`` the fewest, ``limit_cycle_s`` the earliest, the packet counts,
+    silences and the model's counts summed; ``stable`` only if every seed is;
+    ``failure`` the first seed's that failed; ``per_seed`` the rows themselves. A figure
+    that is None for some seed (a drift over a run shorter than the delay, a felt
+    stiffness without a fit) is None in the row."""
     first = per_seed[0]
     row: dict[str, Any] = {k: first[k] for k in ("coupling", "round_trip_s", "wall_s")}
     row["seeds"] = [r["seed"] for r in per_seed]
@@ -132,8 +137,10 @@ def combine_seeds(per_seed: Sequence[dict[str, Any]]) -> dict[str, Any]:
         row[key] = max(r[key] for r in per_seed)
     lcs = [r["limit_cycle_s"] for r in per_seed if r["limit_cycle_s"] is not None]
     row["limit_cycle_s"] = min(lcs) if lcs else None
-    for key in ("packets_accepted", "packets_dropped", "silent_events"):
-        row[key] = sum(r[key] for r in per_seed)
+    for key in ("packets_accepted", "packets_dropped", "silent_events", "model_sets_accepted",
+                "model_sets_rejected", "model_resets"):
+        if key in first:
+            row[key] = sum(r[key] for r in per_seed)
     row["stable"] = all(r["stable"] for r in per_seed)
     row["failure"] = next((r["failure"] for r in per_seed if r["failure"] is not None), None)
     if "felt_failure" in first:
