@@ -55,6 +55,22 @@ Clocks: lockstep (simulated time, each side waits for the peer's step: exactly
 reproducible, the same numbers as one process) or paced (the wall clock at 1 kHz, as with a
 real device; the report gives the achieved rate and its jitter).
 
+The sweep (lockstep, case 3's curve) gives per coupling and round trip: the tips' RMS
+tracking error, the largest drift from the master as the slave plays it, the link's lowest
+energy (negative: generated), stable or not (a watchdog stop or a sustained limit cycle),
+and the trainee's felt stiffness [N/mm]: the project's stiffness probe (1 N pulses on the
+slave's tip along +-x, +-y, +-z, the trainer's hand holding the master) through the same
+coupling and channel, as the mean of the six directions and the softest (--no-felt: skip).
+--seeds A..B runs every seed of a row in one batch, each with its own trainee and channel:
+a row is the mean and the worst seed (in brackets), stable only if every seed is.
+
+--predict model: the master feels the force of the slave it predicts across the delay (a
+Smith predictor on the slave's RLS model of its joints, closed by the slave's servo and
+driven by the master's own tip) instead of the slave's delayed force, corrected by the
+difference between what the slave reported and what the model said of that step. For the
+couplings whose master feels the slave's force (position-force, tdpa, tdpa-ref); the energy
+observers still book the real port flows. In the sweep, --predict none,model runs both.
+
 exit codes: 0 ok, 2 bad input or a refused handshake's options, 3 a run went unstable or
 its peer was lost or refused (one line says which).
 """
@@ -64,15 +80,14 @@ examples:
   telehaptic link slave --listen 9500 --json out/slave.json &
   telehaptic link master --peer 127.0.0.1:9500 --json out/master.json
   telehaptic link sweep --duration 12 --json out/link_sweep.json
+  telehaptic link sweep --seeds 0..2 --predict none,model --delays 0,100,400,1000 \
+      --json out/link_sweep.json --out out/link
 """
 
 
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", type=options.case_key, default="3", metavar="K",
                    help="the case whose curve, trainer and trainee the link runs (default 3)")
-    p.add_argument("--coupling",
-                   choices=("position", "position-force", "wave", "tdpa", "tdpa-ref"),
-                   default="position", help="how the sides are coupled (default position)")
     p.add_argument("--compensation", choices=("none", "rls", "case"), default="case",
                    help="the slave's compensation: the case's (default; RLS for case 3), "
                         "none, or rls")
@@ -80,9 +95,21 @@ def _common(p: argparse.ArgumentParser) -> None:
                    help=options.DURATION_HELP)
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
                    help="trainee and channel seed (default 0)")
-    p.add_argument("--delay", type=options.real("delay", 0.0, 1e3 * MAX_DELAY, "ms"),
-                   default=0.0, metavar="MS",
+    add_link_options(p)
+
+
+def add_link_options(p: argparse._ActionsContainer, delay: str = "--delay") -> None:
+    """The coupling's and the channel's options (every side and ``link run``; ``telehaptic
+    run --link udp`` adds them with the round trip as ``delay``, its own --delay being the
+    sensing's)."""
+    p.add_argument("--coupling",
+                   choices=("position", "position-force", "wave", "tdpa", "tdpa-ref"),
+                   default="position", help="how the sides are coupled (default position)")
+    p.add_argument(delay, dest=delay.lstrip("-").replace("-", "_"), default=0.0, metavar="MS",
+                   type=options.real("delay", 0.0, 1e3 * MAX_DELAY, "ms"),
                    help="round-trip delay [ms], half each way (default 0)")
+    p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
+                   help="simulated time in step with the peer, or the wall clock at 1 kHz")
     p.add_argument("--jitter", type=_fraction("jitter"), default=0.0, metavar="F",
                    help="each packet's delay spread uniformly by +- F of it (default 0)")
     p.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.0, metavar="F",
@@ -101,12 +128,15 @@ def _common(p: argparse.ArgumentParser) -> None:
                    metavar="MS", help="no packet for this long: the peer is silent (100)")
     p.add_argument("--ramp", type=_ms("ramp"), default=100.0, metavar="MS",
                    help="the link force's ramp to zero when the peer is silent (100)")
+    p.add_argument("--predict", choices=("none", "model"), default="none",
+                   help="what the master feels of the slave: its force as the packets say "
+                        "(none, default), or the force of the slave the master predicts "
+                        "across the delay with the slave's RLS model (model; for "
+                        "position-force, tdpa, tdpa-ref; needs the jitter buffer)")
 
 
 def _side_options(p: argparse.ArgumentParser) -> None:
     _common(p)
-    p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
-                   help="simulated time in step with the peer, or the wall clock at 1 kHz")
     p.add_argument("--peer-timeout", default=1.0,
                    type=options.real("peer timeout", 0.0, MAX_PEER_TIMEOUT, "s", low_open=True),
                    metavar="S", help="wall seconds of silence after which the peer is lost")
@@ -141,6 +171,30 @@ def _burst(text: str) -> float:
     return v
 
 
+MAX_SEEDS = 64
+"""The most seeds one link sweep takes (they run as one batch)."""
+
+
+def _seed_list(text: str) -> tuple[int, ...]:
+    """Seeds as ``A..B`` (A to B, both in) or as ``telehaptic sweep --seeds`` takes them
+    (comma-separated integers >= 0); each at most once."""
+    from telehaptic_mj.cli.sweep import _seeds
+
+    if ".." in text:
+        lo, _, hi = text.partition("..")
+        a, b = options.seed(lo.strip()), options.seed(hi.strip())
+        if b < a:
+            raise argparse.ArgumentTypeError(f"seed range {text!r}: the end is below the start")
+        out = tuple(range(a, b + 1))
+    else:
+        out = _seeds(text)
+    if len(set(out)) != len(out):
+        raise argparse.ArgumentTypeError(f"a seed appears twice in {text!r}; each runs once")
+    if len(out) > MAX_SEEDS:
+        raise argparse.ArgumentTypeError(f"{len(out)} seeds in {text!r}: at most {MAX_SEEDS}")
+    return out
+
+
 def _fraction(kind: str, below_one: bool = False):
     def parse(text: str) -> float:
         v = options.number(kind, strict=False)(text)
@@ -172,7 +226,6 @@ def register(sub: argparse._SubParsersAction) -> None:
                          description=DESCRIPTION,
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     _common(r)
-    r.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep")
     r.add_argument("--port", type=options.port, default=0, metavar="PORT",
                    help="the slave's port (default: a free one)")
     r.add_argument("--json", type=options.path, metavar="PATH", help="write both sides' reports")
@@ -182,7 +235,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                          formatter_class=argparse.RawDescriptionHelpFormatter)
     w.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP)
-    w.add_argument("--seed", type=options.seed, default=0, metavar="N")
+    seeds = w.add_mutually_exclusive_group()
+    seeds.add_argument("--seeds", type=_seed_list, default=(0,), metavar="A..B|N,...",
+                       help="seeds, a range A..B (both ends in) or a comma list (default 0): "
+                            "each seed draws its own trainee and channel; a row gives the mean "
+                            "and the worst seed, stable only if every seed is")
+    seeds.add_argument("--seed", type=lambda t: (options.seed(t),), dest="seeds",
+                       metavar="N", help="one seed (the same as --seeds N)")
     w.add_argument("--compensation", choices=("none", "rls"), default="none",
                    help="the slave's compensation in every run (default none)")
     w.add_argument("--delays", default="0,50,100,200,400,700,1000", metavar="MS,...",
@@ -197,6 +256,14 @@ def register(sub: argparse._SubParsersAction) -> None:
     w.add_argument("--json", type=options.path, metavar="PATH", help="write the rows as JSON")
     w.add_argument("--out", type=options.path, metavar="DIR",
                    help="draw the figure: DIR/link_delay.png and DIR/link.md")
+    w.add_argument("--predict", default="none", metavar="P,...",
+                   help="none, model or none,model: run the couplings whose master feels "
+                        "the slave's force (position-force, tdpa, tdpa-ref) also with the "
+                        "master's model of the slave predicting across the delay, same seeds "
+                        "and channels (default none)")
+    w.add_argument("--no-felt", action="store_true",
+                   help="skip the trainee's felt stiffness (a 6-direction probe through the "
+                        "same coupling and channel per row, about a fifth of a 12 s row's time)")
     w.add_argument("--quiet", action="store_true", help="no line per run")
     w.set_defaults(func=main_sweep)
 
@@ -215,8 +282,25 @@ def _config(args: argparse.Namespace):
                            burst=args.burst, duplicate=args.duplicate)
     playout = 0.0 if args.no_jitter_buffer else channel.delay * (1.0 + channel.jitter)
     settings = LinkSettings(coupling=args.coupling, wave_impedance=args.wave_b,
-                            silence=args.silence / 1e3, ramp=args.ramp / 1e3, playout=playout)
+                            silence=args.silence / 1e3, ramp=args.ramp / 1e3, playout=playout,
+                            predict=args.predict)
+    _check_predict(settings, args.no_jitter_buffer and channel.delay > 0)
     return config, settings, channel
+
+
+def _check_predict(settings: Any, no_buffer: bool) -> None:
+    """--predict's one-line refusals: a coupling it does not apply to, no jitter buffer."""
+    from telehaptic_mj.net.predict import check_predict
+
+    try:
+        check_predict(settings)
+    except OptionError as exc:
+        raise OptionError(f"--predict {settings.predict} --coupling {settings.coupling}: "
+                          f"{exc}") from None
+    if settings.predict != "none" and no_buffer:
+        raise OptionError("--predict model --no-jitter-buffer: the predictor takes the "
+                          "slave's forward delay as the jitter buffer's playout; keep the "
+                          "buffer")
 
 
 def _digest(args: argparse.Namespace, config: Any, settings: Any, channel: Any) -> bytes:
@@ -324,7 +408,7 @@ def _forwarded(args: argparse.Namespace) -> list[str]:
            "--delay", repr(args.delay), "--jitter", repr(args.jitter), "--loss",
            repr(args.loss), "--burst", repr(args.burst), "--duplicate", repr(args.duplicate),
            "--wave-b", repr(args.wave_b), "--silence", repr(args.silence), "--ramp",
-           repr(args.ramp), "--clock", args.clock]
+           repr(args.ramp), "--clock", args.clock, "--predict", args.predict]
     if args.no_jitter_buffer:
         out.append("--no-jitter-buffer")
     return out
@@ -392,18 +476,38 @@ def main_sweep(args: argparse.Namespace) -> int:
     for c in couplings:
         if c not in COUPLINGS:
             raise OptionError(f"--couplings: unknown {c!r}; choose from {', '.join(COUPLINGS)}")
-    config = case_config("3", duration=args.duration, seeds=(args.seed,),
+    predicts = [p.strip() for p in args.predict.split(",") if p.strip()]
+    if not predicts or any(p not in ("none", "model") for p in predicts) or len(
+            set(predicts)) != len(predicts):
+        raise OptionError(f"--predict {args.predict!r}: none, model or none,model")
+    if "model" in predicts and not any(c in ("position-force", "tdpa", "tdpa-ref")
+                                       for c in couplings):
+        raise OptionError("--predict model: none of --couplings feels the slave's force "
+                          "(position-force, tdpa, tdpa-ref)")
+    if args.duration * len(args.seeds) > options.MAX_SIMULATED:
+        raise OptionError(
+            f"--duration {args.duration:g} s x {len(args.seeds)} seeds: at most "
+            f"{options.MAX_SIMULATED:g} simulated seconds per run (the traces are held in "
+            "memory); use fewer seeds")
+    config = case_config("3", duration=args.duration, seeds=args.seeds,
                          compensation=args.compensation)
+
+    if len(args.seeds) > 1 and not args.quiet:
+        print(f"seeds {', '.join(map(str, args.seeds))}: each figure is the mean over the "
+              "seeds, the worst seed's in brackets", file=human(args.json))
 
     def progress(name: str, rtt: float, row: dict[str, Any]) -> None:
         if not args.quiet:
             print(_row_line(row), file=human(args.json), flush=True)
 
     rows = delay_sweep(config, couplings, delays, jitter=args.jitter, loss=args.loss,
-                       burst=args.burst, progress=progress)
-    summary = {c: first_unstable(rows, c) for c in couplings}
+                       burst=args.burst, felt=not args.no_felt, predicts=predicts,
+                       progress=progress)
+    summary = {_label(c, p): first_unstable(rows, c, p)
+               for c, p in dict.fromkeys((r["coupling"], r["predict"]) for r in rows)}
     sweep = {"rows": rows, "first_unstable_round_trip_s": summary,
-             "duration_s": args.duration, "seed": args.seed, "compensation": args.compensation}
+             "duration_s": args.duration, "seeds": list(args.seeds),
+             "compensation": args.compensation}
     if args.json is not None:
         write_json("--json", args.json, sweep)
     if args.out is not None:
@@ -417,8 +521,35 @@ def main_sweep(args: argparse.Namespace) -> int:
 
 
 def _row_line(r: dict[str, Any]) -> str:
-    drift = "-" if r["drift_max_mm"] is None else f"{r['drift_max_mm']:.2f}"
-    return (f"{r['coupling']:>14} {1e3 * r['round_trip_s']:6.0f} ms: tracking "
-            f"{r['tracking_rms_mm']:6.2f} mm rms, drift max {drift:>6} mm, energy min "
-            f"{r['energy_min_J']:+.2e} J, {'stable' if r['stable'] else 'UNSTABLE'}"
-            + ("" if r["failure"] is None else f" ({r['failure']})"))
+    """A row as one line; with several seeds the mean, the worst seed in brackets."""
+    several = len(r.get("seeds", ())) > 1
+
+    def cell(key: str, fmt: str) -> str:
+        v = r.get(key)
+        text = "-" if v is None else format(v, fmt)
+        if several:
+            w = r.get(key + "_worst")
+            text += " (" + ("-" if w is None else format(w, fmt)) + ")"
+        return text
+
+    return (f"{_label(r['coupling'], r.get('predict', 'none')):>20} "
+            f"{1e3 * r['round_trip_s']:6.0f} ms: tracking "
+            f"{cell('tracking_rms_mm', '6.2f')} mm rms, drift max {cell('drift_max_mm', '6.2f')} "
+            f"mm, energy min {cell('energy_min_J', '+.2e')} J, "
+            f"{'stable' if r['stable'] else 'UNSTABLE'}"
+            + ("" if r["failure"] is None else f" ({r['failure']})") + _felt_text(r))
+
+
+def _label(coupling: str, predict: str) -> str:
+    """A coupling's name, with ``+model`` when the master predicts the slave."""
+    return coupling if predict == "none" else f"{coupling}+{predict}"
+
+
+def _felt_text(r: dict[str, Any]) -> str:
+    """The row's felt stiffness: the mean of the six probe directions and the softest."""
+    if "felt_mean_n_per_mm" not in r:
+        return ""
+    if r["felt_mean_n_per_mm"] is None:
+        return f", felt stiffness: no fit ({r.get('felt_failure')})"
+    return (f", felt {r['felt_mean_n_per_mm']:.3f} N/mm mean of +-x,y,z "
+            f"(softest {r['felt_min_n_per_mm']:.3f})")
