@@ -19,7 +19,8 @@ curve) once and report, for this machine and one core:
   - the same scene stepped bare (mj_step only), replaying the loop's own controls and
     hand forces from the same initial state, so it makes the same contacts (checked);
   - the ratio loop / bare, and the real-time factor with a recording written;
-each beside its target (PASS/MISS). A missed target does not fail the command.
+each beside its target (PASS/MISS). A missed target does not fail the command. Each
+timing is the shortest of 3 alternated runs of the loop and of its bare reference.
 --batch N (repeatable) adds N seeds of the case in one batch on 2 threads, beside the same
 scene stepped bare in a batch of N on 2 threads replaying every simulation's inputs: the
 loop's aggregate rate as a share of the bare batched rate. The machine's load average is

@@ -55,6 +55,9 @@ TARGET_STARTUP_S = 0.5
 (warm install)."""
 TARGET_BATCH_FRACTION = 0.7
 """Least share of the bare batched stepping rate a batch of the loop must reach."""
+REPEATS = 3
+"""Each timing is the shortest of this many alternated runs of the loop and of its bare
+reference (on a shared machine the least disturbed run is the one that measures the code)."""
 BATCH_THREADS = 2
 """Threads of the batched measurements (the machine's cores)."""
 
@@ -430,8 +433,23 @@ def time_batch_loop(
     by side, in this order)."""
     config = case_config(case, duration=duration, seeds=tuple(range(n_sim)), nthread=nthread,
                          **overrides)
-    actors = build_actors(config)
-    result = TelehapticLoop(actors).run()
+    walls, bares = [], []
+    for _ in range(REPEATS):
+        actors = build_actors(config)
+        result = TelehapticLoop(actors).run()
+        walls.append(result.wall_time)
+        bares.append(_bare_batch_of(result, actors, n_sim, nthread))
+    n = result.trace.steps_done
+    bare, worst = min(b[0] for b in bares), max(b[1] for b in bares)
+    loop_s = min(walls) * n / max(n - 1, 1)
+    return BatchBench(n_sim=n_sim, nthread=nthread, steps=n, timestep_s=actors.h,
+                      loop_s=loop_s, bare_s=bare, replay_max_qpos_error=worst)
+
+
+def _bare_batch_of(result: RunResult, actors: Any, n_sim: int, nthread: int
+                   ) -> tuple[float, float]:
+    """The bare batched replay of a batched run's inputs: (wall time [s] over all steps,
+    largest |qpos - the loop's| at the end [rad])."""
     tr, model = result.trace, actors.scene.model
     n = tr.steps_done
     ctrl = np.zeros((n, n_sim, model.nu))
@@ -440,11 +458,7 @@ def time_batch_loop(
     # n - 1 steps, so the state after them is the loop's last logged row (checked below).
     hand = np.stack([tr.force_trainer[: n - 1], tr.force_trainee[: n - 1]], axis=2)
     wall, qpos = _replay_batch(model, tr.qpos[0], ctrl[: n - 1], hand, nthread)
-    bare = wall * n / max(n - 1, 1)
-    worst = float(np.abs(qpos - tr.qpos[n - 1]).max())
-    loop_s = result.wall_time * n / max(n - 1, 1)
-    return BatchBench(n_sim=n_sim, nthread=nthread, steps=n, timestep_s=actors.h,
-                      loop_s=loop_s, bare_s=bare, replay_max_qpos_error=worst)
+    return wall * n / max(n - 1, 1), float(np.abs(qpos - tr.qpos[n - 1]).max())
 
 
 def run_benchmark(
@@ -485,23 +499,28 @@ def run_benchmark(
       the bare batched stepping of the same scene (:func:`time_batch_loop`).
 
     The replayed inputs are the trace's applied torques (``tau_master``, ``tau_slave``) and
-    hand forces.
+    hand forces. Each timing is the shortest of :data:`REPEATS` alternated runs of the loop
+    and of its bare reference.
     """
     machine = machine_info()
     # Start-up first, before this process's own work loads the machine's caches for it.
     startup_runs = time_startup("3") if startup else []
-    t0 = time.perf_counter()
-    actors = build_actors(case_config(case, duration=duration, **overrides))
-    setup = time.perf_counter() - t0
-    result = TelehapticLoop(actors).run()
+    walls, bares, batched = [], [], []
+    for _ in range(REPEATS):
+        t0 = time.perf_counter()
+        actors = build_actors(case_config(case, duration=duration, **overrides))
+        setup = time.perf_counter() - t0
+        result = TelehapticLoop(actors).run()
+        walls.append(result.wall_time)
+        ctrl, hand = replay_inputs(result)
+        qpos0 = result.trace.qpos[0, 0]
+        bares.append(time_bare(actors.scene.model, qpos0, ctrl, hand))
+        batched.append(time_batch(actors.scene.model, qpos0, ctrl, hand))
+    bare, batch = min(bares), min(batched)
     t0 = time.perf_counter()
     summarize(case_metrics(result))
     metrics_s = time.perf_counter() - t0
 
-    ctrl, hand = replay_inputs(result)
-    qpos0 = result.trace.qpos[0, 0]
-    bare = time_bare(actors.scene.model, qpos0, ctrl, hand)
-    batch = time_batch(actors.scene.model, qpos0, ctrl, hand)
     worst, pushing = check_replay(result, ctrl, hand)
     loop_touch = touching(result.trace.tau_env_master[:, 0:1])[:, 0]
 
@@ -514,7 +533,7 @@ def run_benchmark(
         setup_s=setup,
         # wall_time leaves out the loop's first step (numba compiles the kernels there the
         # first time a process runs); scaled to all steps to compare with the bare runs.
-        loop_s=result.wall_time * result.trace.steps_done / max(result.trace.steps_done - 1, 1),
+        loop_s=min(walls) * result.trace.steps_done / max(result.trace.steps_done - 1, 1),
         metrics_s=metrics_s,
         bare_s=bare,
         batch_s=batch,
