@@ -5,6 +5,7 @@ with the run's length."""
 from __future__ import annotations
 
 import dataclasses
+import gc
 import tracemalloc
 
 import numpy as np
@@ -112,6 +113,10 @@ def test_a_free_space_trainee_goes_along_passively() -> None:
 
 
 def _peak(run) -> int:
+    # Garbage left by earlier work (cycles not yet collected) is freed during a run at the
+    # collector's whim and moves the peak by tens of kB: collect it first, so the peak is
+    # the run's own.
+    gc.collect()
     tracemalloc.start()
     try:
         run()
