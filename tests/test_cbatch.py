@@ -142,3 +142,15 @@ def test_the_compiled_precheck_flags_every_state_the_watchdog_fails(case: str) -
     tips = np.full((n, 2, 3), 1.0)  # a metre from the curve
     assert not watchdog.check_rows(1, calm, tips)
     assert not _watch_kernel(calm, tips, np.array([0, 1]), np.zeros(n, dtype=bool), geometry)
+
+
+def test_a_warning_that_makes_mujoco_reset_a_link_side_fails_the_link() -> None:
+    # The networked link's sides step mujoco.batch.Batch, which reports no error either.
+    from telehaptic_mj.net.channel import ChannelModel
+    from telehaptic_mj.net.couplings import LinkSettings
+    from telehaptic_mj.net.lockstep import run_lockstep
+
+    config = case_config("3", duration=0.3, trainer=HandImpedance(stiffness=1e12))
+    result = run_lockstep(config, LinkSettings(), ChannelModel(), ChannelModel())
+    assert result.failed_side == "master"
+    assert "mjWARN_BADQACC" in str(result.failure)
