@@ -518,6 +518,7 @@ def run_zwidth(
     qvel[:] = 0.0
     stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
     batch.forward(stage=stage_vel)
+    warned = batch.warning[:, :, 1].sum(axis=1)  # MuJoCo's warnings so far, per row
 
     joints = [model.joint(f"theta{i}") for i in (1, 2, 3)]
     theta_q = np.array([j.qposadr[0] for j in joints])
@@ -566,6 +567,12 @@ def run_zwidth(
                 batch.step(stage=stage_vel)
             except mujoco.batch.SimulationError:
                 _stop_failed_rows(batch, n, flag, off, qpos, qvel, s)
+            # A warning (a bad qacc ...) is no error to the batch: MuJoCo resets the row to
+            # the model's pose and steps on; such a row is unstable as surely.
+            totals = batch.warning[:, :, 1].sum(axis=1)
+            if np.any(totals != warned):
+                _stop_failed_rows(batch, n, flag, off, qpos, qvel, s, totals != warned)
+                warned = totals
             _physics_kernel(step, h, early_steps, late_from, qpos, qvel, site_xpos, theta_q,
                             theta_v, tip, hand, damping, normal, origin, k_wall,
                             ENERGY_TOLERANCE, s.push, hand_k, hand_b, theta_prev, tip_prev,
@@ -598,10 +605,12 @@ def run_zwidth(
 
 
 def _stop_failed_rows(batch: mujoco.batch.Batch, n: int, flag: np.ndarray, off: np.ndarray,
-                      qpos: np.ndarray, qvel: np.ndarray, s: ZWidthSettings) -> None:
-    """Rows MuJoCo refused to step (a warning): flagged, their wall off, put back at the
-    probe pose at rest so that the batch goes on."""
-    bad = [a for a in range(n) if batch.error(a)]
+                      qpos: np.ndarray, qvel: np.ndarray, s: ZWidthSettings,
+                      warned: np.ndarray | None = None) -> None:
+    """Rows MuJoCo refused to step (an error), or that it reset after a warning
+    (``warned`` (n,) bool): flagged, their wall off, put back at the probe pose at rest so
+    that the batch goes on."""
+    bad = [a for a in range(n) if batch.error(a) or (warned is not None and warned[a])]
     for a in bad:
         if flag[a] == 0:
             flag[a] = 5
