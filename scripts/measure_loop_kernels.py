@@ -15,15 +15,11 @@ import time
 from numba import njit
 
 import telehaptic_mj.sim.loop as loop
+from telehaptic_mj.jit import materialize
 from telehaptic_mj.sim.actors import build_actors
 from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.loop import (
-    _apply_log_kernel,
-    _reference_kernel,
-    _watch_kernel,
-    controller_kernel,
-    slave_hand_kernel,
-)
+
+materialize()  # the package's kernels as numba's dispatchers, for the loops below
 
 N = 20_000
 
@@ -41,21 +37,21 @@ def _read(n, io, cm, cs):  # noqa: ANN001, ANN202
 @njit
 def _trainee(n, io, trainee, f_s):  # noqa: ANN001, ANN202
     for _ in range(n):
-        slave_hand_kernel(trainee[5], trainee, io[12][:, 1], io[14][:, 1], io[15][:, 1], f_s)
+        loop.slave_hand_kernel(trainee[5], trainee, io[12][:, 1], io[14][:, 1], io[15][:, 1], f_s)
 
 
 @njit
 def _reference(n, ref, mth, h):  # noqa: ANN001, ANN202
     (ml1, ml2, sl1, sl2, tip_ref, th_ref, th_ref_prev, alpha, dth_ref) = ref
     for _ in range(n):
-        _reference_kernel(ml1, ml2, sl1, sl2, mth, tip_ref, th_ref, th_ref_prev, h, True,
+        loop._reference_kernel(ml1, ml2, sl1, sl2, mth, tip_ref, th_ref, th_ref_prev, h, True,
                           alpha, dth_ref)
 
 
 @njit
 def _controller(n, ctl, ref, cs):  # noqa: ANN001, ANN202
     for _ in range(n):
-        controller_kernel(ctl, ref[5], ref[8], cs[6], cs[7], cs[8])
+        loop.controller_kernel(ctl, ref[5], ref[8], cs[6], cs[7], cs[8])
 
 
 @njit
@@ -63,7 +59,7 @@ def _apply(n, ap, mth, qpos, log):  # noqa: ANN001, ANN202
     (c2m, c3m, lim_m, dac_m, f_m, f_s, act_m, act_s, hand_m, hand_s, ctrl, xfrc, tau_m, row,
      tau_c, coef, tau_cmd, cols) = ap
     for _ in range(n):
-        _apply_log_kernel(c2m, c3m, lim_m, dac_m, mth, tau_c, f_m, f_s, act_m, act_s, hand_m,
+        loop._apply_log_kernel(c2m, c3m, lim_m, dac_m, mth, tau_c, f_m, f_s, act_m, act_s, hand_m,
                           hand_s, ctrl, xfrc, tau_m, row, log[5], tau_c, qpos, coef, tau_cmd,
                           cols)
 
@@ -72,7 +68,7 @@ def _apply(n, ap, mth, qpos, log):  # noqa: ANN001, ANN202
 def _watch(n, qvel, site_xpos, tips, skip, geometry):  # noqa: ANN001, ANN202
     k = 0
     for _ in range(n):
-        k += _watch_kernel(qvel, site_xpos, tips, skip, geometry)
+        k += loop._watch_kernel(qvel, site_xpos, tips, skip, geometry)
     return k
 
 

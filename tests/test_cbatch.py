@@ -11,12 +11,13 @@ import mujoco
 import mujoco.batch
 import numpy as np
 import pytest
-from numba import njit
 
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.jit import njit
+from telehaptic_mj.sim import cbatch
 from telehaptic_mj.sim.actors import build_actors
 from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.cbatch import MJB_STEP, CBatch, mjb_step_call
+from telehaptic_mj.sim.cbatch import MJB_STEP, CBatch
 from telehaptic_mj.sim.loop import (
     MAX_JOINT_SPEED,
     MAX_PENETRATION,
@@ -39,7 +40,7 @@ def scene_model() -> tuple[mujoco.MjModel, np.ndarray]:
 
 @njit
 def _step_compiled(fn: int, batch: int, ids: int, nid: int) -> int:
-    return mjb_step_call(fn, batch, ids, nid, 1, 2)
+    return cbatch.mjb_step_call(fn, batch, ids, nid, 1, 2)
 
 
 def test_the_c_batch_steps_bit_for_bit_as_mujocos_python_batch(scene_model) -> None:

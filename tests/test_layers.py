@@ -6,8 +6,8 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "telehaptic_mj"
-LAYERS = {"errors": 0, "io": 0, "__init__": 0, "devices": 1, "world": 2, "control": 2,
-          "sim": 3, "net": 4, "outputs": 5, "cli": 6,
+LAYERS = {"errors": 0, "io": 0, "jit": 0, "aot": 0, "__init__": 0, "devices": 1, "world": 2,
+          "control": 2, "sim": 3, "net": 4, "outputs": 5, "cli": 6,
           "__main__": 7}
 """Each top-level module or folder of the package, by layer (README's Design)."""
 

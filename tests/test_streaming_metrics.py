@@ -131,22 +131,16 @@ def test_bounded_memory_grows_far_slower_than_the_trace(
     assert growth_full > 3 * growth_bounded
 
 
-def test_the_kernels_left_to_compile_are_listed_until_a_run_compiles_them(
-    tmp_path: Path,
-) -> None:
+def test_a_fresh_install_lists_the_loop_as_left_to_compile(tmp_path: Path) -> None:
     import subprocess
     import sys
 
-    from telehaptic_mj.sim.loop import kernels_to_compile
-
-    # A fresh cache (a fresh install): every kernel of the loop is still to compile.
+    # A fresh build folder (a fresh install): the loop's step and IK are still to compile
+    # (tests/test_aot.py builds them and checks that none is left).
     code = ("from telehaptic_mj.sim.loop import kernels_to_compile\n"
             "print('\\n'.join(kernels_to_compile()))\n")
-    env = {**os.environ, "NUMBA_CACHE_DIR": str(tmp_path / "cache")}
+    env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(tmp_path / "aot")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split()
     assert fresh == ["telehaptic_mj.sim.loop._drive",
                      "telehaptic_mj.devices.closedform._ik_kernel"]
-    # After a run in this process (the cache beside the sources), none is.
-    simulate(case_config("2", duration=0.01))
-    assert kernels_to_compile() == []

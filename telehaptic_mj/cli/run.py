@@ -253,7 +253,7 @@ def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
     from telehaptic_mj.sim.cases import curves_for
     from telehaptic_mj.sim.experiment import report_dict, run_cases
-    from telehaptic_mj.sim.loop import kernels_to_compile
+    from telehaptic_mj.sim.loop import compile_ahead, kernels_to_compile
     from telehaptic_mj.world.curve_files import load_curve
 
     keys = options.all_cases() if args.all else (args.case,)
@@ -286,9 +286,15 @@ def main(args: argparse.Namespace) -> int:
     overrides = _overrides(args)
     todo = kernels_to_compile()
     if todo:
-        # A fresh install compiles the loop's kernels on its first run: say so, not hang.
+        # A fresh install compiles the loop on its first run, ahead of time for the runs
+        # after it (which then start without numba): say so, not hang.
         print("telehaptic run: compiling the 1 kHz loop (once after an install or an update; "
               "a minute or more)", file=sys.stderr, flush=True)
+        try:
+            compile_ahead()
+        except Exception as exc:  # noqa: BLE001 - numba's just-in-time kernels still run
+            print(f"telehaptic run: the ahead-of-time build failed ({type(exc).__name__}: "
+                  f"{exc}); running with numba's kernels", file=sys.stderr, flush=True)
     bar = Progress(enabled=not args.quiet)
     try:
         # Without --trace or --rrd nothing needs every step: the metrics are accumulated as

@@ -17,10 +17,10 @@ from dataclasses import dataclass
 from typing import ClassVar
 
 import numpy as np
-from numba import njit
 
 from telehaptic_mj.control.rls import BatchRLS, rls_update_kernel
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.jit import njit
 
 
 class Compensator(ABC):

@@ -18,7 +18,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from telehaptic_mj.control.compensators import (
     Compensator,
@@ -28,6 +27,7 @@ from telehaptic_mj.control.compensators import (
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.jit import njit
 
 
 @dataclass(frozen=True)

@@ -17,9 +17,9 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.jit import njit
 
 
 @njit(cache=True, error_model="numpy")

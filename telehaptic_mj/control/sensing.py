@@ -16,10 +16,10 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.jit import njit
 
 
 @dataclass(frozen=True)

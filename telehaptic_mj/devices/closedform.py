@@ -17,9 +17,10 @@ from __future__ import annotations
 
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
+from telehaptic_mj import aot
 from telehaptic_mj.devices.params import DeviceParams
+from telehaptic_mj.jit import njit
 
 
 def _angles(theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
@@ -90,7 +91,8 @@ class IKKernel:
 
     def __call__(self, pos: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Joint angles (n, 3) [rad] into ``out`` for tip positions ``pos`` (n, 3) [m]."""
-        _ik_kernel(self.l1, self.l2, pos, out)
+        args = (self.l1, self.l2, pos, out)
+        (aot.find("ik", args) or _ik_kernel)(*args)  # ahead of time when built (no numba)
         return out
 
 

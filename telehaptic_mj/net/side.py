@@ -20,11 +20,11 @@ from __future__ import annotations
 import mujoco
 import mujoco.batch
 import numpy as np
-from numba import njit
 
 from telehaptic_mj.control.sensing import torque_quantum
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.errors import SimulationUnstable
+from telehaptic_mj.jit import njit
 from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
 from telehaptic_mj.net.predict import SlavePredictor, check_predict
 from telehaptic_mj.sim.actors import Actors

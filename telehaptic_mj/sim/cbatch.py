@@ -21,11 +21,9 @@ import os
 
 import mujoco
 import numpy as np
-from llvmlite import ir
-from numba import njit, types
-from numba.extending import intrinsic
 
 from telehaptic_mj.errors import TelehapticError
+from telehaptic_mj.jit import intrinsic, njit
 
 _LIB_NAME = f"libmujoco.so.{mujoco.__version__}"
 
@@ -222,6 +220,9 @@ class CBatch:
 def mjb_step_call(typingctx, fn, batch, ids, nid, nstep, stage):  # noqa: ANN001, ANN201
     """``mjb_step(batch, ids, nid, nstep, stage)`` through its address ``fn`` (all
     integers; ``ids`` 0 for every simulation): the number of simulations that failed."""
+    from llvmlite import ir
+    from numba import types
+
     sig = types.int32(types.intp, types.intp, types.intp, types.int32, types.int32,
                       types.int32)
 
@@ -239,6 +240,9 @@ def mjb_step_call(typingctx, fn, batch, ids, nid, nstep, stage):  # noqa: ANN001
 @intrinsic
 def mj_step_call(typingctx, fn, model, data):  # noqa: ANN001, ANN201
     """``mj_step(model, data)`` through its address ``fn`` (integers)."""
+    from llvmlite import ir
+    from numba import types
+
     sig = types.void(types.intp, types.intp, types.intp)
 
     def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202

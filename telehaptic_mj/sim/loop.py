@@ -19,14 +19,15 @@ from dataclasses import dataclass
 import mujoco
 import mujoco.batch
 import numpy as np
-from numba import njit
 
+from telehaptic_mj import aot
 from telehaptic_mj.control.coupling import controller_kernel, saturate_quantise
 from telehaptic_mj.control.sensing import SensorChain, torque_quantum
 from telehaptic_mj.control.sensing import _sense_kernel as sense_kernel  # fused below
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
+from telehaptic_mj.jit import njit
 from telehaptic_mj.sim.actors import Actors, build_actors
 from telehaptic_mj.sim.cbatch import MJB_STEP, CBatch, mjb_step_call
 from telehaptic_mj.sim.config import RunConfig
@@ -466,6 +467,8 @@ class _Group:
         self.live: np.ndarray | None = None  # its simulations still stepped; None: all
         self.cursor = 0
         self.done = False
+        self.alone = True  # the run's only group
+        self.step_fn: Callable | None = None
 
     def fixed(self, io: tuple, chain_m: tuple, chain_s: tuple, ref: tuple, ctl: tuple,
               field: tuple, apply: tuple, log: np.ndarray, stopped: np.ndarray,
@@ -490,12 +493,17 @@ class _Group:
         self.trainee = _take(trainee, _TRAINEE_AXES, self.rows)
 
     def drive(self, stop: int, log_c0: int) -> tuple[int, int]:
-        """:func:`_drive` from the group's cursor to ``stop``."""
+        """:func:`_drive` from the group's cursor to ``stop``: its ahead-of-time build when
+        there is one for these arguments and the group is the run's only one (the build
+        holds Python's lock, which a group beside another must release), else numba's."""
         ids, nid = (0, self.n) if self.live is None else (self.live.ctypes.data, len(self.live))
-        return _drive(self.cursor, stop, MJB_STEP, self.batch.address, ids, nid, STAGE_VEL,
-                      self.io, self.chain_m, self.chain_s, self.ref, self.trainer,
-                      self.trainee, self.ctl, self.field, self.apply, self.log, log_c0,
-                      self.watch)
+        args = (self.cursor, stop, MJB_STEP, self.batch.address, ids, nid, STAGE_VEL,
+                self.io, self.chain_m, self.chain_s, self.ref, self.trainer, self.trainee,
+                self.ctl, self.field, self.apply, self.log, log_c0, self.watch)
+        self.last_args = args
+        if self.step_fn is None:
+            self.step_fn = (aot.find("drive", args) if self.alone else None) or _drive
+        return self.step_fn(*args)
 
     def judge(self, step: int, code: int, watchdog: Watchdog, tips: np.ndarray,
               stopped: np.ndarray) -> list[tuple[int, SimulationUnstable]]:
@@ -752,6 +760,8 @@ class TelehapticLoop:
         # The simulations in contiguous groups of rows, one batch and one thread each.
         qpos0 = act.initial_qpos()  # (nq,): every simulation starts there
         groups = [_Group(m, r, qpos0) for r in _row_groups(n, c.nthread)]
+        for g in groups:
+            g.alone = len(groups) == 1
 
         # Index maps, resolved once.
         theta_q = np.concatenate([mdev.theta_qpos, sdev.theta_qpos])  # (6,)
@@ -1005,16 +1015,39 @@ def simulate(
 
 
 def kernels_to_compile() -> list[str]:
-    """The compiled (numba) kernels a run calls with nothing in numba's on-disk cache yet,
-    by qualified name: after a fresh install all of them, then none. They are the loop's
-    step, :func:`_drive` (which compiles every kernel it calls into itself), and the slave's
-    IK the loop starts from. Compiling them takes far longer than a short run (the first
-    call compiles and writes the cache: beside the sources, or in the user's cache directory
-    when the install is read-only); the command line says so before it starts."""
-    todo = []
-    for kernel in (_drive, closedform._ik_kernel):
-        cache = getattr(kernel, "_cache", None)
-        index = getattr(getattr(cache, "_cache_file", None), "_index_path", None)
-        if index is not None and not os.path.exists(index):
-            todo.append(f"{kernel.py_func.__module__}.{kernel.py_func.__qualname__}")
-    return todo
+    """The kernels a run needs that are not built yet, by name: the loop's step and the
+    slave's IK, ahead of time (:mod:`telehaptic_mj.aot`), for these sources; after a fresh
+    install or an update both, after :func:`compile_ahead` none. The command line says so
+    and builds them before it starts (a minute or more)."""
+    return [] if aot.ready() else ["telehaptic_mj.sim.loop._drive",
+                                   "telehaptic_mj.devices.closedform._ik_kernel"]
+
+
+def compile_ahead() -> None:
+    """Build the loop's step and the slave's IK ahead of time (:func:`telehaptic_mj.aot.build`)
+    for the arguments of runs of one simulation: a short run of cases 3, 2, 3ff and 3field
+    (the compensators, the field) with numba's kernels gives the examples."""
+    from telehaptic_mj.sim.cases import case_config
+
+    examples: dict[str, list[tuple]] = {"drive": [], "ik": []}
+    drive, ik_call = _Group.drive, closedform.IKKernel.__call__
+
+    def spy(group: _Group, stop: int, log_c0: int) -> tuple[int, int]:
+        group.step_fn = _drive  # numba's, whatever is built
+        out = drive(group, stop, log_c0)
+        if group.alone:
+            examples["drive"].append(group.last_args)
+        return out
+
+    def spy_ik(kernel: closedform.IKKernel, pos: np.ndarray, out: np.ndarray) -> np.ndarray:
+        examples["ik"].append((kernel.l1, kernel.l2, pos, out))
+        return ik_call(kernel, pos, out)
+
+    _Group.drive, closedform.IKKernel.__call__ = spy, spy_ik
+    try:
+        for key in ("3", "2", "3ff", "3field"):
+            simulate(case_config(key, duration=0.02))
+    finally:
+        _Group.drive, closedform.IKKernel.__call__ = drive, ik_call
+    aot.build({"drive": (_drive, examples["drive"]),
+               "ik": (closedform._ik_kernel, examples["ik"])})

@@ -24,7 +24,6 @@ import mujoco
 import mujoco.batch
 import numpy as np
 import numpy.typing as npt
-from numba import njit
 
 from telehaptic_mj.control.coupling import saturate_quantise
 from telehaptic_mj.control.sensing import (
@@ -39,6 +38,7 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import hinge_angles
 from telehaptic_mj.devices.params import DEVICES, DeviceParams
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.jit import njit
 from telehaptic_mj.world.hands import HandImpedance
 
 SENSINGS = ("realistic", "unquantised", "ideal")

@@ -29,9 +29,9 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
 
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.jit import njit
 from telehaptic_mj.world.curves import _CHUNK as _CURVE_CHUNK
 
 PLAN_CHUNK = 2 * _CURVE_CHUNK
