@@ -368,7 +368,10 @@ def main_side(args: argparse.Namespace) -> int:
     if rep.rate_hz is not None:
         line += (f", {rep.rate_hz:.1f} Hz achieved, period jitter {rep.period_jitter_ms:.3f} ms, "
                  f"latest start {rep.max_late_ms:.2f} ms")
-    print(f"{args.role}: {line}", file=human(args.json))
+    # One write, newline included: under `link run` both sides share the terminal.
+    out_stream = human(args.json)
+    out_stream.write(f"{args.role}: {line}\n")
+    out_stream.flush()
     if rep.failure is not None:
         from telehaptic_mj.errors import SimulationUnstable
 
