@@ -94,3 +94,19 @@ def test_a_build_for_other_sources_is_not_used(built: Path, tmp_path: Path,
         assert aot.find("drive", (1, 2)) is None
     finally:
         aot._loaded.clear()
+
+
+def test_a_read_only_install_builds_in_the_users_cache(tmp_path: Path,
+                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    package = tmp_path / "site-packages" / "telehaptic_mj"
+    package.mkdir(parents=True)
+    package.chmod(0o555)
+    monkeypatch.delenv("TELEHAPTIC_AOT_DIR", raising=False)
+    monkeypatch.setattr(aot, "PACKAGE", package)
+    monkeypatch.setenv("HOME", str(tmp_path / "home"))
+    try:
+        if os.access(package, os.W_OK):  # root writes anywhere: make the check see it
+            monkeypatch.setattr(aot.os, "access", lambda p, mode: Path(p) != package / "_aot")
+        assert aot._folder() == tmp_path / "home" / ".cache" / "telehaptic-mj"
+    finally:
+        package.chmod(0o755)
