@@ -78,8 +78,10 @@ def test_a_run_reaches_its_first_step_without_importing_numba(built: Path) -> No
         "main(['run', '--case', '3', '--quiet', '--no-probe'])\n"
     )
     env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(built)}
+    # From the build's folder, so that the child imports the package this process does
+    # (from a clone's root, ``python -c`` would import the sources beside the installed copy).
     out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, timeout=300)
+                         text=True, timeout=300, cwd=built)
     assert out.stdout.strip() == "False", out.stderr
     assert "compiling" not in out.stderr  # built already
 
