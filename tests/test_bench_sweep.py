@@ -16,6 +16,7 @@ import json
 from pathlib import Path
 
 import pytest
+from sweep_stubs import InterruptAfterFirst
 
 from telehaptic_mj.cli import main
 from telehaptic_mj.errors import OptionError
@@ -300,18 +301,6 @@ def test_parallel_sweep_gives_the_same_rows_as_one_process(
     assert seen[0] == (0, 4) and seen[-1] == (4, 4)
 
 
-class _InterruptAfterFirst:
-    def __init__(self, enabled: bool = True, stream=None) -> None:
-        pass
-
-    def update(self, label: str, done: int, total: int) -> None:
-        if done >= 1:
-            raise KeyboardInterrupt
-
-    def close(self) -> None:
-        pass
-
-
 def test_interrupted_sweep_exits_130_writing_finished_points_and_the_rest_incomplete(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
@@ -319,7 +308,7 @@ def test_interrupted_sweep_exits_130_writing_finished_points_and_the_rest_incomp
 
     out = tmp_path / "grid.csv"
     out.write_text("previous,table\n1,2\n")
-    monkeypatch.setattr(cli_sweep, "Progress", _InterruptAfterFirst)
+    monkeypatch.setattr(cli_sweep, "Progress", InterruptAfterFirst)
     rc = _call(["sweep", *GRID, "--jobs", "1", "--out", str(out)])
     assert rc == 130
     err = capsys.readouterr().err.splitlines()

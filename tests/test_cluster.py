@@ -15,6 +15,7 @@ import io
 from pathlib import Path
 
 import pytest
+from sweep_stubs import InterruptAfterFirst
 
 from telehaptic_mj.cli import main
 from telehaptic_mj.sim.cluster import ray_available
@@ -65,18 +66,6 @@ def test_a_sweep_on_a_local_ray_instance_writes_the_in_process_table(
     assert not ray.is_initialized()  # the local instance is stopped after the sweep
 
 
-class _InterruptAfterFirst:
-    def __init__(self, enabled: bool = True, stream=None) -> None:
-        pass
-
-    def update(self, label: str, done: int, total: int) -> None:
-        if done >= 1:
-            raise KeyboardInterrupt
-
-    def close(self) -> None:
-        pass
-
-
 @needs_ray
 def test_ctrl_c_on_the_cluster_keeps_finished_points_and_stops_the_instance(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
@@ -86,7 +75,7 @@ def test_ctrl_c_on_the_cluster_keeps_finished_points_and_stops_the_instance(
     import telehaptic_mj.cli.sweep as cli_sweep
 
     out = tmp_path / "grid.csv"
-    monkeypatch.setattr(cli_sweep, "Progress", _InterruptAfterFirst)
+    monkeypatch.setattr(cli_sweep, "Progress", InterruptAfterFirst)
     argv = [a for a in GRID if a != "--quiet"]
     assert _call(["sweep", *argv, "--cluster", "local", "--out", str(out)]) == 130
     err = capsys.readouterr().err.splitlines()

@@ -88,11 +88,15 @@ class IKKernel:
 
     def __init__(self, p: DeviceParams, n: int) -> None:
         self.l1, self.l2 = float(p.l1), float(p.l2)
+        self._fn: object | None = None  # the kernel, chosen at the first call
 
     def __call__(self, pos: np.ndarray, out: np.ndarray) -> np.ndarray:
-        """Joint angles (n, 3) [rad] into ``out`` for tip positions ``pos`` (n, 3) [m]."""
-        args = (self.l1, self.l2, pos, out)
-        (aot.find("ik", args) or _ik_kernel)(*args)  # ahead of time when built (no numba)
+        """Joint angles (n, 3) [rad] into ``out`` for tip positions ``pos`` (n, 3) [m]
+        (the same arrays' types at every call: the kernel is chosen at the first, the
+        ahead-of-time build's when there is one for them, else numba's)."""
+        if self._fn is None:
+            self._fn = aot.find("ik", (self.l1, self.l2, pos, out)) or _ik_kernel
+        self._fn(self.l1, self.l2, pos, out)
         return out
 
 

@@ -28,7 +28,7 @@ from telehaptic_mj.jit import njit
 from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
 from telehaptic_mj.net.predict import SlavePredictor, check_predict
 from telehaptic_mj.sim.actors import Actors
-from telehaptic_mj.sim.cbatch import WARNINGS
+from telehaptic_mj.sim.cbatch import new_warnings, warning_totals, warnings_changed
 from telehaptic_mj.sim.loop import Watchdog
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
 
@@ -124,7 +124,7 @@ class _Side:
         self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
         self.ctrl = self.batch.bind("ctrl")
         self.xfrc = self.batch.bind("xfrc_applied")
-        self._warned = self.batch.warning[:, :, 1].sum(axis=1)  # MuJoCo's warnings so far
+        self._warned = warning_totals(self.batch.warning)  # MuJoCo's warnings so far
         self.site_xpos = self.batch.bind("site_xpos")
         self.sensordata = self.batch.bind("sensordata")
         self.theta_q, self.theta_v = self.dev.theta_qpos, self.dev.theta_dof
@@ -187,15 +187,10 @@ class _Side:
             return SimulationUnstable(step + 1, f"{self.role} MuJoCo state", str(exc))
         # A MuJoCo warning (a bad qacc ...) is no error to the batch: MuJoCo resets that
         # simulation to the model's pose and it steps on, so the counts are watched.
-        warned = self.batch.warning[:, :, 1].sum(axis=1)
-        if np.any(warned != self._warned):
-            sim = int(np.flatnonzero(warned != self._warned)[0])
-            names = [f"{mujoco.mjtWarning(k).name} ({WARNINGS.get(mujoco.mjtWarning(k).name)})"
-                     for k in range(self.batch.warning.shape[1])
-                     if self.batch.warning[sim, k, 1] > 0]
-            self._warned = warned
+        if warnings_changed(self.batch.warning, self._warned):
+            _, what = new_warnings(self.batch.warning, self._warned)[0]
             return SimulationUnstable(step + 1, f"{self.role} MuJoCo state",
-                                      f"is bad: MuJoCo raised {', '.join(names)} and reset it")
+                                      f"is bad: MuJoCo raised {what} and reset it")
         if step % 10 == 0:
             return self.watchdog.check(step + 1, self.qvel,
                                        self.site_xpos[:, [self.dev.tip_site]])

@@ -66,6 +66,45 @@ WARNINGS = {
 """MuJoCo's warnings (``mjtWarning``), as ``mjtype.h`` describes them."""
 
 
+def warning_totals(stats: np.ndarray) -> np.ndarray:
+    """How many warnings each simulation has raised, (nsim,), from MuJoCo's warning
+    statistics ``stats`` (nsim, mjNWARNING, 2): :attr:`CBatch.warnings`, or
+    ``mujoco.batch.Batch.warning``."""
+    return stats[:, :, 1].sum(axis=1)
+
+
+@njit(cache=True)
+def warnings_changed(stats: np.ndarray, seen: np.ndarray) -> bool:
+    """Whether any simulation's warning total differs from ``seen`` (nsim,): the per-step
+    check, allocation-free (a warning is no error to the batch: MuJoCo resets the
+    simulation to its model's pose and steps on)."""
+    for a in range(stats.shape[0]):
+        total = 0
+        for k in range(stats.shape[1]):
+            total += stats[a, k, 1]
+        if total != seen[a]:
+            return True
+    return False
+
+
+def new_warnings(stats: np.ndarray, seen: np.ndarray) -> list[tuple[int, str]]:
+    """The simulations whose warning totals differ from ``seen`` (nsim,) (updated in
+    place), each with the warnings it has raised, e.g. "mjWARN_BADQACC (bad number in qacc,
+    info 3)"; ``stats`` as for :func:`warning_totals`."""
+    out = []
+    totals = warning_totals(stats)
+    for a in np.flatnonzero(totals != seen):
+        names = []
+        for k in range(stats.shape[1]):
+            if stats[a, k, 1] > 0:
+                name = mujoco.mjtWarning(k).name
+                names.append(f"{name} ({WARNINGS.get(name, 'a warning')}, "
+                             f"info {int(stats[a, k, 0])})")
+        out.append((int(a), ", ".join(names)))
+        seen[a] = totals[a]
+    return out
+
+
 class _Config(ctypes.Structure):
     """``mjBatchConfig``."""
 
@@ -192,23 +231,6 @@ class CBatch:
         """The simulations (of ``ids``; None: all) whose last call failed."""
         sel = np.arange(self.nsim) if ids is None else np.asarray(ids)
         return sel[self._status[sel] != 0]
-
-    def warned(self, seen: np.ndarray) -> list[tuple[int, str]]:
-        """The simulations whose warning counts differ from ``seen`` (nsim,) (their totals
-        before; updated in place), each with the warnings it has raised, e.g.
-        "mjWARN_BADQACC (bad number in qacc, info 3)"."""
-        out = []
-        totals = self.warnings[:, :, 1].sum(axis=1)
-        for a in np.flatnonzero(totals != seen):
-            names = []
-            for k in range(self.warnings.shape[1]):
-                if self.warnings[a, k, 1] > 0:
-                    name = mujoco.mjtWarning(k).name
-                    names.append(f"{name} ({WARNINGS.get(name, 'a warning')}, "
-                                 f"info {int(self.warnings[a, k, 0])})")
-            out.append((int(a), ", ".join(names)))
-            seen[a] = totals[a]
-        return out
 
     def error(self, sim: int) -> str:
         """The message of simulation ``sim``'s last failed call, or ''."""

@@ -29,7 +29,14 @@ from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.jit import njit
 from telehaptic_mj.sim.actors import Actors, build_actors
-from telehaptic_mj.sim.cbatch import MJB_STEP, CBatch, mjb_step_call
+from telehaptic_mj.sim.cbatch import (
+    MJB_STEP,
+    CBatch,
+    mjb_step_call,
+    new_warnings,
+    warning_totals,
+    warnings_changed,
+)
 from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.sim.metrics import StreamingMetrics
 from telehaptic_mj.world.field import FieldRenderer, field_kernel
@@ -378,12 +385,8 @@ def _drive(
         # 4. Step.
         if mjb_step_call(fn_step, batch, ids, nid, 1, stage) != 0:
             return i, 1
-        for a in range(warnings.shape[0]):  # a warning (bad qacc ...) resets a simulation
-            total = 0
-            for k in range(warnings.shape[1]):
-                total += warnings[a, k, 1]
-            if total != warned[a]:
-                return i, 3
+        if warnings_changed(warnings, warned):  # a warning (bad qacc ...) resets a simulation
+            return i, 3
         if i % watch_every == 0 and _watch_kernel(qvel, site_xpos, tips, skip, geometry):
             return i, 2
     return i1 - 1, 0
@@ -463,7 +466,7 @@ class _Group:
         b.forward(STAGE_VEL)
         self.ctrl, self.xfrc = b.bind("ctrl"), b.bind("xfrc_applied")
         self.site_xpos, self.sensordata = b.bind("site_xpos"), b.bind("sensordata")
-        self.warned = b.warnings[:, :, 1].sum(axis=1)  # MuJoCo's warnings so far, (n,)
+        self.warned = warning_totals(b.warnings)  # MuJoCo's warnings so far, (n,)
         self.live: np.ndarray | None = None  # its simulations still stepped; None: all
         self.cursor = 0
         self.done = False
@@ -492,15 +495,18 @@ class _Group:
         self.trainer = trainer
         self.trainee = _take(trainee, _TRAINEE_AXES, self.rows)
 
+    def args(self, stop: int, log_c0: int) -> tuple:
+        """:func:`_drive`'s arguments from the group's cursor to ``stop``."""
+        ids, nid = (0, self.n) if self.live is None else (self.live.ctypes.data, len(self.live))
+        return (self.cursor, stop, MJB_STEP, self.batch.address, ids, nid, STAGE_VEL,
+                self.io, self.chain_m, self.chain_s, self.ref, self.trainer, self.trainee,
+                self.ctl, self.field, self.apply, self.log, log_c0, self.watch)
+
     def drive(self, stop: int, log_c0: int) -> tuple[int, int]:
         """:func:`_drive` from the group's cursor to ``stop``: its ahead-of-time build when
         there is one for these arguments and the group is the run's only one (the build
         holds Python's lock, which a group beside another must release), else numba's."""
-        ids, nid = (0, self.n) if self.live is None else (self.live.ctypes.data, len(self.live))
-        args = (self.cursor, stop, MJB_STEP, self.batch.address, ids, nid, STAGE_VEL,
-                self.io, self.chain_m, self.chain_s, self.ref, self.trainer, self.trainee,
-                self.ctl, self.field, self.apply, self.log, log_c0, self.watch)
-        self.last_args = args
+        args = self.args(stop, log_c0)
         if self.step_fn is None:
             self.step_fn = (aot.find("drive", args) if self.alone else None) or _drive
         return self.step_fn(*args)
@@ -517,7 +523,8 @@ class _Group:
         if code == 3:  # MuJoCo warned, and reset the simulation
             return [(r0 + a, SimulationUnstable(
                 step + 1, "MuJoCo state", f"is bad: MuJoCo raised {what} and reset it"))
-                for a, what in self.batch.warned(self.warned) if not stopped[r0 + a]]
+                for a, what in new_warnings(self.batch.warnings, self.warned)
+                if not stopped[r0 + a]]
         if code == 2:
             return [(r0 + a, why) for a, why in watchdog.check_rows(
                 step + 1, self.qvel, self.site_xpos[:, tips], stopped[self.rows])]
@@ -701,17 +708,16 @@ class TelehapticLoop:
     them) through the 1 kHz loop; :func:`simulate` does both.
 
     It follows the order of CHAI3D's haptic loop (updateFromDevice, computeInteractionForces,
-    applyToDevice). One loop drives ``n_sim`` simulations of one scene through
-    ``mujoco.batch`` (one run is ``n_sim = 1``); every array has a leading axis of
-    simulations, every buffer is allocated before the first step and no name is looked up
-    inside the loop (the watchdog, every 10 steps, allocates a few small arrays).
+    applyToDevice). One loop drives ``n_sim`` simulations of one scene (one run is
+    ``n_sim = 1``) in groups of rows, one per thread (:class:`_Group`); every array has a
+    leading axis of simulations, every buffer is allocated before the first step and no
+    name is looked up inside the loop.
 
     Each step ``i`` (time t = i h, h = 1 ms):
 
     1. read: joint angles and rates of both devices, both tip positions (MuJoCo's state at
-       t), the constraint torques of the step that ended at t, projected on the actuated
-       joints (tau_env = J^T F of the tips' contacts; the parallelogram's own constraint
-       forces project to zero);
+       t), the contact force on each tip from the step that ended at t (the scene's contact
+       sensors) and its joint torques tau_env = J^T F;
     2. compute: the trainer's hand force on the master tip, the trainee's on the slave tip,
        the slave's reference angles (its IK of the master tip) and torques
        (:class:`telehaptic_mj.control.coupling.SlaveController`), the master's gravity compensation;
@@ -722,10 +728,10 @@ class TelehapticLoop:
     Tip velocities are backward differences of the tip positions (the integrator's own
     q+ = q + h v+ makes them the end-of-step velocities to first order).
 
-    Reading, applying, the IK, the coupling and the RLS step are small compiled (numba)
-    kernels over the leading axis of simulations: as numpy calls on arrays of one row their
-    interpreter overhead would cost several times MuJoCo's own step (``telehaptic bench``
-    measures both).
+    The whole step is compiled (:func:`_drive`, which steps the batch through ``mjb_step``):
+    Python runs only between chunks of steps, at a progress report, a hand plan's chunk, a
+    flush of the log, or a step a check flags (``telehaptic bench`` measures the loop
+    against bare stepping).
     """
 
     def __init__(self, actors: Actors) -> None:
@@ -1033,11 +1039,10 @@ def compile_ahead() -> None:
     drive, ik_call = _Group.drive, closedform.IKKernel.__call__
 
     def spy(group: _Group, stop: int, log_c0: int) -> tuple[int, int]:
-        group.step_fn = _drive  # numba's, whatever is built
-        out = drive(group, stop, log_c0)
+        args = group.args(stop, log_c0)
         if group.alone:
-            examples["drive"].append(group.last_args)
-        return out
+            examples["drive"].append(args)
+        return _drive(*args)  # numba's, whatever is built
 
     def spy_ik(kernel: closedform.IKKernel, pos: np.ndarray, out: np.ndarray) -> np.ndarray:
         examples["ik"].append((kernel.l1, kernel.l2, pos, out))

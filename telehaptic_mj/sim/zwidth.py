@@ -39,6 +39,7 @@ from telehaptic_mj.devices.mjcf import hinge_angles
 from telehaptic_mj.devices.params import DEVICES, DeviceParams
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.jit import njit
+from telehaptic_mj.sim.cbatch import new_warnings, warning_totals, warnings_changed
 from telehaptic_mj.world.hands import HandImpedance
 
 SENSINGS = ("realistic", "unquantised", "ideal")
@@ -518,7 +519,7 @@ def run_zwidth(
     qvel[:] = 0.0
     stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
     batch.forward(stage=stage_vel)
-    warned = batch.warning[:, :, 1].sum(axis=1)  # MuJoCo's warnings so far, per row
+    warned = warning_totals(batch.warning)  # MuJoCo's warnings so far, per row
 
     joints = [model.joint(f"theta{i}") for i in (1, 2, 3)]
     theta_q = np.array([j.qposadr[0] for j in joints])
@@ -569,10 +570,10 @@ def run_zwidth(
                 _stop_failed_rows(batch, n, flag, off, qpos, qvel, s)
             # A warning (a bad qacc ...) is no error to the batch: MuJoCo resets the row to
             # the model's pose and steps on; such a row is unstable as surely.
-            totals = batch.warning[:, :, 1].sum(axis=1)
-            if np.any(totals != warned):
-                _stop_failed_rows(batch, n, flag, off, qpos, qvel, s, totals != warned)
-                warned = totals
+            if warnings_changed(batch.warning, warned):
+                reset = np.zeros(n, dtype=bool)
+                reset[[a for a, _ in new_warnings(batch.warning, warned)]] = True
+                _stop_failed_rows(batch, n, flag, off, qpos, qvel, s, reset)
             _physics_kernel(step, h, early_steps, late_from, qpos, qvel, site_xpos, theta_q,
                             theta_v, tip, hand, damping, normal, origin, k_wall,
                             ENERGY_TOLERANCE, s.push, hand_k, hand_b, theta_prev, tip_prev,
