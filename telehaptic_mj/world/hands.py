@@ -34,10 +34,11 @@ from telehaptic_mj.errors import OptionError
 from telehaptic_mj.jit import njit
 from telehaptic_mj.world.curves import _CHUNK as _CURVE_CHUNK
 
-PLAN_CHUNK = 2 * _CURVE_CHUNK
-"""Steps of a hand's plan made at a time (16 s at 1 kHz). A multiple of the curve's
-arc-length inversion batch, so every step's inversion runs in the same batch of steps as in
-a whole-run evaluation (numpy's vectorised loops then see the same arrays)."""
+PLAN_CHUNK = _CURVE_CHUNK
+"""Steps of a hand's plan made at a time (8.2 s at 1 kHz; the first chunk is made before
+the first step, so its size is start-up time). The curve's arc-length inversion batch, so
+every step's inversion runs in the same batch of steps as in a whole-run evaluation
+(numpy's vectorised loops then see the same arrays)."""
 
 
 @njit(cache=True)
