@@ -20,8 +20,8 @@ import numpy as np
 from telehaptic_mj.control.sensing import Sensing, torque_quantum
 from telehaptic_mj.devices.closedform import ik
 from telehaptic_mj.devices.params import PHANTOM_15
-from telehaptic_mj.sim.cases import case_config, curve_pair
-from telehaptic_mj.sim.loop import simulate
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments.cases import case_config, curve_pair
 from telehaptic_mj.world.field import FieldParams, FieldRenderer, RideLine
 
 SEEDS = (0, 1, 2)

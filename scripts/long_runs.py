@@ -29,10 +29,10 @@ import sys
 
 import numpy as np
 
-from telehaptic_mj.sim.actors import Actors, build_actors
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.loop import TelehapticLoop
-from telehaptic_mj.sim.metrics import tip_error, touching
+from telehaptic_mj.engine.actors import Actors, build_actors
+from telehaptic_mj.engine.loop import TelehapticLoop
+from telehaptic_mj.engine.metrics import tip_error, touching
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world.hands import TraineeBehaviour
 
 AFTER = 1000

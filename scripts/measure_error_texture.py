@@ -13,9 +13,9 @@ from __future__ import annotations
 import dataclasses
 
 from telehaptic_mj.control.sensing import Sensing
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments.cases import case_config, curve_pair
 from telehaptic_mj.outputs.report import TEXTURE_SPLIT_HZ, error_texture
-from telehaptic_mj.sim.cases import case_config, curve_pair
-from telehaptic_mj.sim.loop import simulate
 
 
 def main() -> None:

@@ -1,7 +1,7 @@
 """What each part of the compiled 1 kHz step costs, one simulation of case 3.
 
 Runs a short case 3 run to get the loop's arguments as the loop builds them, then times
-each kernel the step (``telehaptic_mj.sim.loop._drive``) calls, 20,000 times in a compiled
+each kernel the step (``telehaptic_mj.engine.drive.drive_steps``) calls, 20,000 times in a compiled
 loop on those arrays, and prints the shortest of 5 repetitions in ns per call. MuJoCo's step
 is not among them (``telehaptic bench`` times it).
 
@@ -14,10 +14,10 @@ import time
 
 from numba import njit
 
-import telehaptic_mj.sim.loop as loop
-from telehaptic_mj.jit import materialize
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.cases import case_config
+import telehaptic_mj.engine.loop as loop
+from telehaptic_mj.backend.jit import materialize
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.experiments.cases import case_config
 
 materialize()  # the package's kernels as numba's dispatchers, for the loops below
 
@@ -68,22 +68,22 @@ def _apply(n, ap, mth, qpos, log):  # noqa: ANN001, ANN202
 def _watch(n, qvel, site_xpos, tips, skip, geometry):  # noqa: ANN001, ANN202
     k = 0
     for _ in range(n):
-        k += loop._watch_kernel(qvel, site_xpos, tips, skip, geometry)
+        k += loop.watch_kernel(qvel, site_xpos, tips, skip, geometry)
     return k
 
 
 def main() -> None:
     seen: dict[str, object] = {}
-    drive = loop._Group.drive
+    drive = loop.Group.drive
 
-    def keep(group: loop._Group, stop: int, c0: int) -> tuple[int, int]:
+    def keep(group: loop.Group, stop: int, c0: int) -> tuple[int, int]:
         seen["group"] = group
         return drive(group, stop, c0)
 
-    loop._Group.drive = keep
+    loop.Group.drive = keep
     actors = build_actors(case_config("3", duration=2.0))
     result = loop.TelehapticLoop(actors).run()  # the group (and its batch) stays alive
-    loop._Group.drive = drive
+    loop.Group.drive = drive
     g = seen["group"]
     io, cm, cs, ref, ap = g.io, g.chain_m, g.chain_s, g.ref, g.apply
     parts = {

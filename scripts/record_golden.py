@@ -21,10 +21,10 @@ from typing import Any
 import numpy as np
 
 from telehaptic_mj.devices.analysis import chapter3_json
-from telehaptic_mj.sim.cases import CASES, case_config, curve_pair
-from telehaptic_mj.sim.loop import simulate
-from telehaptic_mj.sim.metrics import case_metrics
-from telehaptic_mj.sim.probe import probe_stiffness
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.engine.metrics import case_metrics
+from telehaptic_mj.experiments.cases import CASES, case_config, curve_pair
+from telehaptic_mj.experiments.probe import probe_stiffness
 from telehaptic_mj.world.curve_files import builtin_curve
 
 CURVES = ("cubic_spheres", "sine_spheres", "arc_spheres")

@@ -3,11 +3,11 @@
 Sweeps the coupling's Kp (a fraction of the device's stiffness at each joint's lever,
 K_max L_j^2) and Kd (a multiple of the default) on case 2 (spheres, no compensation,
 realistic sensing, seeds 0-2, 12 s), probes each with
-:func:`telehaptic_mj.sim.probe.probe_stiffness`
+:func:`telehaptic_mj.experiments.probe.probe_stiffness`
 and keeps the gains with the lowest mean RMS tip error among those that render at most
 K_max in every direction, are stable against a stiff hand and chatter-free (saturated in
 under 1 % of steps, RMS step-to-step torque change at most twice the default coupling's).
-Prints the table and the winner; ``telehaptic_mj.sim.cases.BEST_PD`` holds the winner.
+Prints the table and the winner; ``telehaptic_mj.experiments.cases.BEST_PD`` holds the winner.
 
     python scripts/tune_pd.py
 """
@@ -17,10 +17,10 @@ from __future__ import annotations
 from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.control.sensing import levers
 from telehaptic_mj.devices.params import PHANTOM_15
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.experiment import run_cases
-from telehaptic_mj.sim.metrics import case_metrics
-from telehaptic_mj.sim.probe import probe_stiffness
+from telehaptic_mj.engine.metrics import case_metrics
+from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.experiments.experiment import run_cases
+from telehaptic_mj.experiments.probe import probe_stiffness
 
 SEEDS = (0, 1, 2)
 KP_FRACTIONS = (0.6, 0.7, 0.8, 0.9)

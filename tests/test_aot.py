@@ -11,9 +11,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from telehaptic_mj import aot
-from telehaptic_mj.sim import loop
-from telehaptic_mj.sim.cases import case_config
+from telehaptic_mj.backend import aot
+from telehaptic_mj.engine import loop
+from telehaptic_mj.experiments.cases import case_config
 
 
 @pytest.fixture(scope="module")
@@ -36,18 +36,18 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _run(case: str, ahead: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[object, set]:
     """A 3 s run of ``case``; the step functions its groups used."""
     used: set = set()
-    drive = loop._Group.drive
+    drive = loop.Group.drive
 
-    def spy(group: loop._Group, stop: int, c0: int) -> tuple[int, int]:
+    def spy(group: loop.Group, stop: int, c0: int) -> tuple[int, int]:
         if not ahead:
-            group.step_fn = loop._drive
+            group.step_fn = loop.drive_steps
         out = drive(group, stop, c0)
         used.add(group.step_fn)
         return out
 
-    monkeypatch.setattr(loop._Group, "drive", spy)
+    monkeypatch.setattr(loop.Group, "drive", spy)
     result = loop.simulate(case_config(case, duration=3.0))
-    monkeypatch.setattr(loop._Group, "drive", drive)
+    monkeypatch.setattr(loop.Group, "drive", drive)
     return result, used
 
 
@@ -58,8 +58,8 @@ def test_a_run_through_the_ahead_of_time_build_equals_numbas_bit_for_bit(
     ahead, used_ahead = _run(case, True, monkeypatch)
     jit, used_jit = _run(case, False, monkeypatch)
     assert loop.kernels_to_compile() == []
-    assert used_jit == {loop._drive}
-    assert loop._drive not in used_ahead and len(used_ahead) == 1  # the build's export
+    assert used_jit == {loop.drive_steps}
+    assert loop.drive_steps not in used_ahead and len(used_ahead) == 1  # the build's export
     for name in ("qpos", "tau_slave", "tau_master", "theta_ref", "tip_slave", "tau_comp",
                  "rls_coefficients"):
         a, b = getattr(ahead.trace, name), getattr(jit.trace, name)

@@ -21,8 +21,8 @@ from sweep_stubs import InterruptAfterFirst
 from telehaptic_mj.cli import main
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.outputs.bench import Check
-from telehaptic_mj.sim.grid import PARAMS, csv_text, flatten, parse_param
-from telehaptic_mj.sim.sweep import _curves, make_spec, point_config, run_sweep
+from telehaptic_mj.sweeps.grid import PARAMS, csv_text, flatten, parse_param
+from telehaptic_mj.sweeps.sweep import _curves, make_spec, point_config, run_sweep
 
 # Timing-dependent columns: everything else must match between two runs of one point.
 TIMING = {"wall_s", "realtime_factor"}

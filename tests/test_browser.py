@@ -32,9 +32,9 @@ import numpy as np
 import pytest
 from rerun.chunk import RrdReader
 
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.outputs import recording, viewer
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.loop import simulate
 
 CHROMIUM = "/usr/bin/chromium"
 playwright_api = pytest.importorskip(

@@ -15,10 +15,10 @@ import pytest
 from telehaptic_mj.cli import main
 from telehaptic_mj.control.sensing import Sensing, encoder_quantum
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
-from telehaptic_mj.sim.cases import BASELINES, curve_pair
-from telehaptic_mj.sim.experiment import run_cases
-from telehaptic_mj.sim.metrics import case_metrics, rms_joint_error, tube_slack
-from telehaptic_mj.sim.plants import replay
+from telehaptic_mj.engine.metrics import case_metrics, rms_joint_error, tube_slack
+from telehaptic_mj.experiments.cases import BASELINES, curve_pair
+from telehaptic_mj.experiments.experiment import run_cases
+from telehaptic_mj.studies.plants import replay
 from telehaptic_mj.world.curve_files import builtin_curve
 
 SEEDS = (0, 1, 2)

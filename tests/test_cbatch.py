@@ -1,4 +1,4 @@
-"""The batch the compiled loop steps (``sim/cbatch.py``) against MuJoCo's own Python batch,
+"""The batch the compiled loop steps (``backend/cbatch.py``) against MuJoCo's own Python batch,
 and the loop's compiled checks against the Python watchdog they stand in for."""
 
 from __future__ import annotations
@@ -12,20 +12,20 @@ import mujoco.batch
 import numpy as np
 import pytest
 
+from telehaptic_mj.backend import cbatch
+from telehaptic_mj.backend.cbatch import MJB_STEP, CBatch
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
-from telehaptic_mj.jit import njit
-from telehaptic_mj.sim import cbatch
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.cbatch import MJB_STEP, CBatch
-from telehaptic_mj.sim.loop import (
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.engine.watchdog import (
     MAX_JOINT_SPEED,
     MAX_PENETRATION,
     Watchdog,
-    _watch_geometry,
-    _watch_kernel,
-    simulate,
+    watch_geometry,
+    watch_kernel,
 )
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world.hands import HandImpedance
 
 STAGE = mujoco.mjtStage.mjSTAGE_VEL.value
@@ -111,7 +111,7 @@ def test_the_compiled_precheck_flags_every_state_the_watchdog_fails(case: str) -
         curve = dataclasses.replace(curve, radius=0.012)
     else:
         curve = dataclasses.replace(curve, minor_radius=0.012, major_radius=0.02)
-    geometry = _watch_geometry(curve)
+    geometry = watch_geometry(curve)
     watchdog = Watchdog(curve)
     rng = np.random.default_rng(3)
     centres = curve.centres
@@ -136,13 +136,13 @@ def test_the_compiled_precheck_flags_every_state_the_watchdog_fails(case: str) -
         for a in failed:
             one = np.ones(n, dtype=bool)
             one[a] = False  # judge simulation a alone
-            assert _watch_kernel(qvel, tips, np.array([0, 1]), one, geometry), (trial, a)
+            assert watch_kernel(qvel, tips, np.array([0, 1]), one, geometry), (trial, a)
         flagged += len(failed)
     assert flagged > 0  # the states did reach the bounds
     calm = np.zeros((n, nv))
     tips = np.full((n, 2, 3), 1.0)  # a metre from the curve
     assert not watchdog.check_rows(1, calm, tips)
-    assert not _watch_kernel(calm, tips, np.array([0, 1]), np.zeros(n, dtype=bool), geometry)
+    assert not watch_kernel(calm, tips, np.array([0, 1]), np.zeros(n, dtype=bool), geometry)
 
 
 def test_a_warning_that_makes_mujoco_reset_a_link_side_fails_the_link() -> None:

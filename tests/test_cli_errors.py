@@ -24,7 +24,7 @@ import pytest
 
 from telehaptic_mj.cli import main
 from telehaptic_mj.devices.params import asset_path
-from telehaptic_mj.sim import experiment
+from telehaptic_mj.experiments import experiment
 from telehaptic_mj.world.hands import HandImpedance
 
 SHORT = "1.05"

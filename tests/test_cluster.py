@@ -18,7 +18,7 @@ import pytest
 from sweep_stubs import InterruptAfterFirst
 
 from telehaptic_mj.cli import main
-from telehaptic_mj.sim.cluster import ray_available
+from telehaptic_mj.sweeps.cluster import ray_available
 
 needs_ray = pytest.mark.skipif(
     not ray_available(), reason="Ray is not installed (pip install '.[cluster]')"
@@ -88,7 +88,7 @@ def test_ctrl_c_on_the_cluster_keeps_finished_points_and_stops_the_instance(
 def test_without_ray_the_cluster_option_is_refused_with_one_line(
     tmp_path: Path, capsys: pytest.CaptureFixture[str], monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    import telehaptic_mj.sim.cluster as cluster
+    import telehaptic_mj.sweeps.cluster as cluster
 
     monkeypatch.setattr(cluster, "ray_available", lambda: False)
     out = tmp_path / "s.csv"

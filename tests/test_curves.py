@@ -20,7 +20,7 @@ from telehaptic_mj.devices.closedform import fk, ik  # noqa: E402
 from telehaptic_mj.devices.mjcf import TIP_RADIUS  # noqa: E402
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP, asset_path  # noqa: E402
 from telehaptic_mj.errors import CurveFileError, InputError  # noqa: E402
-from telehaptic_mj.sim.cases import TUBE_CLEARANCE
+from telehaptic_mj.experiments.cases import TUBE_CLEARANCE
 from telehaptic_mj.world.curve_files import (  # noqa: E402
     builtin_curve,
     builtin_curve_names,

@@ -6,8 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from telehaptic_mj.sim.cases import CASES, case_config, curve_pair
-from telehaptic_mj.sim.loop import simulate
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments.cases import CASES, case_config, curve_pair
 from telehaptic_mj.world.curve_files import builtin_curve
 from telehaptic_mj.world.field import FieldParams, RideLine, field_energy, field_force
 

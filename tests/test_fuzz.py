@@ -725,11 +725,11 @@ def _tripwires(monkeypatch: pytest.MonkeyPatch) -> None:
     case that gets there took a wrong value as good (the judge sees exit 1)."""
     import telehaptic_mj.cli.link as link_cli
     import telehaptic_mj.cli.view as view_cli
+    import telehaptic_mj.engine.actors as actors
     import telehaptic_mj.net.sweep as net_sweep
     import telehaptic_mj.net.udp as udp
-    import telehaptic_mj.sim.actors as actors
-    import telehaptic_mj.sim.study as study
-    import telehaptic_mj.sim.zwidth as zwidth
+    import telehaptic_mj.studies.study as study
+    import telehaptic_mj.studies.zwidth as zwidth
 
     def trip(what: str) -> Callable[..., Any]:
         def fail(*args: Any, **kwargs: Any) -> Any:

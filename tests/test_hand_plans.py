@@ -12,10 +12,10 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
-from telehaptic_mj.sim import loop as loop_module
-from telehaptic_mj.sim.actors import _across, build_actors
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.loop import simulate
+from telehaptic_mj.engine import loop as loop_module
+from telehaptic_mj.engine.actors import _across, build_actors
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world import hands
 from telehaptic_mj.world.curves import _CHUNK as CURVE_CHUNK
 from telehaptic_mj.world.hands import PLAN_CHUNK

@@ -6,9 +6,9 @@ import ast
 from pathlib import Path
 
 PACKAGE = Path(__file__).resolve().parent.parent / "telehaptic_mj"
-LAYERS = {"errors": 0, "io": 0, "jit": 0, "aot": 0, "__init__": 0, "devices": 1, "world": 2,
-          "control": 2, "sim": 3, "net": 4, "outputs": 5, "cli": 6,
-          "__main__": 7}
+LAYERS = {"errors": 0, "io": 0, "backend": 0, "__init__": 0, "devices": 1, "world": 2,
+          "control": 2, "engine": 3, "experiments": 4, "studies": 4, "sweeps": 5, "net": 5,
+          "outputs": 6, "cli": 7, "__main__": 8}
 """Each top-level module or folder of the package, by layer (README's Design)."""
 
 

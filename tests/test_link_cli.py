@@ -9,8 +9,8 @@ from pathlib import Path
 
 import pytest
 
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.net.sweep import delay_sweep, first_unstable
-from telehaptic_mj.sim.cases import case_config
 
 EXE = [sys.executable, "-m", "telehaptic_mj"]
 

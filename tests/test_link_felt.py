@@ -5,9 +5,9 @@ from __future__ import annotations
 
 import numpy as np
 
+from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.experiments.probe import DIRECTIONS, probe_stiffness
 from telehaptic_mj.net.sweep import delay_sweep
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.probe import DIRECTIONS, probe_stiffness
 
 
 def test_sweep_felt_stiffness_is_the_probes_at_zero_delay_and_not_a_wave_links_at_1s() -> None:

@@ -8,11 +8,11 @@ import dataclasses
 import numpy as np
 import pytest
 
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import LinkSettings
 from telehaptic_mj.net.lockstep import run_lockstep
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.loop import simulate
 from telehaptic_mj.world.scene import build_scene
 
 
@@ -128,8 +128,8 @@ def test_felt_stiffness_across_a_perfect_link_is_the_one_process_probes() -> Non
     # the position link's slave sees the same constant reference, so the fit must agree to
     # the rounding of two scenes (~1e-11 relative here; 1e-6 leaves room and would still
     # catch any change of timing, pulse or fit).
+    from telehaptic_mj.experiments.probe import probe_stiffness
     from telehaptic_mj.net.felt import felt_stiffness
-    from telehaptic_mj.sim.probe import probe_stiffness
 
     cfg = case_config("3")
     ref = probe_stiffness(cfg, stiff_hand=False).rendered_stiffness_n_per_mm

@@ -10,15 +10,15 @@ import sys
 import numpy as np
 import pytest
 
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.experiments.probe import ProbeHand
 from telehaptic_mj.net import lockstep
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import Inbox, LinkSettings
 from telehaptic_mj.net.lockstep import run_lockstep
 from telehaptic_mj.net.predict import SlavePredictor
 from telehaptic_mj.net.side import MasterSide, SlaveSide
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.probe import ProbeHand
 
 EXE = [sys.executable, "-m", "telehaptic_mj"]
 

@@ -70,8 +70,8 @@ def test_run_without_link_gives_the_in_process_cases_report(tmp_path: Path) -> N
     # run's JSON for a case is report_dict(run_cases(...)) with the options it parsed:
     # the --link branch leaves that path alone (the numbers to the bit).
     from telehaptic_mj.cli.run import _overrides
-    from telehaptic_mj.sim.cases import curves_for
-    from telehaptic_mj.sim.experiment import report_dict, run_cases
+    from telehaptic_mj.experiments.cases import curves_for
+    from telehaptic_mj.experiments.experiment import report_dict, run_cases
 
     out = tmp_path / "r.json"
     argv = ["run", "--case", "1", "--duration", "0.3", "--no-probe", "--quiet"]

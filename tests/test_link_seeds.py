@@ -10,8 +10,8 @@ from pathlib import Path
 
 import numpy as np
 
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.net.sweep import delay_sweep
-from telehaptic_mj.sim.cases import case_config
 
 EXE = [sys.executable, "-m", "telehaptic_mj"]
 

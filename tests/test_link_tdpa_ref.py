@@ -8,11 +8,11 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.devices.params import PHANTOM_15
+from telehaptic_mj.engine.metrics import limit_cycle_time
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import LinkSettings, ReserveGain
 from telehaptic_mj.net.lockstep import run_lockstep
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.metrics import limit_cycle_time
 
 H = 1e-3
 

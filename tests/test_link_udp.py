@@ -15,10 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import LinkSettings
 from telehaptic_mj.net.lockstep import run_lockstep
-from telehaptic_mj.sim.cases import case_config
 
 EXE = [sys.executable, "-m", "telehaptic_mj", "link"]
 

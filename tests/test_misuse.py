@@ -22,9 +22,9 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.cli import main
-from telehaptic_mj.sim import ranges
-from telehaptic_mj.sim.cases import CASES, companion, curves_for, is_companion
-from telehaptic_mj.sim.grid import PARAMS, parse_param
+from telehaptic_mj.experiments.cases import CASES, companion, curves_for, is_companion
+from telehaptic_mj.sweeps import ranges
+from telehaptic_mj.sweeps.grid import PARAMS, parse_param
 from telehaptic_mj.world.curve_files import curve_from_dict, load_curve, path_normal
 from telehaptic_mj.world.hands import MAX_SPEED
 
@@ -133,7 +133,7 @@ def test_the_path_normal_is_the_plane_normal_toward_the_user_or_up() -> None:
 
 
 def test_case_1_traces_the_given_curve_whichever_cases_run_beside_it(tmp_path: Path) -> None:
-    from telehaptic_mj.sim.cases import case_config
+    from telehaptic_mj.experiments.cases import case_config
 
     tube = curve_from_dict(_flat_arc())
     alone, _ = curves_for(("1",), tube)

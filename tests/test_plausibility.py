@@ -20,10 +20,10 @@ import pytest
 from telehaptic_mj.cli import main
 from telehaptic_mj.devices.closedform import fk
 from telehaptic_mj.devices.params import DEVICES
-from telehaptic_mj.sim import experiment
-from telehaptic_mj.sim import plausibility as P
-from telehaptic_mj.sim.cases import CASES, case_config, curve_pair
-from telehaptic_mj.sim.loop import simulate
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.experiments import experiment
+from telehaptic_mj.experiments import plausibility as P
+from telehaptic_mj.experiments.cases import CASES, case_config, curve_pair
 
 DT = 1e-3
 T = np.arange(0.0, 6.0, DT)

@@ -14,8 +14,8 @@ import pytest
 from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.control.sensing import Sensing
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.probe import (
+from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.experiments.probe import (
     DIRECTIONS,
     STABLE_RATIO,
     ProbeHand,

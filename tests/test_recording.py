@@ -2,7 +2,7 @@
 
 Every recording here is written in strict mode, so a logging mistake fails the test. Files
 are read back with ``rerun.chunk.RrdReader`` and compared with the run's own metrics
-(:func:`telehaptic_mj.sim.metrics.case_metrics`) and with MuJoCo's kinematics. No test opens a
+(:func:`telehaptic_mj.engine.metrics.case_metrics`) and with MuJoCo's kinematics. No test opens a
 viewer. Timing is not asserted: ``python -m telehaptic_mj.outputs.recording`` prints the run and
 recording times of a 12 s case.
 """
@@ -24,11 +24,12 @@ from rerun.chunk import RrdReader
 
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.engine.metrics import case_metrics, summarize, touching
+from telehaptic_mj.engine.trace import RunResult
+from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.experiments.experiment import CaseOutcome
 from telehaptic_mj.outputs import recording, viewer
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.experiment import CaseOutcome
-from telehaptic_mj.sim.loop import RunResult, simulate
-from telehaptic_mj.sim.metrics import case_metrics, summarize, touching
 
 # A short run: a 0.2 s rest, then the first 0.6 s of a pass, in contact.
 SHORT = {"duration": 0.8, "hold": 0.2}

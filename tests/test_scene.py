@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.devices import closedform
-from telehaptic_mj.sim.cases import curve_pair
+from telehaptic_mj.experiments.cases import curve_pair
 from telehaptic_mj.world.curve_files import builtin_curve
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
 

@@ -99,8 +99,8 @@ def test_building_a_run_does_not_import_scipys_subpackages() -> None:
     # (a few ms) is imported by numba when it is installed.
     code = (
         "import sys\n"
-        "from telehaptic_mj.sim.actors import build_actors\n"
-        "from telehaptic_mj.sim.cases import case_config\n"
+        "from telehaptic_mj.engine.actors import build_actors\n"
+        "from telehaptic_mj.experiments.cases import case_config\n"
         "build_actors(case_config('3', duration=0.01))\n"
         "heavy = ('interpolate', 'optimize', 'linalg', 'signal', 'special', 'integrate',\n"
         "         'sparse', 'spatial', 'stats')\n"

@@ -11,16 +11,16 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from telehaptic_mj.sim import loop as loop_module
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.loop import TelehapticLoop, simulate
-from telehaptic_mj.sim.metrics import (
+from telehaptic_mj.engine import loop as loop_module
+from telehaptic_mj.engine.loop import TelehapticLoop, simulate
+from telehaptic_mj.engine.metrics import (
     LIMIT_CYCLE_SMOOTH,
     LIMIT_CYCLE_WINDOW,
     StreamingMetrics,
     case_metrics,
     limit_cycle_time,
 )
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world import hands
 
 EXACT = ("max_tip_error_mm", "contact_fraction", "slave_contact_fraction", "max_torque_ratio",
@@ -137,10 +137,10 @@ def test_a_fresh_install_lists_the_loop_as_left_to_compile(tmp_path: Path) -> No
 
     # A fresh build folder (a fresh install): the loop's step and IK are still to compile
     # (tests/test_aot.py builds them and checks that none is left).
-    code = ("from telehaptic_mj.sim.loop import kernels_to_compile\n"
+    code = ("from telehaptic_mj.engine.loop import kernels_to_compile\n"
             "print('\\n'.join(kernels_to_compile()))\n")
     env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(tmp_path / "aot")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split()
-    assert fresh == ["telehaptic_mj.sim.loop._drive",
+    assert fresh == ["telehaptic_mj.engine.drive.drive_steps",
                      "telehaptic_mj.devices.closedform._ik_kernel"]

@@ -9,8 +9,8 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.cli import main
-from telehaptic_mj.sim import study
-from telehaptic_mj.sim.cases import curve_pair
+from telehaptic_mj.experiments.cases import curve_pair
+from telehaptic_mj.studies import study
 
 
 @pytest.fixture(scope="module")

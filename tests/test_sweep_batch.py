@@ -24,10 +24,10 @@ from pathlib import Path
 import pytest
 
 from telehaptic_mj.cli import main
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.config import shared_part
-from telehaptic_mj.sim.grid import PARAMS, csv_text, parse_param, write_csv
-from telehaptic_mj.sim.sweep import (
+from telehaptic_mj.engine.config import shared_part
+from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.sweeps.grid import PARAMS, csv_text, parse_param, write_csv
+from telehaptic_mj.sweeps.sweep import (
     ROW_PARAMS,
     STATUS_INCOMPLETE,
     _fill,

@@ -98,8 +98,8 @@ def test_a_trace_path_that_is_a_folder_exits_2(
 
 
 def test_a_run_that_stopped_early_is_padded_with_nan(tmp_path: Path) -> None:
+    from telehaptic_mj.experiments.experiment import run_cases
     from telehaptic_mj.outputs.tracefile import write_trace
-    from telehaptic_mj.sim.experiment import run_cases
     from telehaptic_mj.world.hands import HandImpedance
 
     # A 1e7 N/m trainer hand at 1 kHz diverges within the first steps.

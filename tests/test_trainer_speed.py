@@ -13,12 +13,12 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.engine.loop import TelehapticLoop, simulate
+from telehaptic_mj.engine.metrics import tip_error
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.cases import case_config
-from telehaptic_mj.sim.config import RunConfig
-from telehaptic_mj.sim.loop import TelehapticLoop, simulate
-from telehaptic_mj.sim.metrics import tip_error
+from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world.curve_files import builtin_curve
 from telehaptic_mj.world.hands import (
     PASS_TIME,

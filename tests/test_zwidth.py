@@ -17,8 +17,8 @@ import pytest
 
 from telehaptic_mj.cli import main
 from telehaptic_mj.devices.mjcf import hinge_angles
-from telehaptic_mj.sim import zwidth
-from telehaptic_mj.sim.zwidth import (
+from telehaptic_mj.studies import zwidth
+from telehaptic_mj.studies.zwidth import (
     ENERGY_TOLERANCE,
     PASSIVE,
     UNSTABLE,

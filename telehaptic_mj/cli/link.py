@@ -270,9 +270,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def _config(args: argparse.Namespace):
     """The run's configuration, link settings and channel (one direction)."""
+    from telehaptic_mj.experiments.cases import case_config
     from telehaptic_mj.net.channel import ChannelModel
     from telehaptic_mj.net.couplings import LinkSettings
-    from telehaptic_mj.sim.cases import case_config
 
     over: dict[str, Any] = {"duration": args.duration, "seeds": (args.seed,)}
     if args.compensation != "case":
@@ -321,9 +321,9 @@ def main_side(args: argparse.Namespace) -> int:
 
     import numpy as np
 
+    from telehaptic_mj.engine.actors import build_actors
     from telehaptic_mj.io import atomic_write_with
     from telehaptic_mj.net.udp import parse_hostport, run_side
-    from telehaptic_mj.sim.actors import build_actors
 
     check_suffix("--trace", args.trace, ".npz", "a trace is a numpy archive")
     for opt, path in (("--json", args.json), ("--trace", args.trace)):
@@ -453,9 +453,9 @@ def main_run(args: argparse.Namespace) -> int:
 
 
 def main_sweep(args: argparse.Namespace) -> int:
+    from telehaptic_mj.experiments.cases import case_config
     from telehaptic_mj.net.couplings import COUPLINGS
     from telehaptic_mj.net.sweep import delay_sweep, first_unstable
-    from telehaptic_mj.sim.cases import case_config
 
     if args.json is not None:
         check_output_path("--json", args.json)

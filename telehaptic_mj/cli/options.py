@@ -17,8 +17,8 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
-from telehaptic_mj.sim.ranges import DURATION, LAMBDA, SPEED, Range
-from telehaptic_mj.sim.ranges import MAX_SIMULATED as MAX_SIMULATED
+from telehaptic_mj.sweeps.ranges import DURATION, LAMBDA, SPEED, Range
+from telehaptic_mj.sweeps.ranges import MAX_SIMULATED as MAX_SIMULATED
 
 DURATION_HELP = ("how long the run lasts [s] (default 12: one pass at speed 1); it does not "
                  "change how fast the trainer moves")
@@ -31,7 +31,7 @@ SPEED_HELP = ("how fast the trainer moves, x the thesis's (1: one pass over the 
 # importing the simulation stack (numba, MuJoCo, dm_control) takes ~2 s, which
 # `telehaptic --help` does not pay (0.4 s).
 def _cases() -> dict[str, Any]:
-    from telehaptic_mj.sim.cases import CASES
+    from telehaptic_mj.experiments.cases import CASES
 
     return CASES
 
@@ -76,7 +76,7 @@ def positive(kind: str, unit: str = "") -> Callable[[str], float]:
 def in_range(kind: str, r: Range, factor: float = 1.0, unit: str | None = None
              ) -> Callable[[str], float]:
     """An argparse type for a run parameter: its shared range
-    (:mod:`telehaptic_mj.sim.ranges`), optionally in another unit (``factor`` x the
+    (:mod:`telehaptic_mj.sweeps.ranges`), optionally in another unit (``factor`` x the
     range's unit is ``unit``)."""
     if unit is not None:
         r = r.scaled(factor, unit)
@@ -133,7 +133,7 @@ def path(text: str) -> Path:
 
 
 def case_key(text: str) -> str:
-    """A key of :data:`telehaptic_mj.sim.cases.CASES`."""
+    """A key of :data:`telehaptic_mj.experiments.cases.CASES`."""
     cases = _cases()
     if text not in cases:
         raise argparse.ArgumentTypeError(
@@ -143,5 +143,5 @@ def case_key(text: str) -> str:
 
 
 def all_cases() -> tuple[str, ...]:
-    """Every case key, in :data:`telehaptic_mj.sim.cases.CASES`'s order."""
+    """Every case key, in :data:`telehaptic_mj.experiments.cases.CASES`'s order."""
     return tuple(_cases())

@@ -20,7 +20,7 @@ from telehaptic_mj.cli.paths import (
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError, TelehapticError
 from telehaptic_mj.outputs.text import number
-from telehaptic_mj.sim import ranges
+from telehaptic_mj.sweeps import ranges
 
 HELP = "run the thesis's cases headless and print (and save) their metrics"
 DESCRIPTION = """\
@@ -49,7 +49,7 @@ at each turn); a shorter one stops part-way along the curve.
 A run that stays finite but is physically implausible is marked "suspect" (the JSON's
 "status" and "suspect" fields; a line on stderr says why): the slave's tip leaves the
 device's workspace, the tip error exceeds the span of the curve's path, or the tip error
-sits in a sustained limit cycle (telehaptic_mj.sim.plausibility).
+sits in a sustained limit cycle (telehaptic_mj.experiments.plausibility).
 
 --link udp runs the case over the networked link instead: the master and the slave as two
 processes over loopback UDP, as `telehaptic link run` (the options under "networked link").
@@ -250,10 +250,10 @@ def main(args: argparse.Namespace) -> int:
     if getattr(args, "link", None) is not None:
         return main_link(args)
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
+    from telehaptic_mj.experiments.ahead import compile_ahead, kernels_to_compile
+    from telehaptic_mj.experiments.cases import curves_for
+    from telehaptic_mj.experiments.experiment import report_dict, run_cases
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
-    from telehaptic_mj.sim.cases import curves_for
-    from telehaptic_mj.sim.experiment import report_dict, run_cases
-    from telehaptic_mj.sim.loop import compile_ahead, kernels_to_compile
     from telehaptic_mj.world.curve_files import load_curve
 
     keys = options.all_cases() if args.all else (args.case,)

@@ -54,9 +54,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     import numpy as np
 
+    from telehaptic_mj.experiments.cases import DEFAULT_CURVES
     from telehaptic_mj.outputs import sonify
     from telehaptic_mj.outputs.tracefile import load_trace
-    from telehaptic_mj.sim.cases import DEFAULT_CURVES
     from telehaptic_mj.world.curve_files import builtin_curve, load_curve
 
     if args.out.suffix.lower() != ".wav":

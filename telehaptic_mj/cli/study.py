@@ -27,7 +27,7 @@ of losses of the curve, the RMS path deviation and the DTW shape error, and how 
 shorter the mean time is than on the spheres, beside the thesis's 19 % and 25 % (its
 tube against its spheres).
 
-The trainee model (sim/study.py) is small and its parameters are assumptions: the
+The trainee model (studies/study.py) is small and its parameters are assumptions: the
 numbers show what such a model does, not what students do. --sweep NAME reruns the study
 with one trainee parameter halved and doubled for both groups (speed, drift, heading,
 reaction, memory, press) to show what the result is sensitive to.
@@ -101,8 +101,8 @@ def _table(summary: dict, reductions: dict, thesis: tuple[float, float]) -> str:
 
 
 def run(args: argparse.Namespace) -> int:
-    from telehaptic_mj.sim import study
-    from telehaptic_mj.sim.cases import curve_pair
+    from telehaptic_mj.experiments.cases import curve_pair
+    from telehaptic_mj.studies import study
     from telehaptic_mj.world.curve_files import load_curve
 
     if args.json is not None:

@@ -10,7 +10,7 @@ from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_distinct, check_input_file, check_output_path
 from telehaptic_mj.cli.progress import Progress
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.sim.grid import PARAMS, parse_param, write_csv
+from telehaptic_mj.sweeps.grid import PARAMS, parse_param, write_csv
 
 HELP = "run a grid of cases x parameters x seeds in parallel and write one CSV of metrics"
 EPILOG = """\
@@ -28,7 +28,7 @@ status (ok / failed / suspect / incomplete), error (why it failed or is suspect)
 wall time, and the metrics of 'telehaptic run'. A failed point is kept as a failed row and
 the sweep goes on. "suspect": the run stayed finite but is physically implausible (the tip
 leaves the workspace, the tip error exceeds the span of the curve's path, or it sits in a
-limit cycle; telehaptic_mj.sim.plausibility).
+limit cycle; telehaptic_mj.experiments.plausibility).
 
 Points that share a scene run together in one batch of simulations (mujoco.batch): the
 seeds and kp_scale, kd_scale, lam, rho, budget, push_force, push_rate, wander_std,
@@ -160,7 +160,7 @@ def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
     import time
 
-    from telehaptic_mj.sim.sweep import (
+    from telehaptic_mj.sweeps.sweep import (
         SweepInterrupted,
         bare_batch_rate,
         make_spec,
@@ -184,7 +184,7 @@ def main(args: argparse.Namespace) -> int:
     jobs = min(args.jobs or default_jobs(), n)
     backend = None
     if args.cluster is not None:
-        from telehaptic_mj.sim.cluster import LOCAL, RayBackend
+        from telehaptic_mj.sweeps.cluster import LOCAL, RayBackend
 
         cpus = (args.jobs or default_jobs()) if args.cluster == LOCAL else None
         backend = RayBackend(args.cluster, cpus)

@@ -12,7 +12,7 @@ from typing import TextIO
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_distinct, check_output_path, human, write_json
 from telehaptic_mj.cli.progress import Progress
-from telehaptic_mj.sim import ranges
+from telehaptic_mj.sweeps import ranges
 
 HELP = "map which virtual walls (K, B) each PHANToM renders passively, stably or not"
 DESCRIPTION = """\
@@ -57,7 +57,7 @@ _MAX_THREADS = 256
 """Threads of the batch, at most (each is an OS thread)."""
 _MAX_AXIS = 100_000
 """Points of one grid axis, at most: above the whole grid's limit
-(:data:`telehaptic_mj.sim.zwidth.MAX_POINTS`), which the settings check."""
+(:data:`telehaptic_mj.studies.zwidth.MAX_POINTS`), which the settings check."""
 DEVICE_KEYS = {"15": ("phantom15",), "desktop": ("desktop",), "both": ("phantom15", "desktop")}
 
 
@@ -157,7 +157,7 @@ def main(args: argparse.Namespace) -> int:
             check_output_path(option, path)
     check_distinct(outputs, {})
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.sim.zwidth import PUSH_FORCE, ZWidthSettings, axis_values, run_zwidth
+    from telehaptic_mj.studies.zwidth import PUSH_FORCE, ZWidthSettings, axis_values, run_zwidth
 
     k_lo, k_hi, k_n, k_log = args.k
     b_lo, b_hi, b_n, _ = args.b
@@ -207,7 +207,7 @@ def _write(args: argparse.Namespace, results: list, extra: dict) -> None:
 
 def _print_summary(results: list, elapsed: float, load: tuple[float, float], say: TextIO
                    ) -> None:
-    from telehaptic_mj.sim.zwidth import summary
+    from telehaptic_mj.studies.zwidth import summary
 
     n = sum(r.n for r in results)
     print(f"{n} walls in {elapsed:.1f} s ({n / elapsed:.0f} walls/s; load "

@@ -18,9 +18,9 @@ from typing import ClassVar
 
 import numpy as np
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.control.rls import BatchRLS, rls_update_kernel
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
 
 
 class Compensator(ABC):
@@ -124,7 +124,8 @@ class RLSSettings:
     raised to rho_j = max(rho, |b1| / k_j - b1^2) so that the correction's gain
     |b1| / (b1^2 + rho_j) stays within k_j = budget * K_max L_j^2 - Kp_j. ``inf``: no cap.
     Below 1 because L_j^2 is the joint-space image of K_max at the nominal pose only, and
-    the correction's integral action stiffens the hold; :mod:`telehaptic_mj.sim.probe` checks
+    the correction's integral action stiffens the hold; :mod:`telehaptic_mj.experiments.probe`
+    checks
     the tip stiffness the whole controller renders."""
     dead_zone: float = 2.0
     """[encoder counts of the slave] The filters do not update while their prediction

@@ -19,6 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.control.compensators import (
     Compensator,
     compensator_applied_kernel,
@@ -27,7 +28,6 @@ from telehaptic_mj.control.compensators import (
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
 
 
 @dataclass(frozen=True)

@@ -18,8 +18,8 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
 
 
 @njit(cache=True, error_model="numpy")

@@ -17,9 +17,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
 
 
 @dataclass(frozen=True)

@@ -18,9 +18,9 @@ from __future__ import annotations
 import numpy as np
 import numpy.typing as npt
 
-from telehaptic_mj import aot
+from telehaptic_mj.backend import aot
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.devices.params import DeviceParams
-from telehaptic_mj.jit import njit
 
 
 def _angles(theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -84,7 +84,7 @@ class DeviceParams:
     max_stiffness: float = 1860.0
     """Largest stiffness [N/m] the device renders stably at its tip, 1.86 N/mm (thesis
     Section 4.6, "the actual system"; the PHANToM Desktop's published figure): the budget
-    a controller's rendered stiffness (:mod:`telehaptic_mj.sim.probe`) is held to."""
+    a controller's rendered stiffness (:mod:`telehaptic_mj.experiments.probe`) is held to."""
     gravity: float = GRAVITY
     source: str = field(default="", compare=False)
 

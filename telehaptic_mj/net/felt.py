@@ -2,11 +2,11 @@
 
 * :func:`felt_stiffness` — force pulses on the slave's tip with the trainer's hand holding
   the master, both sides in lockstep through a channel, the stiffness fitted against the
-  displacement per direction (:func:`telehaptic_mj.sim.probe.fit_impedance`);
+  displacement per direction (:func:`telehaptic_mj.experiments.probe.fit_impedance`);
 * :func:`felt_stiffness_seeds` — the same for several channel seeds in one batch;
 * :func:`felt_summary` — a probe's six directions as their mean and their softest.
 
-It is :func:`telehaptic_mj.sim.probe.probe_stiffness`'s measurement with the link in the
+It is :func:`telehaptic_mj.experiments.probe.probe_stiffness`'s measurement with the link in the
 loop: a unilateral coupling's slave servos to a reference that does not move, so it feels
 the slave's servo alone; a bilateral one lets the master give way to the trainee's push
 (the trainer's hand is a 135 N/m spring), and that shows as a softer stiffness.
@@ -19,12 +19,9 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from telehaptic_mj.net.channel import ChannelModel
-from telehaptic_mj.net.couplings import LinkSettings
-from telehaptic_mj.net.lockstep import run_lockstep
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.config import RunConfig
-from telehaptic_mj.sim.probe import (
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.experiments.probe import (
     BASELINE,
     DIRECTIONS,
     SETTLE,
@@ -34,6 +31,9 @@ from telehaptic_mj.sim.probe import (
     probe_config,
     raised_cosine_pulse,
 )
+from telehaptic_mj.net.channel import ChannelModel
+from telehaptic_mj.net.couplings import LinkSettings
+from telehaptic_mj.net.lockstep import run_lockstep
 
 
 def felt_stiffness(
@@ -44,7 +44,8 @@ def felt_stiffness(
     rise: float = 0.075,
     hold: float = 0.5,
 ) -> dict[str, float]:
-    """The fitted stiffness [N/mm] per direction of :data:`telehaptic_mj.sim.probe.DIRECTIONS`
+    """The fitted stiffness [N/mm] per direction of
+    :data:`telehaptic_mj.experiments.probe.DIRECTIONS`
     (and ``"failure"``: None or the watchdog's message), through ``channel`` both ways,
     each direction's channel drawn from its own seed (0..5).
 

@@ -15,13 +15,13 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from telehaptic_mj.engine.actors import Actors, build_actors
+from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.net.channel import ChannelModel, Deliveries
 from telehaptic_mj.net.couplings import LinkSettings
 from telehaptic_mj.net.packet import MASTER_STATE, SLAVE_STATE, Counts, Reader, encode_state
 from telehaptic_mj.net.side import MasterSide, SlaveSide
-from telehaptic_mj.sim.actors import Actors, build_actors
-from telehaptic_mj.sim.config import RunConfig
 
 _VEC = ("tip_master", "tip_slave", "x_ref", "force_master", "force_slave", "theta_ref",
         "tau_master", "theta_slave", "tau_slave", "x_master_sent")

@@ -51,9 +51,9 @@ from __future__ import annotations
 import numpy as np
 
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.engine.actors import Actors
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.net.couplings import Inbox, LinkSettings
-from telehaptic_mj.sim.actors import Actors
 
 MAX_MODEL_ERROR = 0.2
 """[rad] A model joint this far from its reference has run off (the slave's own tracking

@@ -21,15 +21,15 @@ import mujoco
 import mujoco.batch
 import numpy as np
 
+from telehaptic_mj.backend.cbatch import new_warnings, warning_totals, warnings_changed
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.control.sensing import torque_quantum
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.engine.actors import Actors
+from telehaptic_mj.engine.watchdog import Watchdog
 from telehaptic_mj.errors import SimulationUnstable
-from telehaptic_mj.jit import njit
 from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
 from telehaptic_mj.net.predict import SlavePredictor, check_predict
-from telehaptic_mj.sim.actors import Actors
-from telehaptic_mj.sim.cbatch import new_warnings, warning_totals, warnings_changed
-from telehaptic_mj.sim.loop import Watchdog
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
 
 

@@ -12,7 +12,7 @@ prediction of the slave (:mod:`telehaptic_mj.net.predict`), on the same seeds an
 
 A run is stable when the watchdog never stops it (joint speed, penetration, MuJoCo's
 state) and neither device's torque shows a sustained limit cycle
-(:func:`telehaptic_mj.sim.metrics.limit_cycle_time`).
+(:func:`telehaptic_mj.engine.metrics.limit_cycle_time`).
 """
 
 from __future__ import annotations
@@ -24,14 +24,14 @@ from typing import Any
 import numpy as np
 
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP
+from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.engine.metrics import limit_cycle_time
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import COUPLINGS, LinkSettings
 from telehaptic_mj.net.felt import felt_stiffness_seeds, felt_summary
 from telehaptic_mj.net.lockstep import LinkResult, run_lockstep
 from telehaptic_mj.net.predict import PREDICTABLE
-from telehaptic_mj.sim.config import RunConfig
-from telehaptic_mj.sim.metrics import limit_cycle_time
 
 DEFAULT_DELAYS = (0.0, 0.05, 0.1, 0.2, 0.4, 0.7, 1.0)
 """[s] Round-trip delays of the sweep (half each way)."""

@@ -32,12 +32,12 @@ from typing import Any
 
 import numpy as np
 
+from telehaptic_mj.engine.actors import Actors
 from telehaptic_mj.errors import HandshakeRefused, PeerLost
 from telehaptic_mj.net import packet as pk
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import LinkSettings
 from telehaptic_mj.net.side import MasterSide, SlaveSide
-from telehaptic_mj.sim.actors import Actors
 
 CLOCKS = ("lockstep", "paced")
 HANDSHAKE_TIMEOUT = 20.0

@@ -1,4 +1,5 @@
 """What runs leave behind: recordings, trace files, figures, the report, the benchmark.
 
-Imports :mod:`telehaptic_mj.sim` and everything below it; never :mod:`telehaptic_mj.cli`.
+Imports the engine, experiments, studies, sweeps, the link and everything below them; never
+:mod:`telehaptic_mj.cli`.
 """

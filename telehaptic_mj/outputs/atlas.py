@@ -3,7 +3,7 @@
 * :func:`atlas_figure` — one panel per device: K on x, B on y, each grid point coloured by
   its class, Colgate & Schenkel's line and the device's render figure drawn;
 * :func:`csv_text` — the grid as CSV, one row per point;
-* :func:`atlas_json` — the summaries (:func:`telehaptic_mj.sim.zwidth.summary`);
+* :func:`atlas_json` — the summaries (:func:`telehaptic_mj.studies.zwidth.summary`);
 * :func:`caption` — a sentence for the report.
 """
 
@@ -20,7 +20,7 @@ from matplotlib.colors import BoundaryNorm, ListedColormap
 from matplotlib.figure import Figure
 from matplotlib.patches import Patch
 
-from telehaptic_mj.sim.zwidth import CLASSES, ZWidthResult, boundary, summary
+from telehaptic_mj.studies.zwidth import CLASSES, ZWidthResult, boundary, summary
 
 CLASS_COLORS = ("#4f9d5d", "#e0b040", "#c8452c")
 """passive, stable, unstable."""
@@ -173,7 +173,7 @@ REPORT_B = (0.0, 1.2, 7)
 def report_results(progress: Any = None) -> list[ZWidthResult]:
     """Both devices on the report's coarse grid, realistic sensing, the defaults otherwise;
     ``progress(done, total)`` over the two devices' samples."""
-    from telehaptic_mj.sim.zwidth import ZWidthSettings, axis_values, run_zwidth
+    from telehaptic_mj.studies.zwidth import ZWidthSettings, axis_values, run_zwidth
 
     out = []
     for i, key in enumerate(("phantom15", "desktop")):

@@ -31,18 +31,19 @@ from typing import Any
 import mujoco
 import numpy as np
 
-from telehaptic_mj.outputs.recording import record_run
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.cases import CASES, case_config
-from telehaptic_mj.sim.cbatch import (
+from telehaptic_mj.backend.cbatch import (
     MJ_STEP,
     MJB_STEP,
     CBatch,
     batch_replay_kernel,
     data_replay_kernel,
 )
-from telehaptic_mj.sim.loop import RunResult, TelehapticLoop
-from telehaptic_mj.sim.metrics import case_metrics, summarize, touching
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.engine.loop import TelehapticLoop
+from telehaptic_mj.engine.metrics import case_metrics, summarize, touching
+from telehaptic_mj.engine.trace import RunResult
+from telehaptic_mj.experiments.cases import CASES, case_config
+from telehaptic_mj.outputs.recording import record_run
 
 TARGET_REALTIME = 50.0
 """Real-time factor the loop must reach without recording (single core, quiet machine)."""
@@ -297,7 +298,8 @@ def time_bare(
     model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray, hand: np.ndarray
 ) -> float:
     """Wall time [s] of ``mj_step`` over the replayed inputs (:func:`run_benchmark`),
-    stepped from compiled code as the loop is (:func:`telehaptic_mj.sim.cbatch.data_replay_kernel`):
+    stepped from compiled code as the loop is
+    (:func:`telehaptic_mj.backend.cbatch.data_replay_kernel`):
     nothing but the input copies beside the physics."""
     hands = np.array(_hand_ids(model))
     warm = _initial_data(model, qpos0)  # the kernel's first call loads it (not timed)

@@ -22,10 +22,10 @@ from matplotlib.patches import Patch
 from matplotlib.ticker import ScalarFormatter
 
 from telehaptic_mj.devices import openloop
-from telehaptic_mj.sim.cases import CASES
-from telehaptic_mj.sim.experiment import CaseOutcome
-from telehaptic_mj.sim.metrics import reduction, tip_error
-from telehaptic_mj.sim.plants import ReplayTrace
+from telehaptic_mj.engine.metrics import reduction, tip_error
+from telehaptic_mj.experiments.cases import CASES
+from telehaptic_mj.experiments.experiment import CaseOutcome
+from telehaptic_mj.studies.plants import ReplayTrace
 
 THESIS_REDUCTIONS = {"3_vs_2": 0.60, "4_vs_3": 0.20}
 """Section 5.3: case 3 cuts the relative tracking error by "almost 60 %" against case 2,

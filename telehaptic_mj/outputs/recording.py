@@ -28,11 +28,11 @@ from rerun.chunk import RrdReader
 
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.engine.metrics import tip_error, touching
+from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import InputError, OptionError
-from telehaptic_mj.sim.cases import CASES
-from telehaptic_mj.sim.experiment import CaseOutcome
-from telehaptic_mj.sim.loop import RunResult
-from telehaptic_mj.sim.metrics import tip_error, touching
+from telehaptic_mj.experiments.cases import CASES
+from telehaptic_mj.experiments.experiment import CaseOutcome
 
 APPLICATION_ID = "telehaptic-mj"
 DISPLAY_RATE = 60.0
@@ -817,11 +817,11 @@ def record_run(
     sim: int = 0,
     summary: dict[str, Any] | None = None,
 ) -> Path:
-    """Write one run (:class:`telehaptic_mj.sim.loop.RunResult`) as a recording at ``path``.
+    """Write one run (:class:`telehaptic_mj.engine.trace.RunResult`) as a recording at ``path``.
 
     The case's entities sit under ``/case<case_key>`` (module docstring). ``strict`` turns
     Rerun's logging warnings into exceptions. ``sim`` picks the simulation of a batch;
-    ``summary`` (the run's metrics, :func:`telehaptic_mj.sim.metrics.summarize`) goes into the
+    ``summary`` (the run's metrics, :func:`telehaptic_mj.engine.metrics.summarize`) goes into the
     case's info text. Returns ``path``.
     """
     return _write(path, [(case_key, result, summary)], application_id, recording_id, strict, sim)
@@ -836,7 +836,8 @@ def record_cases(
     strict: bool = False,
     sim: int = 0,
 ) -> list[Path]:
-    """Write the cases (:class:`telehaptic_mj.sim.experiment.CaseOutcome`) as one recording at
+    """Write the cases (:class:`telehaptic_mj.experiments.experiment.CaseOutcome`) as one
+    recording at
     ``path``, each under its own prefix, with a compare tab (module docstring).
 
     Returns the files written (one).

@@ -32,7 +32,11 @@ from telehaptic_mj import __version__
 from telehaptic_mj.control.sensing import encoder_quantum
 from telehaptic_mj.devices import analysis, openloop
 from telehaptic_mj.devices.params import PHANTOM_15
+from telehaptic_mj.engine.metrics import relative_tracking_error
+from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.experiments.cases import THESIS_CASES, curve_pair
+from telehaptic_mj.experiments.experiment import CaseOutcome, report_dict, run_cases
 from telehaptic_mj.io import atomic_write_bytes, atomic_write_json
 from telehaptic_mj.outputs import atlas
 from telehaptic_mj.outputs.figures import (
@@ -53,12 +57,8 @@ from telehaptic_mj.outputs.figures import (
 )
 from telehaptic_mj.outputs.study_figure import figure_study
 from telehaptic_mj.outputs.text import number, percent, shorter_or_longer
-from telehaptic_mj.sim import study
-from telehaptic_mj.sim.cases import THESIS_CASES, curve_pair
-from telehaptic_mj.sim.experiment import CaseOutcome, report_dict, run_cases
-from telehaptic_mj.sim.loop import RunResult
-from telehaptic_mj.sim.metrics import relative_tracking_error
-from telehaptic_mj.sim.plants import PLANTS, ReplayTrace, replay
+from telehaptic_mj.studies import study
+from telehaptic_mj.studies.plants import PLANTS, ReplayTrace, replay
 
 CASE_KEYS = (*THESIS_CASES, "3ff")
 """The cases the report runs: the thesis's four and the non-adaptive comparison."""
@@ -86,7 +86,7 @@ class ReportSettings:
     duration: float = 12.0
     """Length of each case [s] (the thesis's figures: 12 s, one pass at speed 1)."""
     speed: float = 1.0
-    """The trainer's speed, x the thesis's (:class:`telehaptic_mj.sim.config.RunConfig`)."""
+    """The trainer's speed, x the thesis's (:class:`telehaptic_mj.engine.config.RunConfig`)."""
     seed: int = 0
     """The trainee's seed (one simulation per case)."""
     open_loop_duration: float | None = None
@@ -124,7 +124,7 @@ class ReportData:
     """:func:`telehaptic_mj.devices.analysis.chapter3_json` with the summaries of ``open_loop``."""
     outcomes: dict[str, CaseOutcome]
     cases: dict[str, Any]
-    """:func:`telehaptic_mj.sim.experiment.report_dict` of ``outcomes``."""
+    """:func:`telehaptic_mj.experiments.experiment.report_dict` of ``outcomes``."""
     replays: dict[str, ReplayTrace]
     """Case 3 replayed by the "linear" and "nonlinear" closed-form plants."""
     timings: dict[str, float] = field(default_factory=dict)
@@ -133,7 +133,8 @@ class ReportData:
     """The Z-width atlas of both devices (:func:`telehaptic_mj.outputs.atlas.report_results`)."""
     study: dict[str, Any] | None = None
     """The simulated user study (None: not run): "summary" and "reductions_percent" as
-    :func:`telehaptic_mj.sim.study.run_study` and :func:`~telehaptic_mj.sim.study.reductions`
+    :func:`telehaptic_mj.studies.study.run_study` and
+    :func:`~telehaptic_mj.studies.study.reductions`
     return them, with "users_per_group", "seeds" and "time_limit_s"."""
 
 
@@ -424,13 +425,14 @@ def figure_specs(data: ReportData) -> list[FigureSpec]:
       (3.123) and damped (3.128) runs, closed form and MuJoCo side by side; a third figure, the
       damped run from near the stable equilibrium, shows what does converge;
     * 4.18 — the RLS coefficients of the closed-form nonlinear replay of case 3
-      (:func:`telehaptic_mj.sim.plants.replay`, Section 4.12's plant: the thesis drew 4.18 from its
+      (:func:`telehaptic_mj.studies.plants.replay`, Section 4.12's plant: the thesis drew 4.18
+      from its
       Chapter 4 model of Figure 4.8); 5.6-5.8 — the same filters in the MuJoCo run of case 3;
     * 4.19-4.21 and 4.22-4.24 — the linear and nonlinear replays of case 3, per joint: master
       (reference), slave and error, as the thesis's panels (a)-(c);
     * 5.2-5.4, 5.9-5.10, 5.12-5.13 — the MuJoCo runs of cases 2, 3 and 4;
     * 5.14 — relative tracking error per joint and case, RMS(e)/RMS(theta_ref)
-      (:mod:`telehaptic_mj.sim.metrics`), beside the thesis's reductions (Section 5.3).
+      (:mod:`telehaptic_mj.engine.metrics`), beside the thesis's reductions (Section 5.3).
 
     The master is a PHANToM Desktop and the slave a PHANToM 1.5 (:mod:`telehaptic_mj.world.scene`),
     so their joint angles differ; errors are e = theta_ref - theta_slave, theta_ref being the
@@ -603,7 +605,8 @@ def _study_population(st: dict[str, Any]) -> str:
     n = st["users_per_group"]
     seeds = ", ".join(f"{v[0]}-{v[-1]}" if len(v) > 1 else f"{v[0]}"
                       for v in st["seeds"].values())
-    return (f"The simulated study of Section 5.4 (`sim/study.py`) with {n} user{'s' * (n != 1)} "
+    return (f"The simulated study of Section 5.4 (`studies/study.py`) with {n} "
+            f"user{'s' * (n != 1)} "
             f"per group (seeds {seeds}), "
             f"censored at {st['time_limit_s']:g} s, on the thesis's cubic: a small population "
             "that keeps the report fast, and every study number here is from it "

@@ -1,4 +1,4 @@
-"""Figure 5.15 redrawn from the simulated study (:mod:`telehaptic_mj.sim.study`).
+"""Figure 5.15 redrawn from the simulated study (:mod:`telehaptic_mj.studies.study`).
 
 * :func:`figure_study` — left: the mean time to complete ± its spread over users per
   group and condition; right: how much shorter than on the spheres, ours beside the
@@ -23,7 +23,8 @@ def study_figure(summary: dict, reductions: dict, thesis: tuple[float, float]) -
 
 def figure_study(summary: dict, reductions: dict, thesis: tuple[float, float]) -> Figure:
     """The figure; ``summary`` and ``reductions`` as
-    :func:`telehaptic_mj.sim.study.run_study` and :func:`~telehaptic_mj.sim.study.reductions`
+    :func:`telehaptic_mj.studies.study.run_study` and
+    :func:`~telehaptic_mj.studies.study.reductions`
     return them."""
     groups = list(summary)
     conds = list(next(iter(summary.values())))

@@ -9,7 +9,7 @@
 
 The keys, shapes and units are in README's ``--trace`` table (:data:`SERIES` lists them).
 Row i holds the state at t = i h and the commands applied over [t, t + h]; the contact
-flags of row i are those of the step that ended at t (:class:`telehaptic_mj.sim.loop.Trace`).
+flags of row i are those of the step that ended at t (:class:`telehaptic_mj.engine.trace.Trace`).
 """
 
 from __future__ import annotations
@@ -21,12 +21,12 @@ from pathlib import Path
 
 import numpy as np
 
+from telehaptic_mj.engine.metrics import touching
+from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import InputError, OptionError
+from telehaptic_mj.experiments.cases import CASES
+from telehaptic_mj.experiments.experiment import CaseOutcome
 from telehaptic_mj.io import atomic_write_with
-from telehaptic_mj.sim.cases import CASES
-from telehaptic_mj.sim.experiment import CaseOutcome
-from telehaptic_mj.sim.loop import RunResult
-from telehaptic_mj.sim.metrics import touching
 
 SUFFIX = ".npz"
 SERIES = (
@@ -42,7 +42,8 @@ SERIES = (
     "force_trainer",
     "force_trainee",
 )
-"""The float series copied from :class:`telehaptic_mj.sim.loop.Trace`, each (n_steps, n_sim, 3)."""
+"""The float series copied from :class:`telehaptic_mj.engine.trace.Trace`, each (n_steps, n_sim,
+3)."""
 CONTACTS = {"contact_master": "tau_env_master", "contact_slave": "tau_env_slave"}
 """Contact flag -> the Trace's environment torque it is computed from."""
 
@@ -54,7 +55,8 @@ def check_suffix(path: Path, option: str = "--trace") -> None:
 
 
 def surface_of(key: str, result: RunResult) -> str:
-    """The surface a case touches: its :data:`telehaptic_mj.sim.cases.CASES` entry, or, for a
+    """The surface a case touches: its :data:`telehaptic_mj.experiments.cases.CASES` entry, or,
+    for a
     key outside it, what the run's curve is made of."""
     if key in CASES:
         return CASES[key].surface

@@ -22,10 +22,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
 
 RIDE_SPACING = 2.5e-4
 """[m] Polyline step of the ride line: its chords stay within kappa d^2 / 8 < 1e-6 m of

@@ -30,8 +30,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
 from telehaptic_mj.world.curves import _CHUNK as _CURVE_CHUNK
 
 PLAN_CHUNK = _CURVE_CHUNK
@@ -379,7 +379,7 @@ class TrainerHand:
         """What the compiled loop needs from ``step`` to the end of the plan's chunk that
         holds it: ((K [N/m], B [N s/m], the chunk's intent (L, 3) [m] and its velocity
         (L, 3) [m/s], the chunk's first step), the step after the chunk). The compiled
-        loop applies :meth:`force`'s law (``telehaptic_mj.sim.loop``)."""
+        loop applies :meth:`force`'s law (``telehaptic_mj.engine.loop``)."""
         if not self._c0 <= step < self._c1:
             self.chunk(step)
         target = np.ascontiguousarray(self._chunk[0], dtype=float)

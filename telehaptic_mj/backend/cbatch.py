@@ -22,8 +22,8 @@ import os
 import mujoco
 import numpy as np
 
+from telehaptic_mj.backend.jit import intrinsic, njit
 from telehaptic_mj.errors import TelehapticError
-from telehaptic_mj.jit import intrinsic, njit
 
 _LIB_NAME = f"libmujoco.so.{mujoco.__version__}"
 

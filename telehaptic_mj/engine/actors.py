@@ -1,4 +1,4 @@
-"""The actors of a run, built from its :class:`telehaptic_mj.sim.config.RunConfig`.
+"""The actors of a run, built from its :class:`telehaptic_mj.engine.config.RunConfig`.
 
 * :func:`build_actors` — the scene, the trainer's and the trainee's hands, the sensing
   profiles, the start point;
@@ -6,8 +6,8 @@
   with its compensator (:meth:`Actors.make_controller`), the two devices' sensor chains
   (:meth:`Actors.sensor_chains`), the initial state (:meth:`Actors.initial_qpos`).
 
-The loop (:mod:`telehaptic_mj.sim.loop`), the closed-form replay
-(:mod:`telehaptic_mj.sim.plants`), the probe and the benchmark all build their runs here.
+The loop (:mod:`telehaptic_mj.engine.loop`), the closed-form replay
+(:mod:`telehaptic_mj.studies.plants`), the probe and the benchmark all build their runs here.
 """
 
 from __future__ import annotations
@@ -32,8 +32,8 @@ from telehaptic_mj.control.sensing import (
 )
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.engine.config import ROW_FIELDS, RunConfig, shared_part
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.sim.config import ROW_FIELDS, RunConfig, shared_part
 from telehaptic_mj.world.hands import TraineeDraw, TraineeHand, TrainerHand
 from telehaptic_mj.world.scene import HandMass, Scene, build_scene, set_pose
 
@@ -77,7 +77,7 @@ class Actors:
     trainee: SlaveHand
     rows: tuple[RunConfig, ...] = ()
     """The configuration of each simulation (one seed each): they differ from ``config``
-    only in :data:`telehaptic_mj.sim.config.ROW_FIELDS`. Empty: ``config`` once per seed."""
+    only in :data:`telehaptic_mj.engine.config.ROW_FIELDS`. Empty: ``config`` once per seed."""
 
     def __post_init__(self) -> None:
         if not self.rows:
@@ -157,7 +157,7 @@ def build_actors(
     """The actors of ``config``. ``scene`` reuses a compiled scene instead of building one;
     it must have been built for the same curve, contact and hand masses. ``rows``: one
     configuration per simulation, each with one seed, differing from ``config`` only in
-    :data:`telehaptic_mj.sim.config.ROW_FIELDS` (None: ``config`` once per seed); each row
+    :data:`telehaptic_mj.engine.config.ROW_FIELDS` (None: ``config`` once per seed); each row
     steps as it would alone."""
     c = config
     if rows is None:

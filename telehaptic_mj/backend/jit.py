@@ -7,7 +7,7 @@
   that numba finds compiled functions when it compiles their callers.
 
 Importing numba (and, through it, scipy's BLAS) is most of a run's start-up. A run whose
-loop is compiled ahead of time (:mod:`telehaptic_mj.sim.aot`) never calls a deferred
+loop is compiled ahead of time (:mod:`telehaptic_mj.backend.aot`) never calls a deferred
 function before its first step, so it never imports numba there.
 """
 

@@ -18,9 +18,9 @@ import numpy as np
 
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.params import DeviceParams
+from telehaptic_mj.engine.actors import build_actors
+from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.sim.actors import build_actors
-from telehaptic_mj.sim.loop import RunResult
 
 PLANTS = ("linear", "nonlinear")
 

@@ -25,6 +25,8 @@ import mujoco.batch
 import numpy as np
 import numpy.typing as npt
 
+from telehaptic_mj.backend.cbatch import new_warnings, warning_totals, warnings_changed
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.control.coupling import saturate_quantise
 from telehaptic_mj.control.sensing import (
     SensorChain,
@@ -38,8 +40,6 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import hinge_angles
 from telehaptic_mj.devices.params import DEVICES, DeviceParams
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.jit import njit
-from telehaptic_mj.sim.cbatch import new_warnings, warning_totals, warnings_changed
 from telehaptic_mj.world.hands import HandImpedance
 
 SENSINGS = ("realistic", "unquantised", "ideal")

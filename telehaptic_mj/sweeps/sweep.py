@@ -1,14 +1,14 @@
 """Parameter sweeps: a grid of case runs, batched, on processes or a cluster; one table.
 
-* :func:`make_spec` — a checked :class:`telehaptic_mj.sim.grid.SweepSpec`: every point's
+* :func:`make_spec` — a checked :class:`telehaptic_mj.sweeps.grid.SweepSpec`: every point's
   run configuration is built once before the first run, so a bad grid costs no simulation;
-* :func:`point_config` — the :class:`telehaptic_mj.sim.config.RunConfig` of one point;
+* :func:`point_config` — the :class:`telehaptic_mj.engine.config.RunConfig` of one point;
 * :func:`plan_batches` — the points grouped into batches of one scene (:data:`ROW_PARAMS`);
 * :func:`run_batch` — one batch as one ``mujoco.batch`` run, a row per point;
 * :func:`make_row` — a point's row: the point, the sweep's run settings, ``status``,
   ``error``, ``steps``, ``wall_s`` and the metrics;
 * :func:`run_sweep` — every batch on ``jobs`` processes (or a cluster backend,
-  :mod:`telehaptic_mj.sim.cluster`), keeping the rows already finished;
+  :mod:`telehaptic_mj.sweeps.cluster`), keeping the rows already finished;
 * :func:`resume_rows` — the finished rows of an interrupted sweep's table, checked to
   belong to the same sweep;
 * :func:`bare_batch_rate` — the same scene stepped bare in one batch, for comparison.
@@ -31,12 +31,12 @@ from typing import Any, Protocol
 
 import numpy as np
 
+from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.engine.metrics import case_metrics, summarize
 from telehaptic_mj.errors import OptionError, TelehapticError
-from telehaptic_mj.sim.cases import CASES, case_config, curves_for
-from telehaptic_mj.sim.config import RunConfig
-from telehaptic_mj.sim.experiment import suspect_reason
-from telehaptic_mj.sim.grid import MAX_POINTS, PARAMS, SweepPoint, SweepSpec, flatten
-from telehaptic_mj.sim.metrics import case_metrics, summarize
+from telehaptic_mj.experiments.cases import CASES, case_config, curves_for
+from telehaptic_mj.experiments.experiment import suspect_reason
+from telehaptic_mj.sweeps.grid import MAX_POINTS, PARAMS, SweepPoint, SweepSpec, flatten
 from telehaptic_mj.world.curve_files import load_curve
 from telehaptic_mj.world.curves import Curve
 
@@ -45,7 +45,7 @@ ROW_PARAMS = frozenset(
      "trainee_k", "trainee_b"}
 )
 """The sweep parameters whose values may differ between the rows of one batch (they set
-only :data:`telehaptic_mj.sim.config.ROW_FIELDS`). The others — the contact's K and B and
+only :data:`telehaptic_mj.engine.config.ROW_FIELDS`). The others — the contact's K and B and
 the trainee's mass (the compiled model), the trainer's speed (its plan), the sensing —
 start a batch of their own per value."""
 MAX_BATCH = 16
@@ -107,7 +107,7 @@ def _curves(
     curve_path: str | None, cases: tuple[str, ...] = tuple(CASES)
 ) -> tuple[Curve | None, Curve | None]:
     """The (spheres, tube) the sweep's ``cases`` use (only those), loaded once per process
-    (:func:`telehaptic_mj.sim.cases.curves_for`); a case the curve does not allow is an
+    (:func:`telehaptic_mj.experiments.cases.curves_for`); a case the curve does not allow is an
     :class:`OptionError`."""
     curves, skipped = curves_for(cases, None if curve_path is None else load_curve(curve_path))
     for key, why in skipped.items():
@@ -166,7 +166,7 @@ def make_row(
 ) -> dict[str, Any]:
     """A point's row, the one place rows are made: index, case, seed, the parameters, the
     run settings (:func:`settings_columns`), ``status`` ("ok", "failed",
-    "suspect": finite but physically implausible, :mod:`telehaptic_mj.sim.plausibility`, or
+    "suspect": finite but physically implausible, :mod:`telehaptic_mj.experiments.plausibility`, or
     :data:`STATUS_INCOMPLETE`), ``error`` (one line; empty when ok), ``steps``, ``wall_s``
     and the metrics."""
     row: dict[str, Any] = {"index": point.index, "case": point.case, "seed": point.seed}
@@ -224,8 +224,8 @@ def run_batch(
     goes unstable is a failed row and its batch-mates run on
     (``TelehapticLoop.run(keep_going=True)``)."""
     # The loop is imported here: a worker that only plans imports no simulation stack.
-    from telehaptic_mj.sim.actors import build_actors
-    from telehaptic_mj.sim.loop import TelehapticLoop
+    from telehaptic_mj.engine.actors import build_actors
+    from telehaptic_mj.engine.loop import TelehapticLoop
 
     settings = settings or {}
     t0 = time.perf_counter()
@@ -261,7 +261,7 @@ def run_batch(
 
 class Backend(Protocol):
     """Where batches run: :class:`ProcessBackend` here, or a cluster's
-    (:class:`telehaptic_mj.sim.cluster.RayBackend`)."""
+    (:class:`telehaptic_mj.sweeps.cluster.RayBackend`)."""
 
     workers: int
     """How many batches run at once (for :func:`plan_batches`)."""
@@ -478,7 +478,7 @@ def bare_batch_rate(
     import mujoco
     import mujoco.batch
 
-    from telehaptic_mj.sim.loop import simulate
+    from telehaptic_mj.engine.loop import simulate
 
     point = spec.points()[0]
     duration = min(seconds, spec.duration)

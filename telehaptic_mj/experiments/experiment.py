@@ -8,11 +8,12 @@ from dataclasses import dataclass
 from typing import Any
 
 from telehaptic_mj import __version__
-from telehaptic_mj.sim.cases import CASES, case_config
-from telehaptic_mj.sim.loop import RunResult, simulate
-from telehaptic_mj.sim.metrics import case_metrics, reduction, summarize
-from telehaptic_mj.sim.plausibility import check_run
-from telehaptic_mj.sim.probe import ProbeResult, probe_stiffness
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
+from telehaptic_mj.engine.trace import RunResult
+from telehaptic_mj.experiments.cases import CASES, case_config
+from telehaptic_mj.experiments.plausibility import check_run
+from telehaptic_mj.experiments.probe import ProbeResult, probe_stiffness
 from telehaptic_mj.world.curves import Curve
 
 # (after, before) pairs whose relative reductions the tables report: the thesis's, then
@@ -37,7 +38,7 @@ class CaseOutcome:
     """The case's controller probed for its rendered stiffness (free space, master held)."""
     suspect: str | None = None
     """Why a run that did not fail is physically implausible
-    (:mod:`telehaptic_mj.sim.plausibility`), naming the seed when several ran; None: it is
+    (:mod:`telehaptic_mj.experiments.plausibility`), naming the seed when several ran; None: it is
     plausible."""
 
     @property
@@ -73,7 +74,7 @@ def run_cases(
     """Run the cases in order; a case that goes unstable is kept, marked failed.
     ``probe``: also measure each case's rendered stiffness (:func:`probe_stiffness`);
     ``bounded``: keep memory bounded in the runs' length (metrics accumulated as they go, a
-    decimated trace: :meth:`telehaptic_mj.sim.loop.TelehapticLoop.run`)."""
+    decimated trace: :meth:`telehaptic_mj.engine.loop.TelehapticLoop.run`)."""
     out = []
     for key in keys:
         config = case_config(key, curves, **overrides)
@@ -159,7 +160,7 @@ def report_dict(
     outcomes: Sequence[CaseOutcome], skipped: dict[str, str] | None = None
 ) -> dict[str, Any]:
     """The JSON document of ``telehaptic run``; ``skipped``: the cases the curve does not
-    allow, and why (:func:`telehaptic_mj.sim.cases.curves_for`)."""
+    allow, and why (:func:`telehaptic_mj.experiments.cases.curves_for`)."""
     cases = {}
     free = chatter(outcomes)
     for o in outcomes:

@@ -23,10 +23,11 @@ import numpy as np
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import PHANTOM_15, DeviceParams
+from telehaptic_mj.engine.actors import Actors, build_actors
+from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.engine.loop import TelehapticLoop
+from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.sim.actors import Actors, build_actors
-from telehaptic_mj.sim.config import RunConfig
-from telehaptic_mj.sim.loop import RunResult, TelehapticLoop
 from telehaptic_mj.world.hands import TrainerHand, _impedance_kernel, slave_hand_args
 
 DIRECTIONS: dict[str, tuple[float, float, float]] = {

@@ -5,7 +5,7 @@
   (``numba.pycc``) with a manifest of the argument types each export takes;
 * :func:`ready` — whether a build for this version of the sources is there.
 
-numba compiles the same code just in time too (:mod:`telehaptic_mj.jit`), and does for
+numba compiles the same code just in time too (:mod:`telehaptic_mj.backend.jit`), and does for
 anything the build does not cover; both give the same numbers bit for bit (the same LLVM
 code, no fast-math). The build goes to ``$TELEHAPTIC_AOT_DIR``, else beside the package
 (``telehaptic_mj/_aot``) when that is writable, else ``~/.cache/telehaptic-mj``; its name
@@ -30,7 +30,7 @@ from typing import Any
 
 import numpy as np
 
-PACKAGE = Path(__file__).resolve().parent
+PACKAGE = Path(__file__).resolve().parent.parent
 _loaded: dict[str, Any] = {}
 
 
@@ -136,7 +136,7 @@ def build(examples: dict[str, tuple[Any, list[Sequence[Any]]]]) -> Path:
         warnings.simplefilter("ignore", numba.NumbaPendingDeprecationWarning)
         from numba.pycc import CC
 
-    from telehaptic_mj.jit import Lazy, materialize
+    from telehaptic_mj.backend.jit import Lazy, materialize
 
     materialize()
     so, manifest, name = _paths()

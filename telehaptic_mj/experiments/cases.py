@@ -31,8 +31,8 @@ import numpy as np
 from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import PHANTOM_15
+from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.errors import CurveFileError, OptionError
-from telehaptic_mj.sim.config import RunConfig
 from telehaptic_mj.world.curve_files import builtin_curve, curve_from_dict
 from telehaptic_mj.world.curves import Curve
 from telehaptic_mj.world.field import FieldParams

@@ -7,9 +7,9 @@ absurd is marked *suspect*, with a reason.
 * :func:`workspace_box` — the box that holds every tip position the device's joint
   limits allow;
 * :func:`error_bound` — the largest tip error a curve's task allows;
-* :func:`check_run` — the three applied to a :class:`telehaptic_mj.sim.loop.RunResult`.
+* :func:`check_run` — the three applied to a :class:`telehaptic_mj.engine.trace.RunResult`.
 
-The watchdog (:class:`telehaptic_mj.sim.loop.Watchdog`) stops a run that diverges
+The watchdog (:class:`telehaptic_mj.engine.watchdog.Watchdog`) stops a run that diverges
 (non-finite state, joint speed, penetration). What stays bounded but cannot be a
 training session is judged here, after the run:
 
@@ -180,7 +180,7 @@ def error_bound(curve: Any) -> float:
 
 
 def check_run(result: Any) -> list[str | None]:
-    """:func:`suspect_reasons` of a :class:`telehaptic_mj.sim.loop.RunResult`, per seed: over
+    """:func:`suspect_reasons` of a :class:`telehaptic_mj.engine.trace.RunResult`, per seed: over
     its trace, every step, or every ``trace.every``-th of a bounded-memory run (100 Hz,
     which still shows cycles of periods from 20 ms)."""
     tr = result.trace

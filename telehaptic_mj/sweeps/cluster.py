@@ -1,12 +1,12 @@
 """A sweep's batches on a Ray cluster (the optional extra ``pip install '.[cluster]'``).
 
-* :class:`RayBackend` — the :class:`telehaptic_mj.sim.sweep.Backend` that runs each batch
+* :class:`RayBackend` — the :class:`telehaptic_mj.sweeps.sweep.Backend` that runs each batch
   as a Ray task, on a local instance it starts (``"local"``) or on a running cluster
   (``HOST:PORT``, the address ``ray start --head`` prints);
 * :func:`ray_available` — whether the extra is installed.
 
 Every node must have the same version of this package (and its dependencies) installed:
-a task runs :func:`telehaptic_mj.sim.sweep.run_batch` in the node's own Python, and a curve
+a task runs :func:`telehaptic_mj.sweeps.sweep.run_batch` in the node's own Python, and a curve
 file is read from the same path on every node. Ray is imported only here, on use.
 """
 

@@ -1,8 +1,8 @@
 """The grid of a parameter sweep: what can be swept, the points, the table.
 
 * :data:`PARAMS` — the sweepable parameters (units as on the command line), each with its
-  range (:data:`telehaptic_mj.sim.ranges.RANGES`) and how it replaces fields of a
-  :class:`telehaptic_mj.sim.config.RunConfig`;
+  range (:data:`telehaptic_mj.sweeps.ranges.RANGES`) and how it replaces fields of a
+  :class:`telehaptic_mj.engine.config.RunConfig`;
 * :func:`parse_param` — ``NAME=V1,V2,...`` checked against the range;
 * :class:`SweepPoint`, :class:`SweepSpec` — the Cartesian product cases x parameter values
   x seeds;
@@ -28,7 +28,7 @@ from typing import Any
 
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.io import atomic_write_bytes
-from telehaptic_mj.sim.ranges import RANGES, Range
+from telehaptic_mj.sweeps.ranges import RANGES, Range
 from telehaptic_mj.world.contact import per_mm
 
 MAX_POINTS = 100_000
@@ -37,7 +37,7 @@ MAX_POINTS = 100_000
 
 @dataclass(frozen=True)
 class SweepParam:
-    """A sweepable parameter: its range (:mod:`telehaptic_mj.sim.ranges`, shared with
+    """A sweepable parameter: its range (:mod:`telehaptic_mj.sweeps.ranges`, shared with
     ``telehaptic run``'s options), its help, how it applies."""
 
     range: Range

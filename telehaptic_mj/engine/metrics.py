@@ -1,4 +1,4 @@
-"""Metrics of a run, from its :class:`telehaptic_mj.sim.loop.Trace` (batch-first).
+"""Metrics of a run, from its :class:`telehaptic_mj.engine.trace.Trace` (batch-first).
 
 Every function takes arrays of shape (n_steps, n_sim, ...) and returns one value per
 simulation (leading axis n_sim); :func:`summarize` averages over simulations for the
@@ -161,7 +161,7 @@ def tube_slack(curve: Any, tip_radius: float) -> float:
 
 
 def case_metrics(result: Any) -> dict[str, np.ndarray]:
-    """All metrics of one :class:`telehaptic_mj.sim.loop.RunResult`, each with a leading axis
+    """All metrics of one :class:`telehaptic_mj.engine.trace.RunResult`, each with a leading axis
     of simulations (those the loop accumulated as it went, for a bounded-memory run)."""
     if getattr(result, "metrics", None) is not None:
         out = dict(result.metrics)
@@ -225,7 +225,7 @@ def reduction(before: float, after: float) -> float:
 
 class StreamingMetrics:
     """The metrics of :func:`case_metrics`, accumulated over a run's trace in consecutive
-    chunks (each a :class:`telehaptic_mj.sim.loop.Trace` of (k, n_sim, ...) rows), so a long
+    chunks (each a :class:`telehaptic_mj.engine.trace.Trace` of (k, n_sim, ...) rows), so a long
     run need not hold its whole trace.
 
     Maxima, counts and fractions equal :func:`case_metrics`'s exactly; the RMS values are
