@@ -14,6 +14,7 @@ from __future__ import annotations
 import datetime
 import hashlib
 import json
+import os
 import subprocess
 from pathlib import Path
 from typing import Any
@@ -79,6 +80,31 @@ def compute() -> dict[str, Any]:
     return {"runs": runs, "probe_case3": probe_case3(), "chapter3_json": chapter3()}
 
 
+def machine() -> dict[str, Any]:
+    """Where the file is recorded: the CPU, numpy's SIMD extensions and the versions of what
+    computes the results. The simulation arrays are held bit for bit, so a failure names the
+    recording machine beside this one (numpy dispatches some functions per SIMD extension)."""
+    import platform
+    from importlib.metadata import version
+
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    simd = np.__config__.CONFIG["SIMD Extensions"]
+
+    return {
+        "cpu": cpu,
+        "numpy_simd": {"baseline": simd["baseline"], "found": simd["found"]},
+        "openblas_coretype": os.environ.get("OPENBLAS_CORETYPE", ""),
+        "versions": {k: version(k) for k in ("numpy", "scipy", "numba", "mujoco")},
+    }
+
+
 def main() -> None:
     commit = subprocess.run(
         ["git", "rev-parse", "HEAD"], capture_output=True, text=True, check=True,
@@ -90,6 +116,7 @@ def main() -> None:
         "curves": list(CURVES),
         "seeds": list(SEEDS),
         "duration": DURATION,
+        "machine": machine(),
         **compute(),
     }
     GOLDEN.write_text(json.dumps(data, indent=1, sort_keys=True) + "\n", encoding="utf-8")
