@@ -1,6 +1,7 @@
 """Benchmark of the telehaptic loop: ``python scripts/bench.py [options]``.
 
-The same as ``telehaptic bench`` (the code is in telehaptic_mj/outputs/bench.py); ``--help`` lists
+The same as ``telehaptic bench`` (the code is in telehaptic_mj/benchmarks/bench.py);
+``--help`` lists
 the options.
 """
 

@@ -30,6 +30,7 @@ from pathlib import Path
 
 from PIL import Image
 
+from telehaptic_mj.experiments import report as runs
 from telehaptic_mj.outputs import figures, report
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -56,11 +57,12 @@ def shrink(path: Path) -> None:
 
 def report_images() -> None:
     with tempfile.TemporaryDirectory() as tmp:
-        data, _ = report.make_report(tmp)
+        data = runs.compute()
+        report.write_report(tmp, data)
         for name in REPORT_FIGURES:
             shutil.copyfile(Path(tmp) / name, OUT / name)
             shrink(OUT / name)
-    outcomes = [data.outcomes[k] for k in report.CASE_KEYS]
+    outcomes = [data.outcomes[k] for k in runs.CASE_KEYS]
     with figures.styled():
         fig = figures.figure_tip_errors(
             outcomes, "Tip error per case (12 s, one pass over the curve, realistic sensing)"

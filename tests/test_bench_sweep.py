@@ -18,9 +18,9 @@ from pathlib import Path
 import pytest
 from sweep_stubs import InterruptAfterFirst
 
+from telehaptic_mj.benchmarks.bench import Check
 from telehaptic_mj.cli import main
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.outputs.bench import Check
 from telehaptic_mj.sweeps.grid import PARAMS, csv_text, flatten, parse_param
 from telehaptic_mj.sweeps.sweep import _curves, make_spec, point_config, run_sweep
 

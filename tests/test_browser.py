@@ -35,6 +35,7 @@ from rerun.chunk import RrdReader
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.outputs import recording, viewer
+from telehaptic_mj.outputs.recording import frames
 
 CHROMIUM = "/usr/bin/chromium"
 playwright_api = pytest.importorskip(
@@ -59,7 +60,14 @@ CHROMIUM_ARGS = [
     "--disable-quic",
 ]
 VIEWPORT = {"width": 1400, "height": 800}
-LOAD_TIMEOUT = 40.0
+LOAD_TIMEOUT = 40.0 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+"""[s] How long the viewer may take to load and draw: 40 s on an idle machine, longer in
+proportion to the load per core (the viewer's WebAssembly and Chromium's software WebGL share
+the cores with whatever else runs; a deadline is how long to wait before calling it broken,
+not a claim about the viewer's speed)."""
+STABLE_POLLS = 3
+"""Polls (1 s apart) the recording's size must hold before it counts as loaded: a loaded
+machine pauses the stream for longer than one poll."""
 """[s] Longest wait for the page and the recording (seen: about 5 s on 2 loaded cores)."""
 DURATION = 2.0
 """[s] Length of the recorded run: the trainer in contact with the curve, about 150 mm of
@@ -259,7 +267,7 @@ def _ports(first_line: str) -> tuple[int, int]:
 def _wait_for_recording(page) -> bytes:
     """The recording the viewer shows, once its size stops growing (it streams in)."""
     end = time.monotonic() + LOAD_TIMEOUT
-    last, data = -1, b""
+    last, data, same = -1, b"", 0
     while time.monotonic() < end:
         b64 = page.evaluate(
             """() => { try { const b = window._handle.save_recording();
@@ -269,7 +277,8 @@ def _wait_for_recording(page) -> bytes:
         )
         if b64:
             data = base64.b64decode(b64)
-            if len(data) == last:
+            same = same + 1 if len(data) == last else 0
+            if same >= STABLE_POLLS:
                 return data
             last = len(data)
         page.wait_for_timeout(1000)
@@ -310,7 +319,7 @@ def test_viewer_shows_our_recording_by_its_application_id(page_seen, served) -> 
     shown = profile / "shown.rrd"
     shown.write_bytes(rrd)
     entries = RrdReader(shown).recordings()
-    assert [e.application_id for e in entries] == [recording.APPLICATION_ID]
+    assert [e.application_id for e in entries] == [frames.APPLICATION_ID]
     ours = RrdReader(served[2]).recordings()[0]
     assert entries[0].recording_id == ours.recording_id
     entities = {c.entity_path for c in RrdReader(shown).stream().to_chunks()}
@@ -329,9 +338,9 @@ def _extent(mask: np.ndarray) -> tuple[int, int, int, int]:
 def test_3d_view_frames_both_devices_and_the_whole_curve(page_seen) -> None:
     img = _scene_region(page_seen[3])
     h, w, _ = img.shape
-    curve = _hue_mask(img, recording.CURVE_RGB)
-    master = _hue_mask(img, recording.ROLE_RGB["master"])
-    slave = _hue_mask(img, recording.ROLE_RGB["slave"])
+    curve = _hue_mask(img, frames.CURVE_RGB)
+    master = _hue_mask(img, frames.ROLE_RGB["master"])
+    slave = _hue_mask(img, frames.ROLE_RGB["slave"])
     # Present: the curve's 39 spheres of 4 mm and the links are each many pixels.
     for name, mask in (("curve", curve), ("master", master), ("slave", slave)):
         assert mask.sum() > 150, f"{name}: {mask.sum()} pixels of its colour in the 3D view"

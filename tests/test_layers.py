@@ -8,7 +8,7 @@ from pathlib import Path
 PACKAGE = Path(__file__).resolve().parent.parent / "telehaptic_mj"
 LAYERS = {"errors": 0, "io": 0, "backend": 0, "__init__": 0, "devices": 1, "world": 2,
           "control": 2, "engine": 3, "experiments": 4, "studies": 4, "sweeps": 5, "net": 5,
-          "outputs": 6, "cli": 7, "__main__": 8}
+          "outputs": 6, "benchmarks": 7, "cli": 8, "__main__": 9}
 """Each top-level module or folder of the package, by layer (README's Design)."""
 
 
@@ -43,7 +43,7 @@ def test_world_and_control_do_not_import_each_other() -> None:
             assert b not in _imports(path), f"{path.relative_to(PACKAGE)} imports {b}"
 
 
-def test_only_the_recording_module_imports_rerun() -> None:
+def test_only_the_recording_package_imports_rerun() -> None:
     users = [
         p.relative_to(PACKAGE).as_posix() for p in PACKAGE.rglob("*.py")
         if any(isinstance(n, (ast.Import, ast.ImportFrom))
@@ -51,7 +51,7 @@ def test_only_the_recording_module_imports_rerun() -> None:
                        or a.name.startswith("rerun") for a in n.names)
                for n in ast.walk(ast.parse(p.read_text(encoding="utf-8"))))
     ]
-    assert users == ["outputs/recording.py"]
+    assert users and all(u.startswith("outputs/recording/") for u in users), users
 
 
 def test_nothing_at_run_time_imports_filterpy() -> None:

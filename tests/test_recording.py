@@ -30,6 +30,7 @@ from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.experiments.experiment import CaseOutcome
 from telehaptic_mj.outputs import recording, viewer
+from telehaptic_mj.outputs.recording import frames, geometry, series
 
 # A short run: a 0.2 s rest, then the first 0.6 s of a pass, in contact.
 SHORT = {"duration": 0.8, "hold": 0.2}
@@ -237,8 +238,8 @@ def test_each_3d_view_opens_with_an_eye_that_sees_both_devices_and_the_curve(cas
     geoms = [g for role in ("master", "slave") for g in np.flatnonzero(
         [model.body(int(b)).name.startswith(f"{role}/") for b in model.geom_bodyid])]
     view = (target - eye) / np.linalg.norm(target - eye)
-    frames = recording.display_frames(tr.steps_done, model.opt.timestep)
-    for f in frames[:: max(1, len(frames) // 10)]:
+    shown = frames.display_frames(tr.steps_done, model.opt.timestep)
+    for f in shown[:: max(1, len(shown) // 10)]:
         data.qpos[:] = tr.qpos[f, 0]
         mujoco.mj_kinematics(model, data)
         pts = np.vstack([_surface_points(model, data, int(g))
@@ -247,11 +248,11 @@ def test_each_3d_view_opens_with_an_eye_that_sees_both_devices_and_the_curve(cas
         angle = np.arccos(rays @ view / np.linalg.norm(rays, axis=1))
         # Everything within the cone the eye is placed for (which the viewer's narrower
         # field of view, horizontal in a half-width pane, still contains).
-        assert angle.max() <= recording.EYE_HALF_ANGLE + 1e-9, np.degrees(angle.max())
+        assert angle.max() <= frames.EYE_HALF_ANGLE + 1e-9, np.degrees(angle.max())
         # The eye is outside every link: nothing lies behind or beside it.
         assert (rays @ view > 0).all()
     # And the devices fill a fair part of it: the farthest point is beyond half the cone.
-    assert angle.max() > 0.5 * recording.EYE_HALF_ANGLE
+    assert angle.max() > 0.5 * frames.EYE_HALF_ANGLE
 
 
 def test_final_logged_rls_coefficients_equal_the_json_metrics(case3) -> None:
@@ -280,7 +281,7 @@ def test_3d_frames_are_at_display_rate(case3) -> None:
     steps, _ = _component(path, "/case3/scene/slave/forearm_link", "Transform3D:translation")
     n = result.trace.steps_done
     h = float(result.scene.model.opt.timestep)
-    assert steps.size == int(np.ceil(n * h * recording.DISPLAY_RATE))
+    assert steps.size == int(np.ceil(n * h * frames.DISPLAY_RATE))
     # 1 kHz / 60 Hz = 16.7 steps: the frames are 16 or 17 steps apart.
     assert set(np.diff(steps)) <= {16, 17}
 
@@ -333,7 +334,7 @@ def test_contact_arrows_push_the_slave_tip_out_of_the_spheres(case3) -> None:
     steps, vectors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:vectors")
     _, colors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:colors")
     _, origins = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:origins")
-    slave_rgba = int.from_bytes(bytes(recording._rgba(recording.ROLE_RGB["slave"])), "big")
+    slave_rgba = int.from_bytes(bytes(geometry.with_alpha(frames.ROLE_RGB["slave"])), "big")
     cosines, arrows_seen = [], 0
     for step, vec, col, org in zip(steps, vectors, colors, origins, strict=True):
         touching_now = touching(tr.tau_env_slave[step : step + 1, 0])[0]
@@ -342,7 +343,7 @@ def test_contact_arrows_push_the_slave_tip_out_of_the_spheres(case3) -> None:
         if not touching_now:
             continue
         i = col.index(slave_rgba)
-        force = np.asarray(vec[i]) / recording.FORCE_ARROW_SCALE
+        force = np.asarray(vec[i]) / frames.FORCE_ARROW_SCALE
         # Drawn from the contact point: on the tip's surface, opposite the push.
         start = np.asarray(org[i])
         np.testing.assert_allclose(
@@ -423,14 +424,14 @@ def test_interrupted_recording_leaves_the_old_file_and_no_partial_one(
     result, _, _ = case3
     target = tmp_path / "run.rrd"
     target.write_bytes(b"previous recording")
-    real = recording._log_case
+    real = recording.log_case
 
     def log_then_fail(rec, *args, **kwargs):
         real(rec, *args, **kwargs)
         rec.flush()  # the partial file now holds data
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(recording, "_log_case", log_then_fail)
+    monkeypatch.setattr(recording, "log_case", log_then_fail)
     with pytest.raises(KeyboardInterrupt):
         recording.record_run(result, target, "3", strict=True)
     assert target.read_bytes() == b"previous recording"
@@ -445,16 +446,19 @@ def test_strict_mode_turns_a_logging_mistake_into_an_error_and_is_restored(
     tmp_path, case3, monkeypatch
 ) -> None:
     result, _, _ = case3
-    real = recording._series
+    real = series._series
+    calls = []
 
     def with_bad_colour(*args, **kwargs):
-        bad = recording._Series("errors/bad", ("bad",), (("not", "a colour"),), np.zeros(3))
+        calls.append(args)
+        bad = series._Series("errors/bad", ("bad",), (("not", "a colour"),), np.zeros(3))
         return [*real(*args, **kwargs), bad]
 
-    monkeypatch.setattr(recording, "_series", with_bad_colour)
+    monkeypatch.setattr(series, "_series", with_bad_colour)
     before = rr.strict_mode()
     with pytest.raises(ValueError):
         recording.record_run(result, tmp_path / "strict.rrd", "3", strict=True)
+    assert calls, "the recording did not log through the patched series"
     assert rr.strict_mode() == before
     assert list(tmp_path.iterdir()) == []
 

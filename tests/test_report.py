@@ -19,7 +19,8 @@ import pytest
 
 from telehaptic_mj.cli import main
 from telehaptic_mj.cli.progress import Progress
-from telehaptic_mj.outputs import figures, report
+from telehaptic_mj.experiments import report as runs
+from telehaptic_mj.outputs import figures, report, report_tables
 
 PNG_SIGNATURE = b"\x89PNG\r\n\x1a\n"
 THESIS_FIGURES = (
@@ -38,7 +39,7 @@ def made(tmp_path_factory):
     out = tmp_path_factory.mktemp("report")
     kept: dict = {}
     calls: list[tuple[str, int, int]] = []
-    real_compute = report.compute
+    real_compute = runs.compute
 
     def spy(settings=None, progress=None):
         kept["data"] = real_compute(settings, progress)
@@ -48,7 +49,7 @@ def made(tmp_path_factory):
         calls.append((label.strip(), done, total))
 
     with pytest.MonkeyPatch.context() as mp:
-        mp.setattr(report, "compute", spy)
+        mp.setattr(runs, "compute", spy)
         mp.setattr(Progress, "update", record)
         rc = main(["report", "--out", str(out), "--duration", "1.5", "--seed", "1",
                    "--open-loop-duration", "1", "--study-users", "1", "--study-time-limit", "3",
@@ -252,7 +253,7 @@ def test_error_figures_of_cases_3_and_4_say_what_their_texture_is(made):
 
 def test_tip_error_figure_has_one_line_per_case_with_the_metrics_rms(made):
     data = made["data"]
-    outcomes = [data.outcomes[k] for k in report.CASE_KEYS]
+    outcomes = [data.outcomes[k] for k in runs.CASE_KEYS]
     with figures.styled():
         fig = figures.figure_tip_errors(outcomes, "t")
     lines = fig.axes[0].get_lines()
@@ -296,4 +297,4 @@ def test_without_the_study_the_report_has_no_study_section(made):
     specs = report.figure_specs(data)
     md = report.render_markdown(data, specs)
     assert "Figure 5.15" not in md and not any(sp.section == "study" for sp in specs)
-    assert report.study_rows(data) == []
+    assert report_tables.study_rows(data) == []

@@ -79,7 +79,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 def format_bench(b: Any) -> str:
-    """The printed report of a :class:`telehaptic_mj.outputs.bench.BenchResult`."""
+    """The printed report of a :class:`telehaptic_mj.benchmarks.bench.BenchResult`."""
     checks = {c.name: c for c in b.checks()}
 
     def target(name: str) -> str:
@@ -162,7 +162,7 @@ def format_profile(total_us: float, rows: list[Any]) -> str:
 
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.outputs.bench import profile_loop, run_benchmark
+    from telehaptic_mj.benchmarks.bench import profile_loop, run_benchmark
 
     if args.json is not None:
         check_output_path("--json", args.json)

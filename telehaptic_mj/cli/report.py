@@ -93,7 +93,9 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 def main(args: argparse.Namespace) -> int:
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.outputs.report import CASE_KEYS, ReportSettings, make_report
+    from telehaptic_mj.experiments import report as runs
+    from telehaptic_mj.experiments.report import CASE_KEYS, ReportSettings
+    from telehaptic_mj.outputs.report import write_report
 
     # Every case's trace is held until the figures are drawn.
     if args.duration * len(CASE_KEYS) > options.MAX_SIMULATED:
@@ -110,7 +112,8 @@ def main(args: argparse.Namespace) -> int:
     start = time.perf_counter()
     bar = Progress(enabled=not args.quiet)
     try:
-        data, paths = make_report(args.out, settings, progress=bar.update)
+        data = runs.compute(settings, progress=bar.update)
+        paths = write_report(args.out, data, progress=bar.update)
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
         raise TelehapticError(f"--out {args.out}: cannot write ({why})") from None

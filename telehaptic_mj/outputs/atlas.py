@@ -162,24 +162,3 @@ def caption(results: Sequence[ZWidthResult]) -> str:
                  f"of {m['points']} walls.")
         parts.append(text)
     return " ".join(parts)
-
-
-REPORT_K = (10.0, 50000.0, 24)
-"""The report's coarse grid of K [N/m]: MIN, MAX, N evenly in log."""
-REPORT_B = (0.0, 1.2, 7)
-"""The report's coarse grid of B [N s/m]: MIN, MAX, N evenly."""
-
-
-def report_results(progress: Any = None) -> list[ZWidthResult]:
-    """Both devices on the report's coarse grid, realistic sensing, the defaults otherwise;
-    ``progress(done, total)`` over the two devices' samples."""
-    from telehaptic_mj.studies.zwidth import ZWidthSettings, axis_values, run_zwidth
-
-    out = []
-    for i, key in enumerate(("phantom15", "desktop")):
-        s = ZWidthSettings(device=key, stiffness=axis_values(*REPORT_K, True),
-                           damping=axis_values(*REPORT_B, False))
-        tick = None if progress is None else (
-            lambda d, t, i=i: progress(i * t + d, 2 * t))
-        out.append(run_zwidth(s, progress=tick))
-    return out

@@ -1,14 +1,11 @@
-"""The thesis's figures redrawn from our own runs, and ``report.md`` beside them.
+"""The thesis's figures redrawn from our own runs (:func:`telehaptic_mj.experiments.report.compute`
+runs them), and ``report.md`` beside them.
 
-* :func:`compute` — runs what the figures need (:class:`ReportSettings` in,
-  :class:`ReportData` out);
 * :func:`figure_specs` — every figure, and the run each is drawn from;
 * :func:`write_report` — draws every figure, writes it atomically, then ``report.json``
   and last ``report.md``;
-* :func:`make_report` — both;
-* :func:`render_markdown` and the tables (:func:`case_rows`, :func:`reduction_rows`,
-  :func:`model_rows`, :func:`rls_rows`, :func:`chapter3_rows`, :func:`study_rows`) —
-  report.md's text.
+* :func:`render_markdown` — report.md's text, with the tables of
+  :mod:`telehaptic_mj.outputs.report_tables`.
 
 Figures are drawn with matplotlib's object API on the Agg canvas (no pyplot, no global
 backend switch); nothing here prints.
@@ -17,10 +14,9 @@ backend switch); nothing here prints.
 from __future__ import annotations
 
 import dataclasses
-import math
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -30,17 +26,14 @@ from scipy.signal import butter, sosfiltfilt
 
 from telehaptic_mj import __version__
 from telehaptic_mj.control.sensing import encoder_quantum
-from telehaptic_mj.devices import analysis, openloop
+from telehaptic_mj.devices import openloop
 from telehaptic_mj.devices.params import PHANTOM_15
 from telehaptic_mj.engine.metrics import relative_tracking_error
 from telehaptic_mj.engine.trace import RunResult
-from telehaptic_mj.errors import OptionError
-from telehaptic_mj.experiments.cases import THESIS_CASES, curve_pair
-from telehaptic_mj.experiments.experiment import CaseOutcome, report_dict, run_cases
+from telehaptic_mj.experiments.report import CASE_KEYS, Progress, ReportData, padded
 from telehaptic_mj.io import atomic_write_bytes, atomic_write_json
 from telehaptic_mj.outputs import atlas
 from telehaptic_mj.outputs.figures import (
-    THESIS_REDUCTIONS,
     case_title,
     failed_note,
     figure_joints,
@@ -49,183 +42,31 @@ from telehaptic_mj.outputs.figures import (
     figure_relative_errors,
     figure_rls,
     first_sim,
-    joint_reductions,
     png_bytes,
-    relative_errors,
     styled,
     theta_label,
 )
+from telehaptic_mj.outputs.report_tables import (
+    CASE_HEADER,
+    MODEL_HEADER,
+    REDUCTION_HEADER,
+    RLS_HEADER,
+    STUDY_HEADER,
+    THESIS_CASE_CLAIMS,
+    THESIS_MODEL_CLAIMS,
+    case_rows,
+    chapter3_rows,
+    markdown_table,
+    model_rows,
+    reduction_rows,
+    rls_rows,
+    study_rows,
+)
 from telehaptic_mj.outputs.study_figure import figure_study
-from telehaptic_mj.outputs.text import number, percent, shorter_or_longer
-from telehaptic_mj.studies import study
-from telehaptic_mj.studies.plants import PLANTS, ReplayTrace, replay
+from telehaptic_mj.outputs.text import number, shorter_or_longer
 
-CASE_KEYS = (*THESIS_CASES, "3ff")
-"""The cases the report runs: the thesis's four and the non-adaptive comparison."""
-THESIS_CASE_CLAIMS = {
-    "1": "almost zero tracking error (5.2.1)",
-    "2": "very large tracking errors (Fig. 5.4)",
-    "3": "~60 % below case 2 (5.3)",
-    "4": "~20 % below case 3 (5.3)",
-    "3ff": "not in the thesis",
-}
-THESIS_MODEL_CLAIMS = {
-    "linear": "almost zero error (4.11, 4.13)",
-    "nonlinear": "small, acceptable errors (4.12, 4.13)",
-}
 PLANT_FIGURES = {"linear": (19, 20, 21), "nonlinear": (22, 23, 24)}
 """Figure numbers 4.x of each replay's joints 1-3."""
-
-# --- settings and computation --------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class ReportSettings:
-    """What :func:`compute` runs."""
-
-    duration: float = 12.0
-    """Length of each case [s] (the thesis's figures: 12 s, one pass at speed 1)."""
-    speed: float = 1.0
-    """The trainer's speed, x the thesis's (:class:`telehaptic_mj.engine.config.RunConfig`)."""
-    seed: int = 0
-    """The trainee's seed (one simulation per case)."""
-    open_loop_duration: float | None = None
-    """Length of every open-loop run [s]; None: each run's own (10 s, the thesis's Figures
-    3.10-3.11; 30 s for the run from near the equilibrium)."""
-    study_users: int = 2
-    """Simulated users per group in the user study (Figure 5.15; 0: none). A small
-    population keeps the report fast; ``telehaptic study`` runs the full one."""
-    study_time_limit: float = 30.0
-    """[s] A study user not done by then is censored (shorter than ``telehaptic study``'s
-    90 s: a lost user costs the report this much simulation per condition)."""
-
-    def __post_init__(self) -> None:
-        if not (math.isfinite(self.duration) and self.duration > 0):
-            raise OptionError(f"duration must be > 0 s, got {self.duration!r}")
-        if self.seed < 0:
-            raise OptionError(f"seed must be >= 0, got {self.seed}")
-        old = self.open_loop_duration
-        if old is not None and not (math.isfinite(old) and old > 0):
-            raise OptionError(f"open-loop duration must be > 0 s, got {old!r}")
-        if self.study_users < 0:
-            raise OptionError(f"study users must be >= 0, got {self.study_users}")
-        if not (math.isfinite(self.study_time_limit) and self.study_time_limit > 0):
-            raise OptionError(f"study time limit must be > 0 s, got {self.study_time_limit!r}")
-
-
-@dataclass
-class ReportData:
-    """Everything the figures and tables are drawn from."""
-
-    settings: ReportSettings
-    open_loop: dict[str, openloop.OpenLoopResult]
-    """By case name: "undamped" (Fig. 3.10), "damped" (Fig. 3.11), "damped_near_equilibrium"."""
-    chapter3: dict[str, Any]
-    """:func:`telehaptic_mj.devices.analysis.chapter3_json` with the summaries of ``open_loop``."""
-    outcomes: dict[str, CaseOutcome]
-    cases: dict[str, Any]
-    """:func:`telehaptic_mj.experiments.experiment.report_dict` of ``outcomes``."""
-    replays: dict[str, ReplayTrace]
-    """Case 3 replayed by the "linear" and "nonlinear" closed-form plants."""
-    timings: dict[str, float] = field(default_factory=dict)
-    """Wall seconds per stage."""
-    zwidth: list = field(default_factory=list)
-    """The Z-width atlas of both devices (:func:`telehaptic_mj.outputs.atlas.report_results`)."""
-    study: dict[str, Any] | None = None
-    """The simulated user study (None: not run): "summary" and "reductions_percent" as
-    :func:`telehaptic_mj.studies.study.run_study` and
-    :func:`~telehaptic_mj.studies.study.reductions`
-    return them, with "users_per_group", "seeds" and "time_limit_s"."""
-
-
-Progress = Callable[[str, int, int], None]
-_LABEL = 12  # progress labels padded to one width: the bar redraws one line in place
-
-
-def _label(text: str) -> str:
-    return text.ljust(_LABEL)
-
-
-def compute(settings: ReportSettings | None = None, progress: Progress | None = None) -> ReportData:
-    """Run the open-loop analysis, the cases and the replays of case 3.
-
-    What the figures need: the Chapter 3 open-loop runs in the closed form and MuJoCo, the
-    cases 1-4 and 3ff, the closed-form linear and nonlinear replays of case 3, the Z-width
-    atlas and the simulated user study (``settings.study_users`` per group).
-
-    ``progress(label, done, total)`` is told about each stage (the cases step by step).
-    """
-    s = settings or ReportSettings()
-    tick = progress or (lambda label, done, total: None)
-    timings: dict[str, float] = {}
-    p = PHANTOM_15
-
-    start = time.perf_counter()
-    ol_cases = openloop.thesis_open_loop_cases(p)
-    if s.open_loop_duration is not None:
-        ol_cases = [dataclasses.replace(c, t_end=s.open_loop_duration) for c in ol_cases]
-    open_loop: dict[str, openloop.OpenLoopResult] = {}
-    for i, case in enumerate(ol_cases):
-        tick(_label("open loop"), i, len(ol_cases))
-        open_loop[case.name] = openloop.run_open_loop(p, case)
-    tick(_label("open loop"), len(ol_cases), len(ol_cases))
-    chapter3 = analysis.chapter3_json(p, simulate=False)
-    chapter3["open_loop"] = {name: r.summary() for name, r in open_loop.items()}
-    timings["open loop"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    outcomes = run_cases(
-        CASE_KEYS,
-        curve_pair(),
-        progress=lambda label, done, total: tick(_label(label), done, total),
-        duration=s.duration,
-        speed=s.speed,
-        seeds=(s.seed,),
-    )
-    timings["cases"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    by_key = {o.key: o for o in outcomes}
-    replays: dict[str, ReplayTrace] = {}
-    for i, plant in enumerate(PLANTS):
-        # replay() takes no progress callback: the bar names the stage while it runs.
-        tick(_label(f"{plant} model"), i, len(PLANTS))
-        replays[plant] = replay(by_key["3"].result, plant)
-    tick(_label("models"), len(PLANTS), len(PLANTS))
-    timings["replays"] = time.perf_counter() - start
-
-    start = time.perf_counter()
-    zwidth = atlas.report_results(lambda done, total: tick(_label("Z-width"), done, total))
-    timings["zwidth"] = time.perf_counter() - start
-
-    study_data = None
-    if s.study_users > 0:
-        start = time.perf_counter()
-        spheres, tube = curve_pair()
-        summary = study.run_study(spheres, tube, s.study_users, seed=0,
-                                  time_limit=s.study_time_limit,
-                                  progress=lambda done, total: tick(_label("study"), done,
-                                                                    total))
-        study_data = {
-            "users_per_group": s.study_users, "time_limit_s": s.study_time_limit,
-            "seeds": {name: [1000 * k + u for u in range(s.study_users)]
-                      for k, name in enumerate(summary)},
-            "summary": summary, "reductions_percent": study.reductions(summary),
-            "thesis_reductions_percent": list(study.THESIS_REDUCTIONS),
-        }
-        timings["study"] = time.perf_counter() - start
-    return ReportData(
-        settings=s,
-        open_loop=open_loop,
-        chapter3=chapter3,
-        outcomes=by_key,
-        cases=report_dict(outcomes),
-        replays=replays,
-        timings=timings,
-        zwidth=zwidth,
-        study=study_data,
-    )
-
 
 # --- what the error figures' texture is ---------------------------------------------------
 
@@ -613,143 +454,6 @@ def _study_population(st: dict[str, Any]) -> str:
             "(`telehaptic study --users 8` runs the thesis's 3 + 5 per group).")
 
 
-# --- tables --------------------------------------------------------------------------------
-
-
-def _cell(text: Any) -> str:
-    """A markdown table cell: pipes escaped, no line breaks."""
-    return str(text).replace("|", "\\|").replace("\n", " ")
-
-
-def markdown_table(header: Sequence[str], rows: Sequence[Sequence[Any]]) -> str:
-    """A GitHub-flavoured markdown table."""
-    lines = ["| " + " | ".join(_cell(h) for h in header) + " |",
-             "|" + "|".join("---" for _ in header) + "|"]
-    lines += ["| " + " | ".join(_cell(c) for c in row) + " |" for row in rows]
-    return "\n".join(lines)
-
-
-def chapter3_rows(data: ReportData) -> list[tuple[str, str, str, str]]:
-    """:func:`telehaptic_mj.devices.analysis.chapter3_table` of the report's data."""
-    return analysis.chapter3_table(PHANTOM_15, data.chapter3)
-
-
-def case_rows(data: ReportData) -> list[list[str]]:
-    """Per case: relative error per joint and mean [%], tip error [mm], contact [%],
-    largest |tau| / limit, and what the thesis says."""
-    rows = []
-    for key, c in data.cases["cases"].items():
-        rel = c["relative_tracking_error"]
-        vals = [np.nan if r is None else r for r in rel]
-        status = "" if c["status"] == "ok" else f" ({c['status'].upper()})"
-        rows.append([
-            key, c["title"] + status, *(percent(r) for r in vals), percent(float(np.mean(vals))),
-            number(c["rms_tip_error_mm"], ".3g"), number(c["max_tip_error_mm"], ".3g"),
-            f"{percent(c['contact_fraction'])} / {percent(c['slave_contact_fraction'])}",
-            number(c["max_torque_ratio"], ".2f"), THESIS_CASE_CLAIMS.get(key, "-"),
-        ])
-    return rows
-
-
-CASE_HEADER = ("case", "", "rel. error θ1 [%]", "θ2 [%]", "θ3 [%]", "mean [%]",
-               "RMS tip error [mm]", "max tip error [mm]", "contact master / slave [%]",
-               "max abs(τ)/limit", "thesis")
-
-
-def reduction_rows(data: ReportData) -> list[list[str]]:
-    """Per comparison: the thesis's reduction, ours of the mean relative error, per joint,
-    and of the RMS tip error."""
-    t32, t43 = THESIS_REDUCTIONS["3_vs_2"], THESIS_REDUCTIONS["4_vs_3"]
-    thesis = {"3_vs_2": f"~{100 * t32:.0f} %", "4_vs_3": f"~{100 * t43:.0f} %",
-              "4_vs_2": f"~{100 * (1 - (1 - t32) * (1 - t43)):.0f} % (implied)"}
-    rows = []
-    cases = data.cases["cases"]
-    for name, r in data.cases["reductions"].items():
-        after, before = name.split("_vs_")
-        per = joint_reductions(cases, after, before)
-        rows.append([f"case {after} vs case {before}", thesis.get(name, "-"),
-                     percent(r["mean_relative_tracking_error"], ".1f") + " %",
-                     ", ".join(percent(v, ".1f") for v in per[:3]),
-                     percent(r["rms_tip_error"], ".1f") + " %"])
-    return rows
-
-
-REDUCTION_HEADER = ("reduction 1 − after/before", "thesis (relative error)",
-                    "ours: mean rel. error", "ours: θ1, θ2, θ3 [%]", "ours: RMS tip error")
-
-
-def model_rows(data: ReportData) -> list[list[str]]:
-    """Relative tracking error of the two closed-form replays of case 3 beside MuJoCo's
-    cases 2 and 3."""
-    rows = []
-    cases = data.cases["cases"]
-    base = relative_errors(cases["2"])
-    for plant in PLANTS:
-        rp = data.replays[plant]
-        rel = relative_tracking_error(rp.theta_ref, rp.theta_slave)[0]
-        rows.append([f"{plant} closed-form slave, case 3", *(percent(v) for v in rel),
-                     percent(float(rel.mean() / base.mean())) + " %",
-                     THESIS_MODEL_CLAIMS[plant]])
-    for key in ("3", "2"):
-        rel = relative_errors(cases[key])
-        rows.append([f"MuJoCo, {case_title(key)}", *(percent(v) for v in rel),
-                     percent(float(rel.mean() / base.mean())) + " %", "-"])
-    return rows
-
-
-MODEL_HEADER = ("slave", "rel. error θ1 [%]", "θ2 [%]", "θ3 [%]", "mean, of case 2's",
-                "thesis")
-
-
-def rls_rows(data: ReportData) -> list[list[str]]:
-    """Final [a1, a2, b1, b2] of each filter in cases 3 and 4 (MuJoCo)."""
-    rows = []
-    for key in ("3", "4"):
-        coef = data.cases["cases"][key].get("rls_coefficients")
-        if coef is None:
-            continue
-        for j, (a1, a2, b1, b2) in enumerate(coef["per_joint"]):
-            rows.append([f"case {key}", f"filter {j + 1} (θ{j + 1})", f"{a1:.6f}", f"{a2:.6f}",
-                         f"{1e6 * b1:.4g}", f"{1e6 * b2:.4g}"])
-    return rows
-
-
-RLS_HEADER = ("run", "filter", "a1", "a2", "b1 [µrad/(N m)]", "b2 [µrad/(N m)]")
-
-
-
-
-
-def _pm(s: dict[str, float], key: str, fmt: str) -> str:
-    return f"{s[key + '_mean']:{fmt}} ± {s[key + '_std']:{fmt}}"
-
-
-def study_rows(data: ReportData) -> list[list[str]]:
-    """Per group and condition of the simulated study: completion, time, losses, time
-    lost, RMS deviation, DTW shape error (mean ± std over users), the time against the
-    spheres, and the thesis's (its tube against its spheres, Figure 5.15)."""
-    if data.study is None:
-        return []
-    st = data.study
-    thesis = st["thesis_reductions_percent"]
-    both = " / ".join(f"{t:g} %" for t in thesis)
-    rows = []
-    for group, by_cond in st["summary"].items():
-        for cond, s in by_cond.items():
-            red = st["reductions_percent"][group].get(cond)
-            ours = "" if red is None else shorter_or_longer(red)
-            rows.append([group, cond, f"{100 * s['completed']:.0f} %", _pm(s, "time", ".1f"),
-                         _pm(s, "losses", ".1f"), _pm(s, "loss_time", ".1f"),
-                         _pm(s, "rms_deviation", ".2f"), _pm(s, "dtw", ".2f"), ours,
-                         f"{both} shorter (its two groups)" if cond == "tube" else "-"])
-    return rows
-
-
-STUDY_HEADER = ("group", "condition", "completed", "time [s]", "losses", "time lost [s]",
-                "RMS deviation [mm]", "DTW [mm]", "ours: time vs spheres",
-                "thesis: time vs spheres")
-
-
 # --- writing -------------------------------------------------------------------------------
 
 SECTIONS = (
@@ -849,10 +553,10 @@ def write_report(out_dir: str | Path, data: ReportData, progress: Progress | Non
     paths = []
     with styled():
         for i, spec in enumerate(specs):
-            tick(_label("figures"), i, len(specs))
+            tick(padded("figures"), i, len(specs))
             fig = spec.draw()
             paths.append(atomic_write_bytes(out / spec.filename, png_bytes(fig)))
-    tick(_label("figures"), len(specs), len(specs))
+    tick(padded("figures"), len(specs), len(specs))
     data.timings["figures"] = time.perf_counter() - start
     paths.append(atomic_write_json(out / "report.json", _json_data(data)))
     text = render_markdown(data, specs)
@@ -860,8 +564,3 @@ def write_report(out_dir: str | Path, data: ReportData, progress: Progress | Non
     return paths
 
 
-def make_report(out_dir: str | Path, settings: ReportSettings | None = None,
-                progress: Progress | None = None) -> tuple[ReportData, list[Path]]:
-    """:func:`compute` then :func:`write_report`."""
-    data = compute(settings, progress)
-    return data, write_report(out_dir, data, progress)

@@ -9,8 +9,7 @@
 * :func:`profile_loop` — a cProfile of :meth:`TelehapticLoop.run`;
 * :func:`machine_info` — what the numbers depend on.
 
-Everything is single-threaded: one simulation, so the batch's thread pool runs it on the
-calling thread.
+Everything is single-threaded: one simulation, stepped on the calling thread.
 """
 
 from __future__ import annotations
@@ -45,16 +44,16 @@ from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.experiments.cases import CASES, case_config
 from telehaptic_mj.outputs.recording import record_run
 
-TARGET_REALTIME = 50.0
+TARGET_REALTIME = 60.0
 """Real-time factor the loop must reach without recording (single core, quiet machine)."""
 TARGET_REALTIME_RECORDING = 10.0
 """Real-time factor with a recording written."""
-TARGET_LOOP_OVER_BARE = 2.0
+TARGET_LOOP_OVER_BARE = 1.5
 """Most the loop may cost, as a multiple of the bare stepping."""
 TARGET_STARTUP_S = 0.5
 """[s] Most the command ``telehaptic run --case 3`` may take to its first physics step
 (warm install)."""
-TARGET_BATCH_FRACTION = 0.7
+TARGET_BATCH_FRACTION = 0.8
 """Least share of the bare batched stepping rate a batch of the loop must reach."""
 REPEATS = 3
 """Each timing is the shortest of this many alternated runs of the loop and of its bare
@@ -297,9 +296,8 @@ def _hand_ids(model: mujoco.MjModel) -> tuple[int, int]:
 def time_bare(
     model: mujoco.MjModel, qpos0: np.ndarray, ctrl: np.ndarray, hand: np.ndarray
 ) -> float:
-    """Wall time [s] of ``mj_step`` over the replayed inputs (:func:`run_benchmark`),
-    stepped from compiled code as the loop is
-    (:func:`telehaptic_mj.backend.cbatch.data_replay_kernel`):
+    """Wall time [s] of ``mj_step`` over the replayed inputs (:func:`run_benchmark`), stepped
+    from compiled code as the loop is (:func:`~telehaptic_mj.backend.cbatch.data_replay_kernel`):
     nothing but the input copies beside the physics."""
     hands = np.array(_hand_ids(model))
     warm = _initial_data(model, qpos0)  # the kernel's first call loads it (not timed)
