@@ -1,4 +1,4 @@
-"""Make the README's pictures in docs/img/ (each under 300 kB).
+"""Make the pictures of README.md and docs/ in docs/img/ (each under 300 kB).
 
 * ``viewer.png`` — ``telehaptic view --web`` on a 2 s case 3 recording, in headless
   Chromium: the screenshot the browser test takes (``tests/test_browser.py``, run here with

@@ -9,7 +9,7 @@ PACKAGE = Path(__file__).resolve().parent.parent / "telehaptic_mj"
 LAYERS = {"errors": 0, "io": 0, "backend": 0, "__init__": 0, "devices": 1, "world": 2,
           "control": 2, "engine": 3, "experiments": 4, "studies": 4, "sweeps": 5, "net": 5,
           "outputs": 6, "cli": 7, "__main__": 8}
-"""Each top-level module or folder of the package, by layer (README's Design)."""
+"""Each top-level module or folder of the package, by layer (docs/design.md)."""
 
 
 def _imports(path: Path) -> list[str]:

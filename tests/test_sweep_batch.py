@@ -125,7 +125,7 @@ NAMES = ("kp_scale", "kd_scale", "lam", "rho", "budget", "trainee_k", "push_forc
 DEFAULTS = {"kp_scale": 1.0, "kd_scale": 1.0, "lam": 0.98, "rho": 1e-9, "budget": 0.9,
             "trainee_k": 135.0, "push_force": 1.2, "wander_std": 1.0, "trainee_b": 6.45,
             "push_rate": 0.25}
-"""The run's defaults in the parameters' units (README's sweep table)."""
+"""The run's defaults in the parameters' units (``telehaptic sweep --help``'s table)."""
 
 
 def _batch_points():

@@ -65,7 +65,7 @@ examples:
   telehaptic run --case 3 --duration 120 --speed 1   # ten passes, back and forth
   telehaptic run --case 3 --duration 60 --speed 0.1  # half of one slow pass
   telehaptic run --all --rrd out/cases.rrd    # then: telehaptic view out/cases.rrd
-  telehaptic run --case 3 --trace out/case3.npz   # per-step arrays (README: the trace)
+  telehaptic run --case 3 --trace out/case3.npz   # per-step arrays (docs/outputs.md)
   telehaptic run --case 3 --link udp --coupling tdpa --link-delay 200 --jitter 0.2
       # master and slave as two processes over loopback UDP (= telehaptic link run)
 """

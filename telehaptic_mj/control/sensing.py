@@ -94,7 +94,7 @@ RESOLUTION = {"PHANToM 1.5": 0.03e-3, "PHANToM Desktop": 0.023e-3}
 VELOCITY_CUTOFF = 20.0
 """[Hz] The drivers' velocity filter. It tracks as well as 50 and 100 Hz with a fraction of
 their torque dither from the encoders' counts; a lower cut-off adds lag for little further
-gain (README, "The device as the controllers see it"; ``telehaptic sweep --param
+gain (docs/models.md, "The device as the controllers see it"; ``telehaptic sweep --param
 velocity_cutoff=...`` redoes the comparison)."""
 DAC_BITS = 12
 """Assumed torque DAC resolution (a 12-bit converter over +- the peak torque)."""

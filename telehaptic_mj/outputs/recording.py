@@ -6,8 +6,8 @@
 * :func:`read_series`, :func:`check_recording` — reading one back;
 * :func:`display_frames`, :func:`body_poses` — the 3D frames, from the logged ``qpos``.
 
-The only module that imports Rerun (``rerun-sdk`` 0.41). README's "The recording" gives
-the entity layout. Files are written to a temporary file beside the target and renamed
+The only module that imports Rerun (``rerun-sdk`` 0.41). docs/outputs.md ("The recording")
+gives the entity layout. Files are written to a temporary file beside the target and renamed
 over it: an interrupted write never leaves a truncated ``.rrd``.
 """
 

@@ -7,7 +7,7 @@
 * :func:`load_trace` — the arrays back as a dict (fixed-width strings: no pickle);
 * :func:`check_suffix` — the ``.npz`` name check, before any run.
 
-The keys, shapes and units are in README's ``--trace`` table (:data:`SERIES` lists them).
+The keys, shapes and units are in docs/outputs.md's trace table (:data:`SERIES` lists them).
 Row i holds the state at t = i h and the commands applied over [t, t + h]; the contact
 flags of row i are those of the step that ended at t (:class:`telehaptic_mj.engine.trace.Trace`).
 """
