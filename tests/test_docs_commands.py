@@ -304,6 +304,13 @@ def test_the_readme_is_at_most_200_lines_and_maps_every_docs_page() -> None:
         assert f"](docs/{page.name})" in text, f"the README's map leaves out docs/{page.name}"
 
 
+def test_every_picture_in_docs_img_is_shown_on_a_page() -> None:
+    text = "".join(page.read_text(encoding="utf-8") for page in PAGES)
+    unshown = [p.name for p in sorted((ROOT / "docs" / "img").iterdir())
+               if f"img/{p.name})" not in text]
+    assert not unshown
+
+
 def slug(heading: str) -> str:
     """The anchor GitHub gives a heading: lower case, punctuation dropped, spaces to ``-``."""
     text = re.sub(r"[^\w\- ]", "", heading.strip().lower())
