@@ -77,6 +77,7 @@ class Command:
     marker: str | None
 
     def where(self) -> str:
+        """``page:line``, for messages."""
         return f"{self.page.relative_to(ROOT)}:{self.line}"
 
 
@@ -95,6 +96,7 @@ def split_comment(line: str) -> tuple[str, str]:
 
 
 def marker_of(comment: str) -> str | None:
+    """The marker a comment starts with (``long``, ``manual``), or None."""
     word = re.match(r"[a-z]+", comment)
     return word.group(0) if word and word.group(0) in MARKERS else None
 
@@ -185,8 +187,11 @@ def parse_script(argv: list[str]) -> str | None:
     if "parse_args" not in source and "main([" not in source:
         compile(source, str(script), "exec")
         return f"{argv[0]} parses no arguments" if argv[1:] else None
-    done = subprocess.run([sys.executable, "-c", PARSE_ONLY, *argv], cwd=ROOT,
-                          capture_output=True, text=True, timeout=TIMEOUT_S)
+    # From the scripts' folder, so that the package imported is the installed one, not the
+    # sources beside it (the script's own path is absolute).
+    done = subprocess.run([sys.executable, "-c", PARSE_ONLY, str(script), *argv[1:]],
+                          cwd=script.parent, capture_output=True, text=True,
+                          timeout=TIMEOUT_S)
     if done.returncode != 0 or "arguments parsed" not in done.stderr:
         return f"exit {done.returncode}: {done.stderr.strip()[-500:]}"
     return None
@@ -212,6 +217,7 @@ def parse_check(command: str) -> list[str]:
 
 
 def page_id(page: Path) -> str:
+    """A page's path in the repository, as a test id."""
     return str(page.relative_to(ROOT))
 
 
@@ -318,6 +324,7 @@ def slug(heading: str) -> str:
 
 
 def anchors(page: Path) -> set[str]:
+    """The anchors of ``page``'s headings."""
     text = page.read_text(encoding="utf-8")
     return {slug(h) for h in re.findall(r"^#{1,6} (.+)$", text, flags=re.MULTILINE)}
 
