@@ -235,6 +235,15 @@ def bin_dir(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return out
 
 
+@pytest.fixture(scope="module")
+def built_loop(bin_dir: Path, tmp_path_factory: pytest.TempPathFactory) -> None:
+    """A first run, without a time limit: after an install it builds the loop (a minute or
+    more), which no page's command should count against its own."""
+    subprocess.run([str(bin_dir / "telehaptic"), "run", "--case", "3", "--duration", "0.01",
+                    "--no-probe", "--quiet"], cwd=tmp_path_factory.mktemp("build"),
+                   check=True, capture_output=True)
+
+
 def test_the_pages_hold_commands_to_run_and_to_parse() -> None:
     found = [c for page in PAGES for c in commands(page)]
     assert sum(c.marker is None for c in found) >= 10
@@ -244,7 +253,7 @@ def test_the_pages_hold_commands_to_run_and_to_parse() -> None:
 
 @pytest.mark.parametrize("page", PAGES, ids=page_id)
 def test_the_short_commands_of_each_page_run_as_written(
-    page: Path, bin_dir: Path, tmp_path: Path
+    page: Path, bin_dir: Path, built_loop: None, tmp_path: Path
 ) -> None:
     (tmp_path / "assets").symlink_to(ROOT / "assets")
     (tmp_path / "scripts").symlink_to(ROOT / "scripts")
