@@ -7,9 +7,9 @@
 * :mod:`.frames` (no Rerun), :mod:`.geometry`, :mod:`.series`, :mod:`.blueprint` — what a
   recording shows, its geoms, one case's logging, the blueprint.
 
-The only package that imports Rerun (``rerun-sdk`` 0.41). README's "The recording" gives
-the entity layout. Files are written to a temporary file beside the target and renamed
-over it: an interrupted write never leaves a truncated ``.rrd``.
+The only package that imports Rerun (``rerun-sdk`` 0.41). docs/outputs.md ("The
+recording") gives the entity layout. Files are written to a temporary file beside the target
+and renamed over it: an interrupted write never leaves a truncated ``.rrd``.
 """
 
 from __future__ import annotations
