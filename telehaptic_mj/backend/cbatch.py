@@ -3,7 +3,11 @@
 * :class:`CBatch` — ``nsim`` simulations of one model on a thread pool (``mjb_makeBatch``),
   its state and outputs as live numpy arrays, and the addresses a compiled loop needs;
 * :func:`mjb_step_call`, :func:`mj_step_call` — call ``mjb_step`` / ``mj_step`` through
-  their addresses from numba-compiled code.
+  their addresses from numba-compiled code;
+* :data:`PROTOTYPES`, :data:`STRUCTS` — the ``mjbatch.h`` declarations, by hand (ctypes
+  cannot read a header; tests/test_cbatch_header.py checks them against the installed one);
+* :func:`library_path` — the ``mujoco`` package's ``libmujoco`` (Linux or macOS);
+* :func:`address_of` — the C pointer behind a binding's ``MjModel`` / ``MjData``.
 
 ``mujoco.batch.Batch`` is a Python wrapper of the same C batch (``mjbatch.h``), but it does
 not expose the batch's address, so a compiled loop could not step it without coming back to
@@ -18,6 +22,8 @@ from __future__ import annotations
 
 import ctypes
 import os
+from pathlib import Path
+from typing import Any
 
 import mujoco
 import numpy as np
@@ -25,33 +31,94 @@ import numpy as np
 from telehaptic_mj.backend.jit import intrinsic, njit
 from telehaptic_mj.errors import TelehapticError
 
-_LIB_NAME = f"libmujoco.so.{mujoco.__version__}"
+LIBRARY_PATTERNS = ("libmujoco.so*", "libmujoco*.dylib")
+"""The file names ``libmujoco`` has in the ``mujoco`` package's folder: Linux's
+``libmujoco.so.<version>``, macOS's ``libmujoco.<version>.dylib``."""
+
+
+class LibraryNotFound(TelehapticError):
+    """The ``mujoco`` package's folder holds no ``libmujoco`` (the message names the
+    patterns looked for and the folder)."""
+
+
+def library_path(folder: str | os.PathLike | None = None) -> Path:
+    """The ``libmujoco`` in ``folder`` (None: the installed ``mujoco`` package's, whose
+    copy the Python bindings themselves load, so the process holds one MuJoCo), by
+    :data:`LIBRARY_PATTERNS`; of several, the one named with ``mujoco.__version__``."""
+    where = Path(os.path.dirname(mujoco.__file__) if folder is None else folder)
+    found = sorted({f for pattern in LIBRARY_PATTERNS for f in where.glob(pattern)})
+    if not found:
+        raise LibraryNotFound(f"no MuJoCo library ({' or '.join(LIBRARY_PATTERNS)}) in "
+                              f"{where}: the mujoco package's install is incomplete")
+    versioned = [f for f in found if mujoco.__version__ in f.name]
+    return (versioned or found)[0]
+
+
+class MjBatchConfig(ctypes.Structure):
+    """``mjBatchConfig`` (``mjbatch.h``): threads including the caller's (<= 0: one per
+    logical CPU), and one ``mjData`` per simulation (``persistent``) instead of one per
+    thread."""
+
+    _fields_ = [("nthread", ctypes.c_int), ("persistent", ctypes.c_bool)]
+
+
+class MjWarningStat(ctypes.Structure):
+    """``mjWarningStat`` (``mjdata.h``): a warning's last info and how many times it was
+    raised; :attr:`CBatch.warnings` views an array of them as int32 pairs."""
+
+    _fields_ = [("lastinfo", ctypes.c_int), ("number", ctypes.c_int)]
+
+
+STRUCTS: dict[str, type[ctypes.Structure]] = {
+    "mjBatchConfig": MjBatchConfig,
+    "mjWarningStat": MjWarningStat,
+}
+"""The C structs this module declares, by their names in MuJoCo's headers
+(tests/test_cbatch_header.py checks them against the installed headers)."""
+
+_p = ctypes.c_void_p
+_i = ctypes.c_int
+_ip = ctypes.POINTER(ctypes.c_int)
+PROTOTYPES: dict[str, tuple[Any, list[Any]]] = {
+    "mjb_makeBatch": (_p, [_p, _i, ctypes.POINTER(MjBatchConfig), ctypes.c_char_p, _i]),
+    "mjb_deleteBatch": (None, [_p]),
+    "mjb_nstate": (_i, [_p]),
+    "mjb_state": (_p, [_p]),
+    "mjb_stateComponent": (_p, [_p, _i, _ip]),
+    "mjb_output": (_p, [_p, ctypes.c_char_p, _ip, _ip]),
+    "mjb_step": (_i, [_p, _p, _i, _i, _i]),
+    "mjb_forward": (_i, [_p, _p, _i, _i]),
+    "mjb_status": (_p, [_p]),
+    "mjb_warning": (ctypes.POINTER(MjWarningStat), [_p]),
+    "mjb_error": (ctypes.c_char_p, [_p, _i]),
+}
+"""The ``mjbatch.h`` functions this module calls: name -> (return type, argument types),
+as ctypes declares them (``c_void_p`` for an opaque or untyped pointer; checked against the
+installed header by tests/test_cbatch_header.py)."""
 
 
 def _library() -> ctypes.CDLL:
-    """The ``libmujoco`` the ``mujoco`` package itself loaded (one copy in the process)."""
-    path = os.path.join(os.path.dirname(mujoco.__file__), _LIB_NAME)
-    return ctypes.CDLL(path)
+    """``libmujoco`` (:func:`library_path`) with :data:`PROTOTYPES` declared."""
+    lib = ctypes.CDLL(str(library_path()))
+    for name, (res, args) in PROTOTYPES.items():
+        f = getattr(lib, name)
+        f.restype, f.argtypes = res, args
+    return lib
 
 
 _lib = _library()
-_p = ctypes.c_void_p
-_i = ctypes.c_int
-for _name, _res, _args in (
-    ("mjb_makeBatch", _p, [_p, _i, _p, ctypes.c_char_p, _i]),
-    ("mjb_deleteBatch", None, [_p]),
-    ("mjb_nstate", _i, [_p]),
-    ("mjb_state", _p, [_p]),
-    ("mjb_stateComponent", _p, [_p, _i, ctypes.POINTER(_i)]),
-    ("mjb_output", _p, [_p, ctypes.c_char_p, ctypes.POINTER(_i), ctypes.POINTER(_i)]),
-    ("mjb_step", _i, [_p, _p, _i, _i, _i]),
-    ("mjb_forward", _i, [_p, _p, _i, _i]),
-    ("mjb_status", _p, [_p]),
-    ("mjb_warning", _p, [_p]),
-    ("mjb_error", ctypes.c_char_p, [_p, _i]),
-):
-    _f = getattr(_lib, _name)
-    _f.restype, _f.argtypes = _res, _args
+
+
+def address_of(struct: mujoco.MjModel | mujoco.MjData) -> int:
+    """The ``mjModel*`` or ``mjData*`` behind a binding's object, as an integer, for
+    MuJoCo's C functions.
+
+    The bindings expose it only as the private ``_address`` (no public attribute or
+    function gives it: ``mujoco.batch.Batch`` keeps its own batch's address private too),
+    so this is the one place that reads it. The assumption that it is the pointer MuJoCo's
+    own functions take is tested (tests/test_cbatch_header.py: a field read through
+    ctypes at the address, and a C function called with it, agree with the binding)."""
+    return int(struct._address)
 
 
 WARNINGS = {
@@ -105,12 +172,6 @@ def new_warnings(stats: np.ndarray, seen: np.ndarray) -> list[tuple[int, str]]:
     return out
 
 
-class _Config(ctypes.Structure):
-    """``mjBatchConfig``."""
-
-    _fields_ = [("nthread", ctypes.c_int), ("persistent", ctypes.c_ubyte)]
-
-
 MJB_STEP = ctypes.cast(_lib.mjb_step, ctypes.c_void_p).value
 """Address of ``int mjb_step(mjBatch*, const int* ids, int nid, int nstep, int stage)``."""
 MJ_STEP = ctypes.cast(_lib.mj_step, ctypes.c_void_p).value
@@ -161,9 +222,9 @@ class CBatch:
     """
 
     def __init__(self, model: mujoco.MjModel, nsim: int, nthread: int = 0) -> None:
-        cfg = _Config(int(nthread), 1)
+        cfg = MjBatchConfig(int(nthread), True)
         err = ctypes.create_string_buffer(512)
-        ptr = _lib.mjb_makeBatch(model._address, int(nsim), ctypes.byref(cfg), err, 512)
+        ptr = _lib.mjb_makeBatch(address_of(model), int(nsim), ctypes.byref(cfg), err, 512)
         if not ptr:
             raise BatchError(f"MuJoCo could not make a batch of {nsim}: "
                              f"{err.value.decode(errors='replace')}")
@@ -180,9 +241,10 @@ class CBatch:
         self._status = np.ctypeslib.as_array(
             ctypes.cast(_lib.mjb_status(ptr), ctypes.POINTER(ctypes.c_int)), (self.nsim,))
         nwarn = mujoco.mjtWarning.mjNWARNING.value
+        pair = ctypes.sizeof(MjWarningStat) // ctypes.sizeof(ctypes.c_int)
         self.warnings = np.ctypeslib.as_array(
             ctypes.cast(_lib.mjb_warning(ptr), ctypes.POINTER(ctypes.c_int)),
-            (self.nsim, nwarn, 2))
+            (self.nsim, nwarn, pair))
         """MuJoCo's warning statistics per simulation, (nsim, mjNWARNING, 2) int32: each
         warning's last info and how many times it was raised (``mjWarningStat``). A
         warning is no error to the batch: a bad qacc resets the simulation and it steps

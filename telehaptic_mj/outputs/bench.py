@@ -35,6 +35,7 @@ from telehaptic_mj.backend.cbatch import (
     MJ_STEP,
     MJB_STEP,
     CBatch,
+    address_of,
     batch_replay_kernel,
     data_replay_kernel,
 )
@@ -303,11 +304,11 @@ def time_bare(
     nothing but the input copies beside the physics."""
     hands = np.array(_hand_ids(model))
     warm = _initial_data(model, qpos0)  # the kernel's first call loads it (not timed)
-    data_replay_kernel(MJ_STEP, model._address, warm._address, ctrl[:1], hand[:1], warm.ctrl,
+    data_replay_kernel(MJ_STEP, address_of(model), address_of(warm), ctrl[:1], hand[:1], warm.ctrl,
                        warm.xfrc_applied, hands)
     data = _initial_data(model, qpos0)
     t0 = time.perf_counter()
-    data_replay_kernel(MJ_STEP, model._address, data._address, ctrl, hand, data.ctrl,
+    data_replay_kernel(MJ_STEP, address_of(model), address_of(data), ctrl, hand, data.ctrl,
                        data.xfrc_applied, hands)
     return time.perf_counter() - t0
 
