@@ -1,5 +1,6 @@
-"""The loop compiled ahead of time (``telehaptic_mj/aot.py``): the same numbers as numba's
-just-in-time kernels, and a run that starts without importing numba."""
+"""The loop compiled ahead of time (``backend/aot.py``): the same numbers as numba's
+just-in-time kernels, a run that starts without importing numba, a key that follows the
+compiled sources alone, and examples that the engine gives."""
 
 from __future__ import annotations
 
@@ -12,7 +13,10 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.backend import aot
-from telehaptic_mj.engine import loop
+from telehaptic_mj.devices import closedform
+from telehaptic_mj.engine import groups, loop
+from telehaptic_mj.engine.drive import drive_steps
+from telehaptic_mj.experiments import ahead
 from telehaptic_mj.experiments.cases import case_config
 
 
@@ -23,8 +27,8 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     old = os.environ.get("TELEHAPTIC_AOT_DIR")
     os.environ["TELEHAPTIC_AOT_DIR"] = str(folder)
     aot._loaded.clear()
-    assert loop.kernels_to_compile()  # nothing there yet
-    loop.compile_ahead()
+    assert ahead.kernels_to_compile()  # nothing there yet
+    ahead.compile_ahead()
     yield folder
     if old is None:
         del os.environ["TELEHAPTIC_AOT_DIR"]
@@ -36,18 +40,19 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
 def _run(case: str, ahead: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[object, set]:
     """A 3 s run of ``case``; the step functions its groups used."""
     used: set = set()
-    drive = loop.Group.drive
+    drive = groups.Group.drive
 
-    def spy(group: loop.Group, stop: int, c0: int) -> tuple[int, int]:
+    def spy(group: groups.Group, stop: int, c0: int) -> tuple[int, int]:
         if not ahead:
-            group.step_fn = loop.drive_steps
+            group.step_fn = drive_steps
         out = drive(group, stop, c0)
         used.add(group.step_fn)
         return out
 
-    monkeypatch.setattr(loop.Group, "drive", spy)
+    monkeypatch.setattr(groups.Group, "drive", spy)
     result = loop.simulate(case_config(case, duration=3.0))
-    monkeypatch.setattr(loop.Group, "drive", drive)
+    monkeypatch.setattr(groups.Group, "drive", drive)
+    assert used  # the spy saw the run
     return result, used
 
 
@@ -55,14 +60,14 @@ def _run(case: str, ahead: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[objec
 def test_a_run_through_the_ahead_of_time_build_equals_numbas_bit_for_bit(
     built: Path, case: str, monkeypatch: pytest.MonkeyPatch
 ) -> None:
-    ahead, used_ahead = _run(case, True, monkeypatch)
+    ahead_run, used_ahead = _run(case, True, monkeypatch)
     jit, used_jit = _run(case, False, monkeypatch)
-    assert loop.kernels_to_compile() == []
-    assert used_jit == {loop.drive_steps}
-    assert loop.drive_steps not in used_ahead and len(used_ahead) == 1  # the build's export
+    assert ahead.kernels_to_compile() == []
+    assert used_jit == {drive_steps}
+    assert drive_steps not in used_ahead and len(used_ahead) == 1  # the build's export
     for name in ("qpos", "tau_slave", "tau_master", "theta_ref", "tip_slave", "tau_comp",
                  "rls_coefficients"):
-        a, b = getattr(ahead.trace, name), getattr(jit.trace, name)
+        a, b = getattr(ahead_run.trace, name), getattr(jit.trace, name)
         assert (a is None and b is None) or np.array_equal(a, b), name
 
 
@@ -88,12 +93,13 @@ def test_a_run_reaches_its_first_step_without_importing_numba(built: Path) -> No
 
 def test_a_build_for_other_sources_is_not_used(built: Path, tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
-    # The build's name holds a hash of the sources: a changed source finds nothing.
-    monkeypatch.setattr(aot, "_version", lambda: "0000000000000000")
+    # The build's name holds its sources' key: a changed source finds nothing.
+    assert aot.ready(drive_steps)
+    monkeypatch.setattr(aot, "source_key", lambda root: "0000000000000000")
     aot._loaded.clear()
     try:
-        assert not aot.ready()
-        assert aot.find("drive", (1, 2)) is None
+        assert not aot.ready(drive_steps)
+        assert aot.find(drive_steps, (1, 2)) is None
     finally:
         aot._loaded.clear()
 
@@ -112,3 +118,82 @@ def test_a_read_only_install_builds_in_the_users_cache(tmp_path: Path,
         assert aot._folder() == tmp_path / "home" / ".cache" / "telehaptic-mj"
     finally:
         package.chmod(0o755)
+
+
+COMPILED = {"telehaptic_mj.engine.drive", "telehaptic_mj.backend.cbatch",
+            "telehaptic_mj.devices.closedform", "telehaptic_mj.control.coupling",
+            "telehaptic_mj.control.sensing", "telehaptic_mj.engine.watchdog",
+            "telehaptic_mj.world.field", "telehaptic_mj.world.hands"}
+"""Modules the loop's step calls kernels of, as drive.py's code reads."""
+
+
+def test_the_build_compiles_the_modules_the_steps_kernels_come_from() -> None:
+    functions = aot.compiled_functions(drive_steps)
+    modules = {f.__module__ for f in functions.values()}
+    assert COMPILED <= modules
+    assert "telehaptic_mj.engine.drive:_read_kernel" in functions  # a global it calls
+    assert "telehaptic_mj.devices.closedform:tip_torque_kernel" in functions  # a module's
+    assert "telehaptic_mj.backend.cbatch:mjb_step_call" in functions  # an intrinsic
+    assert not {"telehaptic_mj.engine.loop", "telehaptic_mj.engine.groups",
+                "telehaptic_mj.cli.run", "telehaptic_mj.backend.aot"} & modules
+    assert {f.__module__ for f in aot.compiled_functions(closedform._ik_kernel).values()} == {
+        "telehaptic_mj.devices.closedform"}
+
+
+def _edited(module: str, edit: bytes):  # noqa: ANN202
+    """A source reader for :func:`aot.source_key` that sees ``module`` edited."""
+
+    def read(name: str) -> bytes:
+        text = aot._read_source(name)
+        return text + edit if name == module else text
+
+    return read
+
+
+def test_editing_a_module_the_build_does_not_compile_keeps_its_key() -> None:
+    import telehaptic_mj.cli.run  # noqa: F401 - loaded, as in a run
+
+    key = aot.source_key(drive_steps)
+    help_edit = b'\nHELP = "run the cases, headless"\n'
+    for module in ("telehaptic_mj.cli.run", "telehaptic_mj.engine.loop",
+                   "telehaptic_mj.engine.groups"):
+        assert aot.source_key(drive_steps, _edited(module, help_edit)) == key, module
+
+
+def test_editing_a_compiled_module_changes_its_key() -> None:
+    key = aot.source_key(drive_steps)
+    for module in COMPILED:
+        assert aot.source_key(drive_steps, _edited(module, b"\n# edited\n")) != key, module
+    ik_key = aot.source_key(closedform._ik_kernel)
+    assert aot.source_key(closedform._ik_kernel,
+                          _edited("telehaptic_mj.engine.drive", b"\n# edited\n")) == ik_key
+
+
+def test_a_constant_a_kernel_reads_is_in_the_key(monkeypatch: pytest.MonkeyPatch) -> None:
+    # numba freezes a module global into the compiled code: its value is part of the build,
+    # and it may have been imported from a module the build does not compile.
+    from telehaptic_mj.engine import watchdog
+
+    key = aot.source_key(drive_steps)
+    assert "MAX_JOINT_SPEED" in aot._kernel(watchdog.watch_kernel).__code__.co_names
+    monkeypatch.setattr(watchdog, "MAX_JOINT_SPEED", 2.0 * watchdog.MAX_JOINT_SPEED)
+    assert aot.source_key(drive_steps) != key
+
+
+def test_a_run_gives_each_groups_first_drive_arguments() -> None:
+    examples: list[tuple] = []
+    loop.simulate(case_config("3", duration=0.01), drive_examples=examples)
+    assert len(examples) == 1
+    args = examples[0]
+    assert args[0] == 0 and args[1] == 1  # the first call: step 0 to 1
+    two: list[tuple] = []
+    loop.simulate(case_config("3", duration=0.01, seeds=(0, 1), nthread=2), drive_examples=two)
+    assert len(two) == 2 and {a[5] for a in two} == {1}  # one per group, one simulation each
+
+
+def test_the_ik_examples_cover_the_loops_call(built: Path) -> None:
+    # The loop calls the IK once before its first step, on a view of its tips.
+    n = 1
+    tip_prev, out = np.empty((n, 2, 3)), np.empty((n, 3))
+    assert aot.key((0.1, 0.2, tip_prev[:, 0], out)) in {aot.key(a) for a in ahead.ik_examples()}
+    assert aot.find(closedform._ik_kernel, (0.1, 0.2, tip_prev[:, 0], out)) is not None

@@ -137,7 +137,7 @@ def test_a_fresh_install_lists_the_loop_as_left_to_compile(tmp_path: Path) -> No
 
     # A fresh build folder (a fresh install): the loop's step and IK are still to compile
     # (tests/test_aot.py builds them and checks that none is left).
-    code = ("from telehaptic_mj.engine.loop import kernels_to_compile\n"
+    code = ("from telehaptic_mj.experiments.ahead import kernels_to_compile\n"
             "print('\\n'.join(kernels_to_compile()))\n")
     env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(tmp_path / "aot")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,

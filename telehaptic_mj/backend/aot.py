@@ -1,16 +1,21 @@
 """The loop's compiled step, built ahead of time, so that a run does not import numba.
 
 * :func:`find` — the ahead-of-time build of a kernel for these arguments' types, or None;
-* :func:`build` — compile kernels for example arguments into one extension module
-  (``numba.pycc``) with a manifest of the argument types each export takes;
-* :func:`ready` — whether a build for this version of the sources is there.
+* :func:`build` — compile kernels for example arguments, each into an extension module of
+  its own (``numba.pycc``) with a manifest of the argument types each export takes;
+* :func:`ready` — whether a build of these kernels for these sources is there;
+* :func:`compiled_functions`, :func:`source_key` — what a kernel's build compiles and the
+  key its build is filed under.
 
 numba compiles the same code just in time too (:mod:`telehaptic_mj.backend.jit`), and does for
 anything the build does not cover; both give the same numbers bit for bit (the same LLVM
 code, no fast-math). The build goes to ``$TELEHAPTIC_AOT_DIR``, else beside the package
-(``telehaptic_mj/_aot``) when that is writable, else ``~/.cache/telehaptic-mj``; its name
-holds a hash of the package's sources and of the Python, numpy and numba versions, so a
-build is never used for other code.
+(``telehaptic_mj/_aot``) when that is writable, else ``~/.cache/telehaptic-mj``. Its name
+holds the kernel's :func:`source_key`: a hash of the source files of the modules whose
+functions the build compiles (the kernel and every kernel it calls, transitively, found in
+the functions' code), of the constants they read from their modules, and of the Python,
+numpy and numba versions and the machine; so a build is never used for other code, and an
+edit elsewhere (a help string) leaves it in use.
 """
 
 from __future__ import annotations
@@ -25,7 +30,7 @@ import sys
 import tempfile
 from collections.abc import Callable, Sequence
 from pathlib import Path
-from types import ModuleType
+from types import CodeType, FunctionType, ModuleType
 from typing import Any
 
 import numpy as np
@@ -48,15 +53,84 @@ def _folder() -> Path:
     return Path.home() / ".cache" / "telehaptic-mj"
 
 
-def _version() -> str:
-    """A hash of every source file of the package and of the versions the build depends
-    on (numba's read from its metadata: importing numba is what this module avoids)."""
+def _kernel(value: Any) -> FunctionType | None:
+    """The Python function behind a kernel: a deferred one (:class:`jit.Lazy`), a numba
+    dispatcher or intrinsic; None for anything else."""
+    space = None if isinstance(value, ModuleType) else getattr(value, "__dict__", None)
+    if not isinstance(space, dict):
+        return None
+    for attr in ("func", "py_func", "_defn"):  # Lazy's, a dispatcher's, an intrinsic's
+        f = space.get(attr)
+        if isinstance(f, FunctionType):
+            return f
+    return None
+
+
+def _codes(code: CodeType) -> list[CodeType]:
+    """A code object and those nested in it (an intrinsic's codegen, a closure)."""
+    out = [code]
+    for c in code.co_consts:
+        if isinstance(c, CodeType):
+            out.extend(_codes(c))
+    return out
+
+
+def compiled_functions(root: Any) -> dict[str, FunctionType]:
+    """The package's functions a build of the kernel ``root`` compiles, by qualified name
+    ("module:name"): ``root`` and, transitively, every kernel whose name its code reads,
+    as a global or as an attribute of a module it imports."""
+    found: dict[str, FunctionType] = {}
+    todo = [root]
+    while todo:
+        f = _kernel(todo.pop())
+        if f is None or not f.__module__.startswith("telehaptic_mj"):
+            continue
+        name = f"{f.__module__}:{f.__qualname__}"
+        if name in found:
+            continue
+        found[name] = f
+        space = f.__globals__
+        for code in _codes(f.__code__):
+            for n in code.co_names:
+                value = space.get(n)
+                if isinstance(value, ModuleType):
+                    todo.extend(vars(value)[a] for a in code.co_names if a in vars(value))
+                elif value is not None:
+                    todo.append(value)
+    return found
+
+
+def _constants(f: FunctionType) -> list[str]:
+    """The numbers, strings and tuples of them that ``f``'s code reads from its module's
+    globals (numba freezes them into the compiled code), as "name=repr"."""
+    out = []
+    for code in _codes(f.__code__):
+        for n in code.co_names:
+            value = f.__globals__.get(n)
+            if isinstance(value, (bool, int, float, str, tuple)):
+                out.append(f"{n}={value!r}")
+    return sorted(set(out))
+
+
+def _read_source(module: str) -> bytes:
+    """A module's source file."""
+    return Path(sys.modules[module].__file__).read_bytes()
+
+
+def source_key(root: Any, read: Callable[[str], bytes] = _read_source) -> str:
+    """The key a build of kernel ``root`` is filed under: a hash of the source (``read``)
+    of every module :func:`compiled_functions` finds, of the constants those functions read
+    (:func:`_constants`), and of the Python, numpy and numba versions and the machine
+    (numba's read from its metadata: importing numba is what this module avoids)."""
     from importlib.metadata import version
 
+    functions = compiled_functions(root)
     h = hashlib.sha256()
-    for path in sorted(PACKAGE.rglob("*.py")):
-        h.update(path.relative_to(PACKAGE).as_posix().encode())
-        h.update(path.read_bytes())
+    for module in sorted({f.__module__ for f in functions.values()}):
+        h.update(module.encode())
+        h.update(read(module))
+    for name, f in sorted(functions.items()):
+        h.update(f"{name}:{_constants(f)}".encode())
     h.update(f"{sys.version} {np.__version__} {version('numba')} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 
@@ -83,16 +157,18 @@ def key(args: Sequence[Any]) -> str:
     return ",".join(out)
 
 
-def _paths() -> tuple[Path, Path, str]:
-    name = f"loop_{_version()}"
+def _paths(root: Any) -> tuple[Path, Path, str]:
+    """The build of ``root``: its extension module, its manifest and its module name."""
+    name = f"{_kernel(root).__name__}_{source_key(root)}"
     folder = _folder()
     suffix = importlib.machinery.EXTENSION_SUFFIXES[0]
     return folder / f"{name}{suffix}", folder / f"{name}.json", name
 
 
-def _module() -> tuple[ModuleType | None, dict[str, str]]:
-    if "module" not in _loaded:
-        so, manifest, name = _paths()
+def _module(root: Any) -> tuple[ModuleType | None, dict[str, str]]:
+    """The loaded build of ``root`` and its manifest (None, {}: no build loads)."""
+    if id(root) not in _loaded:
+        so, manifest, name = _paths(root)
         module, table = None, {}
         if so.exists() and manifest.exists():
             try:
@@ -102,30 +178,31 @@ def _module() -> tuple[ModuleType | None, dict[str, str]]:
                 spec.loader.exec_module(module)
             except (OSError, ImportError, ValueError):
                 module, table = None, {}
-        _loaded["module"], _loaded["table"] = module, table
-    return _loaded["module"], _loaded["table"]
+        _loaded[id(root)] = (module, table)
+    return _loaded[id(root)]
 
 
-def ready() -> bool:
-    """Whether a build for these sources is there and loads."""
-    return _module()[0] is not None
+def ready(*roots: Any) -> bool:
+    """Whether a build of each kernel of ``roots`` for their sources is there and loads."""
+    return all(_module(r)[0] is not None for r in roots)
 
 
-def find(kernel: str, args: Sequence[Any]) -> Callable | None:
-    """The build of ``kernel`` for the types of ``args``, or None (no build, or none for
-    these types)."""
-    module, table = _module()
+def find(root: Any, args: Sequence[Any]) -> Callable | None:
+    """The build of kernel ``root`` for the types of ``args``, or None (no build, or none
+    for these types)."""
+    module, table = _module(root)
     if module is None:
         return None
-    export = table.get(f"{kernel}:{key(args)}")
+    export = table.get(key(args))
     return None if export is None else getattr(module, export, None)
 
 
-def build(examples: dict[str, tuple[Any, list[Sequence[Any]]]]) -> Path:
-    """Compile each kernel of ``examples`` (its name -> (the jitted kernel, example argument
-    tuples)) for each distinct set of argument types, into one extension module and its
-    manifest; returns the module's path. The module is written to a temporary name and
-    moved into place, so a concurrent run sees the old state or the whole new one."""
+def build(examples: dict[Any, list[Sequence[Any]]]) -> list[Path]:
+    """Compile each kernel of ``examples`` (the kernel -> example argument tuples) for each
+    distinct set of its argument types into an extension module of its own, with its
+    manifest; returns the modules' paths. A module is written to a temporary name and moved
+    into place, so a concurrent run sees the old state or the whole new one; the kernel's
+    builds for other sources are removed."""
     import warnings
 
     import numba
@@ -139,30 +216,36 @@ def build(examples: dict[str, tuple[Any, list[Sequence[Any]]]]) -> Path:
     from telehaptic_mj.backend.jit import Lazy, materialize
 
     materialize()
-    so, manifest, name = _paths()
-    so.parent.mkdir(parents=True, exist_ok=True)
-    cc = CC(name)
-    table: dict[str, str] = {}
-    for kernel, (function, cases) in examples.items():
-        jitted = function.make() if isinstance(function, Lazy) else function
+    out = []
+    for root, cases in examples.items():
+        so, manifest, name = _paths(root)
+        so.parent.mkdir(parents=True, exist_ok=True)
+        jitted = root.make() if isinstance(root, Lazy) else root
+        cc = CC(name)
+        table: dict[str, str] = {}
         for args in cases:
-            k = f"{kernel}:{key(args)}"
+            k = key(args)
             if k in table:
                 continue
-            export = f"{kernel}_{len(table)}"
+            export = f"{jitted.__name__}_{len(table)}"
             types = tuple(numba.typeof(a) for a in args)
             jitted.compile(types)  # from numba's cache when it is there
             result = jitted.overloads[types].signature.return_type
             cc.export(export, result(*types))(jitted.py_func)
             table[k] = export
-    with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
-        cc.output_dir = tmp
-        cc.verbose = False
-        cc.compile()
-        built = next(Path(tmp).glob(f"{name}*"))
-        tmp_manifest = Path(tmp) / "manifest.json"
-        tmp_manifest.write_text(json.dumps(table, indent=1))
-        os.replace(built, so)
-        os.replace(tmp_manifest, manifest)
-    _loaded.clear()
-    return so
+        with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
+            cc.output_dir = tmp
+            cc.verbose = False
+            cc.compile()
+            built = next(Path(tmp).glob(f"{name}*"))
+            tmp_manifest = Path(tmp) / "manifest.json"
+            tmp_manifest.write_text(json.dumps(table, indent=1))
+            stem = name.rsplit("_", 1)[0]
+            for old in so.parent.glob(f"{stem}_*"):
+                if old.name.split(".")[0].rsplit("_", 1)[0] == stem:
+                    old.unlink(missing_ok=True)
+            os.replace(built, so)
+            os.replace(tmp_manifest, manifest)
+        _loaded.pop(id(root), None)
+        out.append(so)
+    return out

@@ -1,23 +1,25 @@
 """numba, imported only when something is compiled.
 
 * :func:`njit`, :func:`intrinsic` — numba's decorators, deferred: a decorated function is a
-  :class:`Lazy` until the first call of any of them (or :func:`materialize`) imports numba;
-* :func:`materialize` — import numba, make every deferred function what numba's decorator
-  makes, and put those in place of the :class:`Lazy` objects in the package's modules, so
-  that numba finds compiled functions when it compiles their callers.
+  :class:`Lazy` until its first call (or :func:`materialize`) imports numba;
+* :func:`materialize` — import numba and teach it to type a :class:`Lazy` as what it
+  stands for, so that a compiled function calls a deferred one as numba's own.
 
 Importing numba (and, through it, scipy's BLAS) is most of a run's start-up. A run whose
 loop is compiled ahead of time (:mod:`telehaptic_mj.backend.aot`) never calls a deferred
 function before its first step, so it never imports numba there.
+
+The modules keep their :class:`Lazy` objects: when numba compiles a caller, it types each
+global it calls through ``typeof``, and :func:`materialize` registers ``typeof`` of a
+:class:`Lazy` as the type of the dispatcher (or intrinsic) it makes, so nothing in the
+package's namespaces is rewritten.
 """
 
 from __future__ import annotations
 
-import sys
 from collections.abc import Callable
 from typing import Any
 
-_PENDING: list[Lazy] = []
 _DONE = False
 
 
@@ -35,7 +37,10 @@ class Lazy:
         self.__wrapped__ = func
 
     def make(self) -> Any:
+        """What numba's decorator makes of the function (made once)."""
         if self.real is None:
+            if not _DONE:
+                materialize()  # numba must type the Lazy objects its callers reach
             import numba
             import numba.extending
 
@@ -46,7 +51,10 @@ class Lazy:
         return self.real
 
     def __call__(self, *args: Any, **kwargs: Any) -> Any:
-        return materialize(self)(*args, **kwargs)
+        real = self.real
+        if real is None:
+            real = materialize(self)
+        return real(*args, **kwargs)
 
     def __getattr__(self, name: str) -> Any:
         if name in ("kind", "func", "options", "real"):
@@ -57,10 +65,7 @@ class Lazy:
 def _deferred(kind: str, func: Callable | None, options: dict[str, Any]) -> Any:
     def wrap(f: Callable) -> Any:
         lazy = Lazy(kind, f, options)
-        if _DONE:  # numba is there already: no reason to wait
-            return lazy.make()
-        _PENDING.append(lazy)
-        return lazy
+        return lazy.make() if _DONE else lazy  # numba there already: no reason to wait
 
     return wrap if func is None else wrap(func)
 
@@ -76,20 +81,20 @@ def intrinsic(func: Callable) -> Any:
 
 
 def materialize(lazy: Lazy | None = None) -> Any:
-    """Import numba, make every deferred function and put it in place of its :class:`Lazy`
-    in every loaded module of the package (callers compiled later then see numba's objects);
-    returns what ``lazy`` became (None: nothing asked)."""
+    """Import numba and register how it types a :class:`Lazy` (as the dispatcher or
+    intrinsic it makes, made then); returns what ``lazy`` became (None: nothing asked)."""
     global _DONE
     if not _DONE:
-        made = {id(x): x.make() for x in _PENDING}
-        for name, module in list(sys.modules.items()):
-            if module is None or not (name == "telehaptic_mj" or name.startswith("telehaptic_mj.")):
-                continue
-            space = vars(module)
-            for key, value in list(space.items()):
-                if isinstance(value, Lazy) and id(value) in made:
-                    space[key] = made[id(value)]
-        _PENDING.clear()
+        from numba.core.registry import cpu_target
+        from numba.extending import typeof_impl
+
+        @typeof_impl.register(Lazy)
+        def _typeof_lazy(value: Lazy, context: Any) -> Any:
+            real = value.make()
+            typing = cpu_target.typing_context
+            typing.refresh()  # an intrinsic registers its type on creation
+            return typing.resolve_value_type(real)
+
         _DONE = True
     return None if lazy is None else lazy.make()
 

@@ -95,7 +95,7 @@ class IKKernel:
         (the same arrays' types at every call: the kernel is chosen at the first, the
         ahead-of-time build's when there is one for them, else numba's)."""
         if self._fn is None:
-            self._fn = aot.find("ik", (self.l1, self.l2, pos, out)) or _ik_kernel
+            self._fn = aot.find(_ik_kernel, (self.l1, self.l2, pos, out)) or _ik_kernel
         self._fn(self.l1, self.l2, pos, out)
         return out
 

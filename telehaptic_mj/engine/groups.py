@@ -89,6 +89,7 @@ class Group:
         self.done = False
         self.alone = True  # the run's only group
         self.step_fn: Callable | None = None
+        self.examples: list[tuple] | None = None  # drive's first arguments go here (the build)
 
     def fixed(self, io: tuple, chain_m: tuple, chain_s: tuple, ref: tuple, ctl: tuple,
               field: tuple, apply: tuple, log: np.ndarray, stopped: np.ndarray,
@@ -125,7 +126,9 @@ class Group:
         holds Python's lock, which a group beside another must release), else numba's."""
         args = self.args(stop, log_c0)
         if self.step_fn is None:
-            self.step_fn = (aot.find("drive", args) if self.alone else None) or drive_steps
+            if self.examples is not None:
+                self.examples.append(args)
+            self.step_fn = (aot.find(drive_steps, args) if self.alone else None) or drive_steps
         return self.step_fn(*args)
 
     def judge(self, step: int, code: int, watchdog: Watchdog, tips: np.ndarray,

@@ -75,6 +75,7 @@ class TelehapticLoop:
         progress: Callable[[int, int], None] | None = None,
         bounded: bool = False,
         keep_going: bool = False,
+        drive_examples: list[tuple] | None = None,
     ) -> RunResult:
         """Run every simulation to the end, or until one goes unstable.
 
@@ -88,7 +89,10 @@ class TelehapticLoop:
         :data:`TRACE_EVERY`-th row of its trace, so its memory no longer grows with every
         step; a shorter one keeps its whole trace as without it. With ``keep_going`` the
         trace is kept whole (a stopped row's later log rows are not its own, and the
-        metrics are computed per row from the trace; a sweep bounds its batches' logs)."""
+        metrics are computed per row from the trace; a sweep bounds its batches' logs).
+
+        ``drive_examples``: each group's first :func:`drive_steps` arguments are appended to
+        it (the ahead-of-time build's examples, :mod:`telehaptic_mj.experiments.ahead`)."""
         act = self.actors
         sc, c = act.scene, act.config
         m = sc.model
@@ -101,6 +105,7 @@ class TelehapticLoop:
         groups = [Group(m, r, qpos0) for r in row_groups(n, c.nthread)]
         for g in groups:
             g.alone = len(groups) == 1
+            g.examples = drive_examples
 
         # Index maps, resolved once.
         theta_q = np.concatenate([mdev.theta_qpos, sdev.theta_qpos])  # (6,)
@@ -290,10 +295,13 @@ def simulate(
     progress: Callable[[int, int], None] | None = None,
     scene: Scene | None = None,
     bounded: bool = False,
+    drive_examples: list[tuple] | None = None,
 ) -> RunResult:
     """Build the actors of ``config`` and run them (``scene``: a compiled scene to reuse,
     built for the same curve, contact and hand masses; ``bounded``: memory bounded in the
-    run's length, :meth:`TelehapticLoop.run`)."""
-    return TelehapticLoop(build_actors(config, scene)).run(progress, bounded=bounded)
+    run's length; ``drive_examples``: collects the compiled step's arguments;
+    :meth:`TelehapticLoop.run`)."""
+    return TelehapticLoop(build_actors(config, scene)).run(progress, bounded=bounded,
+                                                           drive_examples=drive_examples)
 
 

@@ -1,0 +1,57 @@
+"""numba's decorators deferred (``backend/jit.py``): a compiled function calls deferred ones
+as numba's own, and no module's namespace is rewritten for it."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from telehaptic_mj.backend.jit import Lazy, materialize
+from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.params import PHANTOM_15
+
+
+def _inner(x: float) -> float:
+    return x + 1.0
+
+
+def _ident(typingctx, x):  # noqa: ANN001, ANN202 - numba's intrinsic protocol
+    from numba import types
+
+    def codegen(context, builder, signature, args):  # noqa: ANN001, ANN202
+        return args[0]
+
+    return types.float64(types.float64), codegen
+
+
+def _outer(a: np.ndarray) -> float:
+    s = 0.0
+    for v in a:
+        s += ident(inner(v))
+    return s
+
+
+# Deferred by hand (the decorators make real ones once numba is imported, as it may be by
+# an earlier test): the module keeps these objects.
+inner = Lazy("njit", _inner, {})
+ident = Lazy("intrinsic", _ident, {})
+outer = Lazy("njit", _outer, {})
+
+
+def test_a_compiled_function_calls_deferred_ones_and_their_names_stay_lazy() -> None:
+    assert outer(np.arange(3.0)) == 6.0
+    assert inner.real is not None and ident.real is not None  # made when outer was typed
+    for name in ("inner", "ident", "outer"):
+        assert isinstance(globals()[name], Lazy), name
+
+
+def test_the_packages_deferred_kernels_stay_in_place_once_numba_is_there() -> None:
+    kernel = closedform._ik_kernel
+    assert isinstance(kernel, Lazy)  # the package is imported before numba
+    materialize()
+    p = PHANTOM_15
+    pos = np.array([[0.01, 0.02, 0.03]])
+    out = np.empty((1, 3))
+    closedform.tip_torque_kernel(p.l1, p.l2, out, pos, np.empty((1, 3)))  # a second kernel
+    closedform.IKKernel(p, 1)(pos, out)
+    assert closedform._ik_kernel is kernel
+    assert np.allclose(out, closedform.ik(p, pos))
