@@ -117,13 +117,28 @@ def _read_source(module: str) -> bytes:
     return Path(sys.modules[module].__file__).read_bytes()
 
 
+def installed_version(name: str) -> str:
+    """The installed version of the distribution of top-level package ``name``, without
+    importing it: its ``__version__`` when it is imported, else its ``.dist-info`` folder's
+    name beside it (reading its metadata costs tens of milliseconds)."""
+    module = sys.modules.get(name)
+    if isinstance(getattr(module, "__version__", None), str):
+        return module.__version__
+    spec = importlib.util.find_spec(name)
+    if spec is not None and spec.origin:
+        found = list(Path(spec.origin).parent.parent.glob(f"{name}-*.dist-info"))
+        if len(found) == 1:
+            return found[0].name[len(name) + 1 : -len(".dist-info")]
+    from importlib.metadata import version
+
+    return version(name)
+
+
 def source_key(root: Any, read: Callable[[str], bytes] = _read_source) -> str:
     """The key a build of kernel ``root`` is filed under: a hash of the source (``read``)
     of every module :func:`compiled_functions` finds, of the constants those functions read
     (:func:`_constants`), and of the Python, numpy and numba versions and the machine
-    (numba's read from its metadata: importing numba is what this module avoids)."""
-    from importlib.metadata import version
-
+    (numba's without importing it: :func:`installed_version`)."""
     functions = compiled_functions(root)
     h = hashlib.sha256()
     for module in sorted({f.__module__ for f in functions.values()}):
@@ -131,7 +146,8 @@ def source_key(root: Any, read: Callable[[str], bytes] = _read_source) -> str:
         h.update(read(module))
     for name, f in sorted(functions.items()):
         h.update(f"{name}:{_constants(f)}".encode())
-    h.update(f"{sys.version} {np.__version__} {version('numba')} {platform.machine()}".encode())
+    numba = installed_version("numba")
+    h.update(f"{sys.version} {np.__version__} {numba} {platform.machine()}".encode())
     return h.hexdigest()[:16]
 
 

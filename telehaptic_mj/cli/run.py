@@ -120,7 +120,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    metavar="RAD",
                    help="white joint-angle noise before the encoders [rad] (default 0)")
     p.add_argument("--no-probe", action="store_true",
-                   help="skip the stiffness probe of each case's controller (~1 s a case)")
+                   help="skip the stiffness probe of each case's controller (~1 s a case "
+                        "the first time; its result is kept in ~/.cache/telehaptic-mj)")
     p.add_argument("--json", type=options.path, metavar="PATH",
                    help="write the metrics as JSON; '-' writes them to stdout, and the table "
                         "and 'wrote' lines then go to stderr")

@@ -13,7 +13,8 @@ from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.experiments.cases import CASES, case_config
 from telehaptic_mj.experiments.plausibility import check_run
-from telehaptic_mj.experiments.probe import ProbeResult, probe_stiffness
+from telehaptic_mj.experiments.probe import ProbeResult
+from telehaptic_mj.experiments.probe_cache import cached_probe
 from telehaptic_mj.world.curves import Curve
 
 # (after, before) pairs whose relative reductions the tables report: the thesis's, then
@@ -72,7 +73,8 @@ def run_cases(
     **overrides: Any,
 ) -> list[CaseOutcome]:
     """Run the cases in order; a case that goes unstable is kept, marked failed.
-    ``probe``: also measure each case's rendered stiffness (:func:`probe_stiffness`);
+    ``probe``: also measure each case's rendered stiffness (its probe, kept
+    in the user's cache: :func:`telehaptic_mj.experiments.probe_cache.cached_probe`);
     ``bounded``: keep memory bounded in the runs' length (metrics accumulated as they go, a
     decimated trace: :meth:`telehaptic_mj.engine.loop.TelehapticLoop.run`)."""
     out = []
@@ -80,7 +82,7 @@ def run_cases(
         config = case_config(key, curves, **overrides)
         cb = None if progress is None else (lambda i, n, k=key: progress(f"case {k}", i, n))
         result = simulate(config, cb, bounded=bounded)
-        pr = probe_stiffness(config, stiff_hand=False) if probe else None
+        pr = cached_probe(config, stiff_hand=False) if probe else None
         out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
                                suspect_reason(result)))
     return out
