@@ -197,3 +197,12 @@ def test_the_ik_examples_cover_the_loops_call(built: Path) -> None:
     tip_prev, out = np.empty((n, 2, 3)), np.empty((n, 3))
     assert aot.key((0.1, 0.2, tip_prev[:, 0], out)) in {aot.key(a) for a in ahead.ik_examples()}
     assert aot.find(closedform._ik_kernel, (0.1, 0.2, tip_prev[:, 0], out)) is not None
+
+
+def test_the_installed_versions_are_those_of_the_packages_metadata(
+        monkeypatch: pytest.MonkeyPatch) -> None:
+    from importlib.metadata import version
+
+    for name in ("numba", "numpy", "scipy", "mujoco"):
+        monkeypatch.delitem(sys.modules, name, raising=False)  # from the dist-info folder
+        assert aot.installed_version(name) == version(name), name

@@ -36,7 +36,8 @@ from typing import Any
 import numpy as np
 
 PACKAGE = Path(__file__).resolve().parent.parent
-_loaded: dict[str, Any] = {}
+_loaded: dict[int, tuple[ModuleType | None, dict[str, str]]] = {}
+"""The loaded builds, by the id of their kernel."""
 
 
 def _folder() -> Path:
@@ -100,15 +101,31 @@ def compiled_functions(root: Any) -> dict[str, FunctionType]:
     return found
 
 
+def _constant(value: Any) -> str | None:
+    """A global's value as numba freezes it into compiled code (a number, a string, a tuple
+    of them, an array's bytes), written down; None for anything else."""
+    if isinstance(value, (bool, int, float, str, tuple)):
+        return repr(value)
+    if isinstance(value, np.ndarray):
+        digest = hashlib.sha256(np.ascontiguousarray(value).tobytes()).hexdigest()
+        return f"{value.dtype.str}{value.shape}{digest}"
+    return None
+
+
 def _constants(f: FunctionType) -> list[str]:
-    """The numbers, strings and tuples of them that ``f``'s code reads from its module's
-    globals (numba freezes them into the compiled code), as "name=repr"."""
+    """The constants ``f``'s code reads from its module's globals or from a module it
+    imports (numba freezes them into the compiled code), as "name=value"."""
     out = []
     for code in _codes(f.__code__):
         for n in code.co_names:
             value = f.__globals__.get(n)
-            if isinstance(value, (bool, int, float, str, tuple)):
-                out.append(f"{n}={value!r}")
+            spaces = [vars(value)] if isinstance(value, ModuleType) else []
+            written = _constant(value)
+            if written is not None:
+                out.append(f"{n}={written}")
+            for space in spaces:
+                out.extend(f"{n}.{a}={_constant(space[a])}" for a in code.co_names
+                           if a in space and _constant(space[a]) is not None)
     return sorted(set(out))
 
 
@@ -124,11 +141,17 @@ def installed_version(name: str) -> str:
     module = sys.modules.get(name)
     if isinstance(getattr(module, "__version__", None), str):
         return module.__version__
-    spec = importlib.util.find_spec(name)
-    if spec is not None and spec.origin:
-        found = list(Path(spec.origin).parent.parent.glob(f"{name}-*.dist-info"))
-        if len(found) == 1:
-            return found[0].name[len(name) + 1 : -len(".dist-info")]
+    head, tail = f"{name}-", ".dist-info"
+    for entry in sys.path:  # in import order: the first that holds it is what imports
+        try:
+            names = os.listdir(entry or ".")
+        except OSError:
+            continue
+        if name in names:
+            found = [n for n in names if n.startswith(head) and n.endswith(tail)]
+            if len(found) == 1:
+                return found[0][len(head) : -len(tail)]
+            break
     from importlib.metadata import version
 
     return version(name)
