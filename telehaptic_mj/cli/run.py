@@ -289,8 +289,8 @@ def main(args: argparse.Namespace) -> int:
     if todo:
         # A fresh install compiles the loop on its first run, ahead of time for the runs
         # after it (which then start without numba): say so, not hang.
-        print("telehaptic run: compiling the 1 kHz loop (once after an install or an update; "
-              "a minute or more)", file=sys.stderr, flush=True)
+        print("telehaptic run: compiling the 1 kHz loop (once after an install, an update or "
+              "an edit of its sources; a minute or more)", file=sys.stderr, flush=True)
         try:
             compile_ahead()
         except Exception as exc:  # noqa: BLE001 - numba's just-in-time kernels still run
