@@ -34,6 +34,7 @@ import numpy as np
 
 from telehaptic_mj.backend.aot import installed_version
 from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.errors import TelehapticError
 from telehaptic_mj.experiments import probe
 
 PACKAGE = Path(__file__).resolve().parent.parent
@@ -44,7 +45,7 @@ top-level modules (errors, io)."""
 VERSIONS = ("numpy", "scipy", "numba", "mujoco")
 
 
-class Unkeyable(TypeError):
+class Unkeyable(TelehapticError):
     """A value :func:`fingerprint` cannot write down (the probe is then not cached)."""
 
 
