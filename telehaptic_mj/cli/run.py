@@ -120,7 +120,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    metavar="RAD",
                    help="white joint-angle noise before the encoders [rad] (default 0)")
     p.add_argument("--no-probe", action="store_true",
-                   help="skip the stiffness probe of each case's controller (~1 s a case)")
+                   help="skip the stiffness probe of each case's controller (~1 s a case "
+                        "the first time; its result is kept in ~/.cache/telehaptic-mj)")
     p.add_argument("--json", type=options.path, metavar="PATH",
                    help="write the metrics as JSON; '-' writes them to stdout, and the table "
                         "and 'wrote' lines then go to stderr")
@@ -288,8 +289,8 @@ def main(args: argparse.Namespace) -> int:
     if todo:
         # A fresh install compiles the loop on its first run, ahead of time for the runs
         # after it (which then start without numba): say so, not hang.
-        print("telehaptic run: compiling the 1 kHz loop (once after an install or an update; "
-              "a minute or more)", file=sys.stderr, flush=True)
+        print("telehaptic run: compiling the 1 kHz loop (once after an install, an update or "
+              "an edit of its sources; a minute or more)", file=sys.stderr, flush=True)
         try:
             compile_ahead()
         except Exception as exc:  # noqa: BLE001 - numba's just-in-time kernels still run
