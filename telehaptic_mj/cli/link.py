@@ -366,8 +366,10 @@ def main_side(args: argparse.Namespace) -> int:
     line = (f"{rep.steps_done} steps ({rep.clock}), sent {rep.sent}, accepted "
             f"{rep.counts['accepted']}, dropped {dropped}")
     if rep.rate_hz is not None:
-        line += (f", {rep.rate_hz:.1f} Hz achieved, period jitter {rep.period_jitter_ms:.3f} ms, "
+        line += (f", {rep.rate_hz:.1f} Hz achieved, period p50 {rep.period_p50_ms:.3f} ms, "
+                 f"p99 {rep.period_p99_ms:.3f} ms, jitter {rep.period_jitter_ms:.3f} ms, "
                  f"latest start {rep.max_late_ms:.2f} ms")
+    line += f", {rep.cpu_per_step_us:.0f} us CPU per step"
     # One write, newline included: under `link run` both sides share the terminal.
     out_stream = human(args.json)
     out_stream.write(f"{args.role}: {line}\n")

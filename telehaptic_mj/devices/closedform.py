@@ -29,17 +29,13 @@ def _angles(theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def fk(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
-    """Tip position p(theta) of eq. (3.10), shape (..., 3) [m], in the kinematic frame."""
-    t1, t2, t3 = _angles(theta)
-    rho = p.l1 * np.cos(t2) + p.l2 * np.sin(t3)
-    return np.stack(
-        [
-            np.sin(t1) * rho,
-            p.l2 - p.l2 * np.cos(t3) + p.l1 * np.sin(t2),
-            -p.l1 + np.cos(t1) * rho,
-        ],
-        axis=-1,
-    )
+    """Tip position p(theta) of eq. (3.10), shape (..., 3) [m], in the kinematic frame: the
+    compiled :func:`fk_kernel` over the leading axes."""
+    th = np.asarray(theta, dtype=float)
+    flat = np.ascontiguousarray(th.reshape(-1, 3))
+    out = np.empty(flat.shape)
+    fk_kernel(float(p.l1), float(p.l2), flat, out)
+    return out.reshape(th.shape)
 
 
 def ik(p: DeviceParams, pos: npt.ArrayLike) -> np.ndarray:
@@ -100,15 +96,49 @@ class IKKernel:
         return out
 
 
+SINGULAR_DET = 1e-9
+"""|det J| [m^3] below which :func:`tip_force` and :func:`tip_force_kernel` give
+no force (no unique force exists)."""
+
+
+@njit(cache=True)
+def tip_point(l1: float, l2: float, t1: float, t2: float, t3: float
+              ) -> tuple[float, float, float]:
+    """The tip position p(theta) of eq. (3.10) [m] at one pose (t1, t2, t3) [rad], compiled:
+    the one copy of the forward kinematics (:func:`fk_kernel`, :func:`fk` mirrors it)."""
+    rho = l1 * np.cos(t2) + l2 * np.sin(t3)
+    return np.sin(t1) * rho, l2 - l2 * np.cos(t3) + l1 * np.sin(t2), -l1 + np.cos(t1) * rho
+
+
+@njit(cache=True)
+def jac_entries(l1: float, l2: float, t1: float, t2: float, t3: float) -> tuple:
+    """The tip Jacobian dp/dtheta of (3.10) at one pose, row by row (j00, j01, j02, j10,
+    ..., j22) [m/rad], compiled: the one copy of the Jacobian (:func:`jac_tip_kernel`,
+    :func:`tip_torque_kernel`; :func:`jac_tip` mirrors it)."""
+    s1, c1, s2, c2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
+    s3, c3 = np.sin(t3), np.cos(t3)
+    rho = l1 * c2 + l2 * s3
+    return (c1 * rho, -l1 * s1 * s2, l2 * s1 * c3,
+            0.0, l1 * c2, l2 * s3,
+            -s1 * rho, -l1 * c1 * s2, l2 * c1 * c3)
+
+
 @njit(cache=True)
 def fk_kernel(l1: float, l2: float, theta: np.ndarray, out: np.ndarray) -> None:
     """:func:`fk`'s equation (3.10) for (n, 3) angles into ``out`` (n, 3) [m], compiled."""
     for a in range(theta.shape[0]):
-        t1, t2, t3 = theta[a, 0], theta[a, 1], theta[a, 2]
-        rho = l1 * np.cos(t2) + l2 * np.sin(t3)
-        out[a, 0] = np.sin(t1) * rho
-        out[a, 1] = l2 - l2 * np.cos(t3) + l1 * np.sin(t2)
-        out[a, 2] = -l1 + np.cos(t1) * rho
+        out[a, 0], out[a, 1], out[a, 2] = tip_point(l1, l2, theta[a, 0], theta[a, 1],
+                                                    theta[a, 2])
+
+
+@njit(cache=True)
+def jac_tip_kernel(l1: float, l2: float, theta: np.ndarray, out: np.ndarray) -> None:
+    """:func:`jac_tip` for (n, 3) angles into ``out`` (n, 3, 3) [m/rad], compiled."""
+    for a in range(theta.shape[0]):
+        j = jac_entries(l1, l2, theta[a, 0], theta[a, 1], theta[a, 2])
+        out[a, 0, 0], out[a, 0, 1], out[a, 0, 2] = j[0], j[1], j[2]
+        out[a, 1, 0], out[a, 1, 1], out[a, 1, 2] = j[3], j[4], j[5]
+        out[a, 2, 0], out[a, 2, 1], out[a, 2, 2] = j[6], j[7], j[8]
 
 
 @njit(cache=True)
@@ -116,40 +146,102 @@ def tip_torque_kernel(
     l1: float, l2: float, theta: np.ndarray, force: np.ndarray, out: np.ndarray
 ) -> None:
     """Joint torques tau = J^T F [N m] (n, 3) of tip forces ``force`` (n, 3) [N] at angles
-    ``theta`` (n, 3), J = :func:`jac_tip`, compiled."""
+    ``theta`` (n, 3), J = :func:`jac_entries`, compiled."""
     for a in range(theta.shape[0]):
-        t1, t2, t3 = theta[a, 0], theta[a, 1], theta[a, 2]
-        s1, c1, s2, c2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
-        s3, c3 = np.sin(t3), np.cos(t3)
-        rho = l1 * c2 + l2 * s3
+        j = jac_entries(l1, l2, theta[a, 0], theta[a, 1], theta[a, 2])
         fx, fy, fz = force[a, 0], force[a, 1], force[a, 2]
-        out[a, 0] = c1 * rho * fx - s1 * rho * fz
-        out[a, 1] = -l1 * s1 * s2 * fx + l1 * c2 * fy - l1 * c1 * s2 * fz
-        out[a, 2] = l2 * s1 * c3 * fx + l2 * s3 * fy + l2 * c1 * c3 * fz
+        out[a, 0] = j[0] * fx + j[3] * fy + j[6] * fz
+        out[a, 1] = j[1] * fx + j[4] * fy + j[7] * fz
+        out[a, 2] = j[2] * fx + j[5] * fy + j[8] * fz
+
+
+@njit(cache=True)
+def transpose_times_kernel(jac: np.ndarray, force: np.ndarray, out: np.ndarray) -> None:
+    """tau = J^T F [N m] (n, 3) for Jacobians ``jac`` (n, 3, 3) already at hand (from
+    :func:`jac_tip_kernel`) and tip forces ``force`` (n, 3) [N], summed in
+    :func:`tip_torque_kernel`'s order."""
+    for a in range(jac.shape[0]):
+        fx, fy, fz = force[a, 0], force[a, 1], force[a, 2]
+        for i in range(3):
+            out[a, i] = jac[a, 0, i] * fx + jac[a, 1, i] * fy + jac[a, 2, i] * fz
+
+
+@njit(cache=True)
+def times_kernel(jac: np.ndarray, rate: np.ndarray, out: np.ndarray) -> None:
+    """The tip velocity v = J dtheta [m/s] (n, 3) for Jacobians ``jac`` (n, 3, 3) and joint
+    rates ``rate`` (n, 3) [rad/s]."""
+    for a in range(jac.shape[0]):
+        w0, w1, w2 = rate[a, 0], rate[a, 1], rate[a, 2]
+        for i in range(3):
+            out[a, i] = jac[a, i, 0] * w0 + jac[a, i, 1] * w1 + jac[a, i, 2] * w2
+
+
+@njit(cache=True)
+def inverse3(m: np.ndarray, out: np.ndarray) -> float:
+    """The inverse of one 3 x 3 matrix ``m`` into ``out`` by its adjugate, inv = adj(m) /
+    det(m); returns det(m) (``out`` is left untouched where det(m) = 0)."""
+    c00 = m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]
+    c01 = m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]
+    c02 = m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]
+    det = m[0, 0] * c00 + m[0, 1] * c01 + m[0, 2] * c02
+    if det == 0.0:
+        return det
+    r = 1.0 / det
+    out[0, 0], out[1, 0], out[2, 0] = c00 * r, c01 * r, c02 * r
+    out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) * r
+    out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) * r
+    out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) * r
+    out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) * r
+    out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) * r
+    out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) * r
+    return det
+
+
+@njit(cache=True)
+def tip_force_kernel(jac: np.ndarray, tau: np.ndarray, singular_value: float,
+                     scratch: np.ndarray, out: np.ndarray) -> None:
+    """The tip forces F = J^-T tau [N] (n, 3) whose joint torques are ``tau`` (n, 3) [N m]
+    for Jacobians ``jac`` (n, 3, 3) (tau = J^T F); ``singular_value`` where
+    |det J| < :data:`SINGULAR_DET` (no unique force). ``scratch`` (3, 3) holds J^-1."""
+    for a in range(jac.shape[0]):
+        det = inverse3(jac[a], scratch)
+        if not abs(det) >= SINGULAR_DET:
+            out[a, 0] = out[a, 1] = out[a, 2] = singular_value
+            continue
+        t0, t1, t2 = tau[a, 0], tau[a, 1], tau[a, 2]
+        for i in range(3):  # J^-T = (J^-1)^T
+            out[a, i] = scratch[0, i] * t0 + scratch[1, i] * t1 + scratch[2, i] * t2
+
+
+@njit(cache=True)
+def tip_stiffness_kernel(jac: np.ndarray, kp: np.ndarray, scratch: np.ndarray,
+                         out: np.ndarray) -> None:
+    """The joint springs ``kp`` (n, 3) [N m/rad] seen at the tip, J^-T diag(kp) J^-1
+    (n, 3, 3) [N/m], for Jacobians ``jac`` (n, 3, 3); zero at a singular pose.
+    ``scratch`` (3, 3) holds J^-1."""
+    for a in range(jac.shape[0]):
+        det = inverse3(jac[a], scratch)
+        for i in range(3):
+            for k in range(3):
+                s = 0.0
+                if abs(det) >= SINGULAR_DET:
+                    for j in range(3):
+                        s += scratch[j, i] * kp[a, j] * scratch[j, k]
+                out[a, i, k] = s
 
 
 def jac_tip(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
-    """Tip-position Jacobian dp/dtheta of (3.10), shape (..., 3, 3) [m/rad].
+    """Tip-position Jacobian dp/dtheta of (3.10), shape (..., 3, 3) [m/rad]: the compiled
+    :func:`jac_tip_kernel` over the leading axes.
 
     Row i is d p_i, column j is d theta_j; joint torques from a tip force F [N] are
     tau = J^T F [N m].
     """
-    t1, t2, t3 = _angles(theta)
-    s1, c1, s2, c2, s3, c3 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2), np.sin(t3), np.cos(t3)
-    rho = p.l1 * c2 + p.l2 * s3
-    zero = np.zeros_like(t1)
-    return np.stack(
-        [
-            np.stack([c1 * rho, -p.l1 * s1 * s2, p.l2 * s1 * c3], axis=-1),
-            np.stack([zero, p.l1 * c2, p.l2 * s3], axis=-1),
-            np.stack([-s1 * rho, -p.l1 * c1 * s2, p.l2 * c1 * c3], axis=-1),
-        ],
-        axis=-2,
-    )
-
-
-SINGULAR_DET = 1e-9
-"""|det J| [m^3] below which :func:`tip_force` gives NaN: no unique force exists."""
+    th = np.asarray(theta, dtype=float)
+    flat = np.ascontiguousarray(th.reshape(-1, 3))
+    out = np.empty((flat.shape[0], 3, 3))
+    jac_tip_kernel(float(p.l1), float(p.l2), flat, out)
+    return out.reshape(th.shape[:-1] + (3, 3))
 
 
 def tip_force(p: DeviceParams, theta: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:

@@ -14,6 +14,7 @@ import numpy as np
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
+from telehaptic_mj.world.curves import torus_distance
 from telehaptic_mj.world.scene import last_mujoco_warning
 
 WATCH_EVERY = 10
@@ -34,7 +35,8 @@ def watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
     of its bound. A superset: the watchdog then judges those steps exactly.
 
     ``geometry`` (kind, centres (k, 3), tangents (k, 3), radius, major, minor, tip radius):
-    kind 0 no curve, 1 spheres of ``radius``, 2 tori (:func:`telehaptic_mj.world.curves.torus_sdf`).
+    kind 0 no curve, 1 spheres of ``radius``, 2 tori
+    (:func:`telehaptic_mj.world.curves.torus_distance`).
     """
     kind, centres, tangents, radius, major, minor, tip_r = geometry
     for a in range(qvel.shape[0]):
@@ -54,12 +56,8 @@ def watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
                 if kind == 1:
                     depth = radius + tip_r - math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
                 else:
-                    along = r0 * tangents[c, 0] + r1 * tangents[c, 1] + r2 * tangents[c, 2]
-                    q0 = r0 - along * tangents[c, 0]
-                    q1 = r1 - along * tangents[c, 1]
-                    q2 = r2 - along * tangents[c, 2]
-                    radial = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
-                    depth = tip_r - (math.hypot(radial - major, along) - minor)
+                    depth = tip_r - torus_distance(r0, r1, r2, tangents[c, 0], tangents[c, 1],
+                                                   tangents[c, 2], major, minor)
                 if depth > MAX_PENETRATION - 1e-9:
                     return True
     return False

@@ -28,6 +28,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.net import kernels
 
 
 @dataclass(frozen=True)
@@ -112,8 +113,7 @@ class Inbox:
 
     def update_age(self, now: float, playout: float) -> None:
         """``age`` at the receiver's time ``now`` [s] with a jitter buffer of ``playout`` [s]."""
-        late = np.where(self.seq >= 0, now - self.timestamp - playout, 0.0)
-        np.clip(late, 0.0, MAX_EXTRAPOLATION, out=self.age)
+        kernels.age_kernel(now, playout, self.seq, self.timestamp, MAX_EXTRAPOLATION, self.age)
 
     def take(self, a: int, reader: object) -> None:
         """Copy simulation ``a``'s newest state from a :class:`telehaptic_mj.net.packet.Reader`."""
@@ -136,8 +136,16 @@ class PortObserver:
         self.e_out = np.zeros(n_sim)
 
     def add(self, power_in: np.ndarray, h: float) -> None:
-        self.e_in += h * np.maximum(power_in, 0.0)
-        self.e_out += h * np.maximum(-power_in, 0.0)
+        """Book the port's power into the link ``power_in`` (n_sim,) [W] over a step ``h``
+        [s] (:func:`telehaptic_mj.net.kernels.power_kernel`)."""
+        kernels.power_kernel(np.ascontiguousarray(power_in, dtype=float), h, self.e_in,
+                             self.e_out)
+
+    def book(self, force: np.ndarray, v: np.ndarray, h: float, e_port: np.ndarray) -> None:
+        """Book the link's force ``force`` (n_sim, 3) [N] on a device moving at ``v`` [m/s]
+        over a step ``h`` [s], P = -F . v, and write e_in to ``e_port`` (n_sim,) [J]
+        (:func:`telehaptic_mj.net.kernels.port_kernel`)."""
+        kernels.port_kernel(force, v, h, self.e_in, self.e_out, e_port)
 
 
 def _dot(a: np.ndarray, b: np.ndarray) -> np.ndarray:
@@ -193,6 +201,9 @@ class Coupling:
     reference_rate = True
     """Whether the slave's servo damps toward the reference's rate (its Kd term on
     dtheta_ref) or toward rest."""
+    uses_stiffness = False
+    """Whether :meth:`slave_reference` uses the servo's stiffness at the tip (the slave side
+    computes it only then)."""
 
     def __init__(self, settings: LinkSettings, n_sim: int, h: float, x0: np.ndarray) -> None:
         self.s, self.h, self.n = settings, h, n_sim
@@ -207,6 +218,7 @@ class Coupling:
         self.alpha = 1.0 - np.exp(-2.0 * np.pi * fc * h) if fc > 0 else 1.0
         self.felt = np.zeros((n_sim, 3))
         """The master's low-passed feedback (a force [N] or a wave)."""
+        self._no_force = np.zeros((n_sim, 3))
         self.predictor = None
         """A :class:`telehaptic_mj.net.predict.SlavePredictor` whose force the master
         feels instead of the packet's (None: the packet's)."""
@@ -217,13 +229,15 @@ class Coupling:
 
     # -- master side
     def master_force(self, x_m: np.ndarray, v_m: np.ndarray, inbox: Inbox) -> np.ndarray:
-        """The link's force on the master tip [N] (n_sim, 3)."""
-        return np.zeros((self.n, 3))
+        """The link's force on the master tip [N] (n_sim, 3) (none: the slave servos, the
+        master feels nothing)."""
+        return self._no_force
 
     def master_sent(self, force: np.ndarray, v_m: np.ndarray) -> None:
-        """Book the force the master really got (after a silence ramp) at velocity v_m."""
-        self.port_m.add(-_dot(force, v_m), self.h)
-        self.out_e_port[:] = self.port_m.e_in
+        """Book the force the master really got (after a silence ramp) at velocity v_m (the
+        master side does it fused with its torques,
+        :func:`telehaptic_mj.net.kernels.master_apply_kernel`)."""
+        self.port_m.book(force, v_m, self.h, self.out_e_port)
 
     # -- slave side
     def slave_reference(self, x_s: np.ndarray, inbox: Inbox, stiffness: np.ndarray) -> np.ndarray:
@@ -232,8 +246,7 @@ class Coupling:
         jump when packets return, and the servo's damping on the reference rate would kick);
         ``stiffness`` (n_sim, 3, 3) [N/m] is the slave servo's stiffness at the tip
         (J^-T Kp J^-1)."""
-        np.multiply(inbox.v, inbox.age[:, None], out=self.x_ref)
-        self.x_ref += inbox.x
+        kernels.dead_reckoning_kernel(inbox.x, inbox.v, inbox.age, self.x_ref)
         return self.x_ref
 
     def slave_force(self, force: np.ndarray, v_s: np.ndarray, inbox: Inbox) -> np.ndarray:
@@ -242,10 +255,16 @@ class Coupling:
 
     def slave_sent(self, force: np.ndarray, v_s: np.ndarray) -> None:
         """Book the force the slave really got at velocity v_s; it is what a bilateral
-        master feels."""
-        self.port_s.add(-_dot(force, v_s), self.h)
+        master feels (the slave side does it fused with its torques,
+        :func:`telehaptic_mj.net.kernels.slave_apply_kernel`, then calls
+        :meth:`slave_kept`)."""
+        self.port_s.book(force, v_s, self.h, self.out_e_port)
         self.out_f[:] = force
-        self.out_e_port[:] = self.port_s.e_in
+        self.slave_kept(force)
+
+    def slave_kept(self, force: np.ndarray) -> None:
+        """What the coupling keeps of the force the slave got (n_sim, 3) [N] for its next
+        step (nothing here)."""
 
 
 class PositionCoupling(Coupling):
@@ -361,6 +380,7 @@ class WaveCoupling(Coupling):
     name = "wave"
     bilateral = True
     reference_rate = False
+    uses_stiffness = True
 
     def __init__(self, settings: LinkSettings, n_sim: int, h: float, x0: np.ndarray) -> None:
         super().__init__(settings, n_sim, h, x0)
@@ -395,8 +415,8 @@ class WaveCoupling(Coupling):
         self.out_e_wave[:] = self.e_wave_sent
         return self.x_ref
 
-    def slave_sent(self, force: np.ndarray, v_s: np.ndarray) -> None:
-        super().slave_sent(force, v_s)
+    def slave_kept(self, force: np.ndarray) -> None:
+        """F_s of the step, for the next step's wave (the class docstring)."""
         self.f_prev[:] = force
 
 

@@ -101,6 +101,8 @@ class SlavePredictor:
         self.limit = p.torque_limit_array
         self._ik = closedform.IKKernel(p, self.n)
         self._lengths = (float(p.l1), float(p.l2))
+        self._jac = np.zeros((self.n, 3, 3))
+        self._scratch = np.zeros((3, 3))
         th0 = np.broadcast_to(closedform.ik(p, actors.start), (self.n, 3))
         self.theta = th0.copy()
         self.theta_prev = th0.copy()
@@ -162,12 +164,10 @@ class SlavePredictor:
         self.dtheta += self.alpha * ((self.theta - self.theta_prev) / h - self.dtheta)
         d = self.kp * (self.theta_ref - self.theta) + self.kd * (self.dref - self.dtheta)
         np.clip(d, -self.limit, self.limit, out=d)  # the slave's motors saturate too
-        jt = np.swapaxes(_jac(self._lengths, self.theta), -1, -2)
-        singular = np.abs(np.linalg.det(jt)) < closedform.SINGULAR_DET
-        jt = np.where(singular[:, None, None], np.eye(3), jt)
-        f_hat = np.linalg.solve(jt, d[..., None])[..., 0]
-        f_hat[singular] = 0.0
-        self.force_hist[i] = f_hat
+        # F^ = J^-T d at the model's angles; a singular pose gives none.
+        closedform.jac_tip_kernel(*self._lengths, self.theta, self._jac)
+        f_hat = self.force_hist[i]
+        closedform.tip_force_kernel(self._jac, d, 0.0, self._scratch, f_hat)
         closedform.fk_kernel(*self._lengths, self.theta, self.x)
         a1, a2, b1, b2 = (self.coef[..., c] for c in range(4))
         new = -a1 * self.theta - a2 * self.theta_prev - b1 * d - b2 * self.d_prev
@@ -219,18 +219,3 @@ def loop_radius(coef: np.ndarray, kp: np.ndarray, kd: np.ndarray, alpha: float, 
     a = np.zeros((m, 4, 4))
     a[:, 0], a[:, 1, 0], a[:, 2], a[:, 3] = theta, 1.0, v, d
     return np.abs(np.linalg.eigvals(a)).max(axis=1)
-
-
-def _jac(lengths: tuple[float, float], theta: np.ndarray) -> np.ndarray:
-    """The tip Jacobian (n, 3, 3) [m/rad] of :func:`telehaptic_mj.devices.closedform.jac_tip`
-    at angles (n, 3)."""
-    l1, l2 = lengths
-    s1, c1 = np.sin(theta[:, 0]), np.cos(theta[:, 0])
-    s2, c2 = np.sin(theta[:, 1]), np.cos(theta[:, 1])
-    s3, c3 = np.sin(theta[:, 2]), np.cos(theta[:, 2])
-    rho = l1 * c2 + l2 * s3
-    out = np.empty((theta.shape[0], 3, 3))
-    out[:, 0, 0], out[:, 0, 1], out[:, 0, 2] = c1 * rho, -l1 * s1 * s2, l2 * s1 * c3
-    out[:, 1, 0], out[:, 1, 1], out[:, 1, 2] = 0.0, l1 * c2, l2 * s3
-    out[:, 2, 0], out[:, 2, 1], out[:, 2, 2] = -s1 * rho, -l1 * c1 * s2, l2 * c1 * c3
-    return out

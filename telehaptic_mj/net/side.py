@@ -18,43 +18,22 @@ simulations (one ``mujoco.batch`` per side).
 from __future__ import annotations
 
 import mujoco
-import mujoco.batch
 import numpy as np
 
-from telehaptic_mj.backend.cbatch import new_warnings, warning_totals, warnings_changed
-from telehaptic_mj.backend.jit import njit
+from telehaptic_mj.backend.cbatch import MJB_STEP, CBatch, new_warnings, warning_totals
 from telehaptic_mj.control.sensing import torque_quantum
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.engine.actors import Actors
-from telehaptic_mj.engine.watchdog import Watchdog
+from telehaptic_mj.engine.drive import STAGE_VEL
+from telehaptic_mj.engine.watchdog import Watchdog, watch_geometry
 from telehaptic_mj.errors import SimulationUnstable
+from telehaptic_mj.net import kernels as k
 from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
 from telehaptic_mj.net.predict import SlavePredictor, check_predict
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
 
-
-@njit(cache=True)
-def _jac_kernel(l1: float, l2: float, theta: np.ndarray, out: np.ndarray) -> None:
-    """The tip Jacobian of :func:`telehaptic_mj.devices.closedform.jac_tip` for (n, 3)
-    angles into ``out`` (n, 3, 3) [m/rad], compiled (a per-step numpy version costs more
-    than MuJoCo's step)."""
-    for a in range(theta.shape[0]):
-        s1, c1 = np.sin(theta[a, 0]), np.cos(theta[a, 0])
-        s2, c2 = np.sin(theta[a, 1]), np.cos(theta[a, 1])
-        s3, c3 = np.sin(theta[a, 2]), np.cos(theta[a, 2])
-        rho = l1 * c2 + l2 * s3
-        out[a, 0, 0], out[a, 0, 1], out[a, 0, 2] = c1 * rho, -l1 * s1 * s2, l2 * s1 * c3
-        out[a, 1, 0], out[a, 1, 1], out[a, 1, 2] = 0.0, l1 * c2, l2 * s3
-        out[a, 2, 0], out[a, 2, 1], out[a, 2, 2] = -s1 * rho, -l1 * c1 * s2, l2 * c1 * c3
-
-
-def _saturate_quantise(t: np.ndarray, limit: np.ndarray, quantum: np.ndarray) -> np.ndarray:
-    """Torques (n_sim, 3) [N m] clipped to +-``limit`` and rounded to the DAC's ``quantum``
-    (0: exact), the rounding never leaving the limits (as the loop's DAC)."""
-    t = np.clip(t, -limit, limit)
-    q = np.where(quantum > 0.0, quantum, 1.0)
-    r = np.floor(t / q + 0.5) * q
-    return np.where((quantum > 0.0) & (np.abs(r) <= limit), r, t)
+_EVENTS = ("", "up", "silent", "resumed")
+"""The names of :func:`telehaptic_mj.net.kernels.silence_kernel`'s event codes."""
 
 
 class Silence:
@@ -74,24 +53,21 @@ class Silence:
         self.seq_seen = np.full(n_sim, -1, dtype=np.int64)
         self.silent = np.zeros(n_sim, dtype=bool)
         self.events: list[tuple[int, int, str]] = []
+        self._event = np.zeros(n_sim, dtype=np.int64)
 
     def update(self, step: int, seq: np.ndarray) -> np.ndarray:
-        new = seq != self.seq_seen
-        for a in np.flatnonzero(new & (self.seq_seen < 0)):
-            self.events.append((step, int(a), "up"))
-        self.seq_seen[:] = seq
-        self.last_new[new] = step
-        silent = (seq >= 0) & ((step - self.last_new) > self.limit)
-        for a in np.flatnonzero(silent != self.silent):
-            self.events.append((step, int(a), "silent" if silent[a] else "resumed"))
-        self.silent[:] = silent
-        self.factor += np.where(silent, -self.rate, self.rate)
-        np.clip(self.factor, 0.0, 1.0, out=self.factor)
+        """The factor (n_sim,) at ``step`` given the newest accepted ``seq`` (n_sim,) per
+        simulation (:func:`telehaptic_mj.net.kernels.silence_kernel`)."""
+        if k.silence_kernel(step, seq, self.limit, self.rate, self.seq_seen, self.last_new,
+                            self.silent, self.factor, self._event):
+            for a in np.flatnonzero(self._event):
+                self.events.append((step, int(a), _EVENTS[self._event[a]]))
         return self.factor
 
 
 class _Side:
-    """What both sides share: the one-device scene, its batch, the sensing, the reading."""
+    """What both sides share: the one-device scene, its batch (stepped through MuJoCo's C
+    batch, :class:`telehaptic_mj.backend.cbatch.CBatch`), the sensing, the reading."""
 
     role = ""
 
@@ -116,36 +92,44 @@ class _Side:
         data = mujoco.MjData(m)
         set_pose(m, data, self.dev, closedform.ik(self.params, actors.start))
         mujoco.mj_forward(m, data)
-        self.batch = mujoco.batch.Batch(m, self.n, c.nthread, persistent=True)
+        self.batch = CBatch(m, self.n, c.nthread)
         self.qpos = self.batch.bind("qpos")
         self.qvel = self.batch.bind("qvel")
         self.qpos[:] = data.qpos
         self.qvel[:] = 0.0
-        self.batch.forward(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
+        self.batch.forward(STAGE_VEL)
         self.ctrl = self.batch.bind("ctrl")
         self.xfrc = self.batch.bind("xfrc_applied")
-        self._warned = warning_totals(self.batch.warning)  # MuJoCo's warnings so far
+        self._warned = warning_totals(self.batch.warnings)  # MuJoCo's warnings so far
         self.site_xpos = self.batch.bind("site_xpos")
         self.sensordata = self.batch.bind("sensordata")
-        self.theta_q, self.theta_v = self.dev.theta_qpos, self.dev.theta_dof
+        self.theta_q = np.ascontiguousarray(self.dev.theta_qpos, dtype=np.int64)
+        self.theta_v = np.ascontiguousarray(self.dev.theta_dof, dtype=np.int64)
+        self.actuators = np.ascontiguousarray(self.dev.actuators, dtype=np.int64)
+        self.tip_site = int(self.dev.tip_site)
         self.hand_body = m.body(f"{self.role}/hand").id
-        adr = m.sensor(f"{self.role}_contact_force").adr[0]
-        self.force_cols = np.arange(adr, adr + 3)
-        k = 0 if self.role == "master" else 1
-        self.chain = actors.sensor_chains()[k]
-        self.limit = self.params.torque_limit_array
-        self.quantum = torque_quantum(self.params, actors.profiles[k])
+        self.force_adr = int(m.sensor(f"{self.role}_contact_force").adr[0])
+        k_dev = 0 if self.role == "master" else 1
+        self.chain = actors.sensor_chains()[k_dev]
+        self.limit = np.ascontiguousarray(self.params.torque_limit_array, dtype=float)
+        self.quantum = np.ascontiguousarray(torque_quantum(self.params, actors.profiles[k_dev]),
+                                            dtype=float)
+        self.c2, self.c3 = (float(x) for x in closedform.gravity_coefficients(self.params))
         self.coupling: Coupling = COUPLINGS[settings.coupling](settings, self.n, self.h,
                                                                actors.start)
         self.inbox = Inbox(self.n, actors.start)
         self.silence = Silence(settings, self.n, self.h)
         self.watchdog = Watchdog(c.curve)
+        self._watch = (np.array([self.tip_site], dtype=np.int64), np.zeros(self.n, dtype=bool),
+                       watch_geometry(c.curve))
         # The state at the start of a step (true, for the people and the metrics).
         self.theta = np.zeros((self.n, 3))
-        self.tip = self.site_xpos[:, self.dev.tip_site].copy()
+        self.dtheta = np.zeros((self.n, 3))
+        self.tip = self.site_xpos[:, self.tip_site].copy()
         self.tip_prev = self.tip.copy()
         self.vtip = np.zeros((self.n, 3))
         self.f_env = np.zeros((self.n, 3))
+        self.tau_env = np.zeros((self.n, 3))
         self.hand_force = np.zeros((self.n, 3))
         self.tau = np.zeros((self.n, 3))
         # What the side's controller sees and sends: sensed tip position and velocity.
@@ -155,46 +139,41 @@ class _Side:
         """The link's force on this side's tip over the step [N] (after the silence ramp)."""
         self.jac = np.zeros((self.n, 3, 3))
         """The tip Jacobian at the sensed angles."""
-        self._jac_true = np.zeros((self.n, 3, 3))
-        self._lengths = (float(self.params.l1), float(self.params.l2))
-        self._fk = np.zeros((self.n, 3))
+        self._jtf = np.zeros((self.n, 3))
+        self.l1, self.l2 = float(self.params.l1), float(self.params.l2)
 
     def read(self, step: int) -> None:
-        """Step 1: the true state at t = step h and the sensor chain's readings."""
-        self.theta[:] = self.qpos[:, self.theta_q]
-        dtheta = self.qvel[:, self.theta_v]
-        self.tip[:] = self.site_xpos[:, self.dev.tip_site]
-        self.vtip[:] = (self.tip - self.tip_prev) / self.h
-        self.tip_prev[:] = self.tip
-        # The contact sensor reports the force on the other geom: hence the minus.
-        self.f_env[:] = -self.sensordata[:, self.force_cols]
-        l1, l2 = self._lengths
-        _jac_kernel(l1, l2, self.theta, self._jac_true)
-        tau_env = np.einsum("sji,sj->si", self._jac_true, self.f_env)
-        self.chain.read(step, self.theta, dtheta, tau_env)
-        th = self.chain.theta
-        closedform.fk_kernel(l1, l2, th, self.x_sensed)
-        _jac_kernel(l1, l2, th, self.jac)
-        self.v_sensed[:] = np.einsum("sij,sj->si", self.jac, self.chain.dtheta)
+        """Step 1: the true state at t = step h and the sensor chain's readings
+        (:func:`telehaptic_mj.net.kernels.read_kernel`)."""
+        ch = self.chain
+        k.read_kernel(step, self.h, self.l1, self.l2, self.qpos, self.qvel, self.site_xpos,
+                      self.sensordata, self.theta_q, self.theta_v, self.tip_site,
+                      self.force_adr, self.theta, self.dtheta, self.tip, self.tip_prev,
+                      self.vtip, self.f_env, self.tau_env, ch.noise, ch.quantum, ch.alpha,
+                      ch.buf, ch.vel, ch.prev, ch.theta, ch.dtheta, ch.tau_env, self.x_sensed,
+                      self.jac, self.v_sensed)
 
     def apply_and_step(self, step: int) -> SimulationUnstable | None:
-        """Steps 3-4: the motor torques and the hand's force, then the physics."""
-        self.ctrl[:, self.dev.actuators] = self.tau
-        self.xfrc[:, self.hand_body, 0:3] = self.hand_force
-        try:
-            self.batch.step(stage=mujoco.mjtStage.mjSTAGE_VEL.value)
-        except mujoco.batch.SimulationError as exc:
-            return SimulationUnstable(step + 1, f"{self.role} MuJoCo state", str(exc))
+        """Steps 3-4: the motor torques and the hand's force, then the physics
+        (:func:`telehaptic_mj.net.kernels.step_kernel`)."""
+        b = self.batch
+        tips, skip, geometry = self._watch
+        code = k.step_kernel(step, MJB_STEP, b.address, STAGE_VEL, self.tau, self.actuators,
+                             self.hand_force, self.hand_body, self.ctrl, self.xfrc, b.warnings,
+                             self._warned, self.qvel, self.site_xpos, tips, skip, geometry)
+        if code == k.STEP_OK:
+            return None
+        if code == k.STEP_FAILED:
+            bad = b.failed()
+            return SimulationUnstable(step + 1, f"{self.role} MuJoCo state",
+                                      b.error(int(bad[0])) if len(bad) else "failed")
         # A MuJoCo warning (a bad qacc ...) is no error to the batch: MuJoCo resets that
         # simulation to the model's pose and it steps on, so the counts are watched.
-        if warnings_changed(self.batch.warning, self._warned):
-            _, what = new_warnings(self.batch.warning, self._warned)[0]
+        if code == k.STEP_WARNED:
+            _, what = new_warnings(b.warnings, self._warned)[0]
             return SimulationUnstable(step + 1, f"{self.role} MuJoCo state",
                                       f"is bad: MuJoCo raised {what} and reset it")
-        if step % 10 == 0:
-            return self.watchdog.check(step + 1, self.qvel,
-                                       self.site_xpos[:, [self.dev.tip_site]])
-        return None
+        return self.watchdog.check(step + 1, self.qvel, self.site_xpos[:, tips])
 
 
 class MasterSide(_Side):
@@ -212,12 +191,14 @@ class MasterSide(_Side):
         """Step 2: the trainer's hand and the master's torques, from the inbox."""
         self.actors.trainer.force(step, self.tip, self.vtip, self.hand_force)
         r = self.silence.update(step, self.inbox.seq)
-        f = self.coupling.master_force(self.x_sensed, self.v_sensed, self.inbox) * r[:, None]
-        self.link_force[:] = f
-        self.coupling.master_sent(f, self.v_sensed)
-        th = self.chain.theta
-        tau = closedform.gravity(self.params, th) + np.einsum("sji,sj->si", self.jac, f)
-        self.tau[:] = _saturate_quantise(tau, self.limit, self.quantum)
+        c = self.coupling
+        f = c.master_force(self.x_sensed, self.v_sensed, self.inbox)
+        # The force after the silence ramp, booked at the master's port (the coupling's
+        # master_sent, fused) and through J^T with the gravity compensation to the motors.
+        k.master_apply_kernel(self.c2, self.c3, self.jac, f, r, self.chain.theta, self.limit,
+                              self.quantum, self.v_sensed, self.h, c.port_m.e_in,
+                              c.port_m.e_out, c.out_e_port, self._jtf, self.link_force,
+                              self.tau)
 
 
 class SlaveSide(_Side):
@@ -228,13 +209,17 @@ class SlaveSide(_Side):
     def __init__(self, actors: Actors, settings: LinkSettings) -> None:
         super().__init__(actors, settings)
         self.controller = actors.make_controller()
+        self._controller_args = self.controller.kernel_args()
         self.theta_ref = np.zeros((self.n, 3))
         self.theta_ref_prev = closedform.ik(self.params, np.broadcast_to(actors.start,
                                                                           (self.n, 3)))
         self.dtheta_ref = np.zeros((self.n, 3))
         self.alpha = self.chain.alpha
-        self.kp = np.asarray(actors.config.gains.kp, dtype=float)
-        self._ik = closedform.IKKernel(self.params, self.n)
+        self.kp = np.ascontiguousarray(self.controller.kp, dtype=float)
+        self._stiffness = np.zeros((self.n, 3, 3))
+        self._servo_force = np.zeros((self.n, 3))
+        self._rest = np.zeros((self.n, 3))
+        self._scratch = np.zeros((3, 3))
         check_predict(settings)
         self.sends_model = settings.predict == "model" and actors.config.compensation == "rls"
         """Whether the packets carry the RLS filters' coefficients, one joint per step in
@@ -243,9 +228,11 @@ class SlaveSide(_Side):
 
     def _tip_stiffness(self) -> np.ndarray:
         """The servo's stiffness at the tip, J^-T Kp J^-1 (n_sim, 3, 3) [N/m], at the sensed
-        pose (Kp alone: the compensator's correction is not a spring)."""
-        jinv = np.linalg.inv(self.jac)
-        return np.swapaxes(jinv, -1, -2) @ (self.kp[:, None] * jinv)
+        pose (Kp alone: the compensator's correction is not a spring), for the couplings
+        that use it (:attr:`telehaptic_mj.net.couplings.Coupling.uses_stiffness`)."""
+        if self.coupling.uses_stiffness:
+            closedform.tip_stiffness_kernel(self.jac, self.kp, self._scratch, self._stiffness)
+        return self._stiffness
 
     def compute(self, step: int) -> None:
         """Step 2: the trainee's hand and the slave's torques, from the inbox."""
@@ -254,35 +241,24 @@ class SlaveSide(_Side):
         self.inbox.update_age(step * self.h, self.settings.playout)
         c = self.coupling
         x_ref = c.slave_reference(self.x_sensed, self.inbox, self._tip_stiffness())
-        self._ik(x_ref, self.theta_ref)
-        # The reference rate as the one-process loop makes it: the backward difference of
-        # the reference angles through the sensors' low-pass filter.
-        raw = (self.theta_ref - self.theta_ref_prev) / self.h if step > 0 else 0.0
-        if not c.reference_rate:
-            self.dtheta_ref[:] = 0.0
-        elif self.alpha > 0.0:
-            self.dtheta_ref += self.alpha * (raw - self.dtheta_ref)
-        else:
-            self.dtheta_ref[:] = raw
-        self.theta_ref_prev[:] = self.theta_ref
+        # The servo as the one-process loop's (the reference rate the backward difference
+        # of the reference angles through the sensors' low-pass filter), and the link's
+        # force at the tip, F = J^-T (tau - N); a singular pose gives none.
         ch = self.chain
-        tau = self.controller.command(self.theta_ref, self.dtheta_ref, ch.theta, ch.dtheta,
-                                      ch.tau_env)
-        grav = closedform.gravity(self.params, ch.theta)
-        # The link's force at the tip, F = J^-T (tau - N); a singular pose gives none.
-        jt = np.swapaxes(self.jac, -1, -2)
-        singular = np.abs(np.linalg.det(jt)) < closedform.SINGULAR_DET
-        jt = np.where(singular[:, None, None], np.eye(3), jt)
-        f = np.linalg.solve(jt, (tau - grav)[..., None])[..., 0]
-        f[singular] = 0.0
-        f2 = c.slave_force(f, self.v_sensed, self.inbox) * r[:, None]
-        if f2 is f or (np.array_equal(f2, f) and np.all(r == 1.0)):
-            self.tau[:] = tau  # the servo's own command, exactly as the one-process loop
-        else:
-            t = grav + np.einsum("sji,sj->si", self.jac, f2)
-            self.tau[:] = _saturate_quantise(t, self.limit, self.quantum)
-        self.link_force[:] = f2
-        c.slave_sent(f2, self.v_sensed)
+        f = self._servo_force
+        tau = k.slave_servo_kernel(step, self.h, self.l1, self.l2, self.c2, self.c3,
+                                   self.alpha, c.reference_rate, x_ref, self.theta_ref,
+                                   self.theta_ref_prev, self.dtheta_ref,
+                                   self._controller_args, ch.theta, ch.dtheta, ch.tau_env,
+                                   self.jac, self._scratch, self._rest, f)
+        f2 = c.slave_force(f, self.v_sensed, self.inbox)
+        # The torques, and the link's force booked at the slave's port and sent (the
+        # coupling's slave_sent, fused; then what the coupling keeps of it).
+        k.slave_apply_kernel(self.c2, self.c3, self.jac, f, f2, r, ch.theta, self.limit,
+                             self.quantum, tau, self.v_sensed, self.h, c.port_s.e_in,
+                             c.port_s.e_out, c.out_e_port, c.out_f, self._jtf,
+                             self.link_force, self.tau)
+        c.slave_kept(self.link_force)
         if self.sends_model:
             coef = self.controller.compensator.coefficients()[:, step % 3]
             c.out_w[:] = coef[:, :3]

@@ -13,7 +13,8 @@ Clocks:
   the slave's step j - 1). Over a FIFO socket (loopback) this reproduces
   :func:`telehaptic_mj.net.lockstep.run_lockstep` bit for bit.
 * ``paced`` — wall clock: step j starts at t0 + j h (sleep, then a short spin), with
-  whatever has arrived; the report holds the achieved rate and the period's jitter.
+  whatever has arrived; the report holds the achieved rate and the period's median, 99th
+  percentile and jitter. Each side warms up (:func:`warm_up`) before its clock starts.
 
 A peer that stays silent for ``peer_timeout`` wall seconds (before its first tick:
 :data:`HANDSHAKE_TIMEOUT`, as its first step compiles) is lost: the side goes on in
@@ -32,7 +33,7 @@ from typing import Any
 
 import numpy as np
 
-from telehaptic_mj.engine.actors import Actors
+from telehaptic_mj.engine.actors import Actors, build_actors
 from telehaptic_mj.errors import HandshakeRefused, PeerLost
 from telehaptic_mj.net import packet as pk
 from telehaptic_mj.net.channel import ChannelModel
@@ -83,7 +84,14 @@ class SideReport:
     """The step at which the peer was found lost (None: it stayed)."""
     rate_hz: float | None = None
     period_jitter_ms: float | None = None
+    period_p50_ms: float | None = None
+    """The median period between step starts (paced clock) [ms]."""
+    period_p99_ms: float | None = None
+    """Its 99th percentile [ms]."""
     max_late_ms: float | None = None
+    cpu_per_step_us: float | None = None
+    """The process's CPU time over the loop per step [us] (the side's step, the packets,
+    the socket and the log; the warm-up before it excluded)."""
     trace: dict[str, np.ndarray] = field(default_factory=dict)
     failure: str | None = None
 
@@ -154,6 +162,7 @@ def run_side(
     seed = actors.config.seeds[0]
     master = role == "master"
     side = MasterSide(actors, settings) if master else SlaveSide(actors, settings)
+    warm_up(role, actors, settings)
     expect = pk.SLAVE_STATE if master else pk.MASTER_STATE
     reader = pk.Reader(expect, playout=int(round(settings.playout / h)))
     peer = _handshake(sock, role, digest, peer, reader)
@@ -170,6 +179,7 @@ def run_side(
     failure = None
     starts = np.zeros(n_steps)
     sock.settimeout(None)
+    cpu0 = time.process_time()
     t0 = time.perf_counter()
     i = 0
     for i in range(n_steps):
@@ -224,6 +234,7 @@ def run_side(
                 i - lost_at > int(round((settings.silence + settings.ramp) / h)):
             break
     done = i + 1
+    cpu = time.process_time() - cpu0
     for _ in range(3):
         _send(sock, pk.encode_bye(done), peer)
     periods = np.diff(starts[:done])
@@ -231,12 +242,32 @@ def run_side(
         role=role, clock=clock, steps_done=done, sent=sent, counts=reader.counts.as_dict(),
         events=[(int(a), int(b), e) for a, b, e in side.silence.events], peer_lost_at=lost_at,
         trace={k: v[:done] for k, v in log.items()}, failure=failure,
+        cpu_per_step_us=1e6 * cpu / done,
     )
     if clock == "paced" and done > 1:
         rep.rate_hz = float(1.0 / periods.mean())
         rep.period_jitter_ms = float(1e3 * periods.std())
+        p50, p99 = np.percentile(periods, [50.0, 99.0])
+        rep.period_p50_ms, rep.period_p99_ms = float(1e3 * p50), float(1e3 * p99)
         rep.max_late_ms = float(1e3 * (starts[:done] - (t0 + np.arange(done) * h)).max())
     return rep
+
+
+WARM_UP_STEPS = 3
+"""Steps a throwaway side takes before the clock starts (:func:`warm_up`)."""
+
+
+def warm_up(role: str, actors: Actors, settings: LinkSettings) -> None:
+    """Load (or compile) every kernel of a side's step before the clock starts: a throwaway
+    side of ``role`` on actors of its own (built from ``actors``' configuration, so the run's
+    are untouched) takes :data:`WARM_UP_STEPS` steps with no peer, so that the run's first
+    step costs what the others do."""
+    own = build_actors(actors.config)
+    side = MasterSide(own, settings) if role == "master" else SlaveSide(own, settings)
+    for i in range(WARM_UP_STEPS):
+        side.read(i)
+        side.compute(i)
+        side.apply_and_step(i)
 
 
 def _send(sock: socket.socket, data: bytes, peer: tuple[str, int]) -> None:

@@ -1,7 +1,7 @@
 """The Z-width of a PHANToM: which virtual walls (K, B) it renders passively, stably or not.
 
 * :class:`ZWidthSettings` — one device's grid of walls and how they are rendered;
-* :func:`run_zwidth` — every grid point as one row of one ``mujoco.batch`` (a
+* :func:`run_zwidth` — every grid point as one row of one MuJoCo C batch (a
   :class:`ZWidthResult`);
 * :func:`tip_damping`, :func:`colgate_stiffness` — the device's physical damping at the tip
   and Colgate & Schenkel's passivity bound;
@@ -21,13 +21,10 @@ from collections.abc import Callable
 from dataclasses import dataclass, field
 
 import mujoco
-import mujoco.batch
 import numpy as np
 import numpy.typing as npt
 
-from telehaptic_mj.backend.cbatch import new_warnings, warning_totals, warnings_changed
-from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.control.coupling import saturate_quantise
+from telehaptic_mj.backend.cbatch import CBatch, new_warnings, warning_totals, warnings_changed
 from telehaptic_mj.control.sensing import (
     SensorChain,
     SensorProfile,
@@ -40,6 +37,7 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import hinge_angles
 from telehaptic_mj.devices.params import DEVICES, DeviceParams
 from telehaptic_mj.errors import OptionError
+from telehaptic_mj.studies.wall import physics_kernel, wall_kernel
 from telehaptic_mj.world.hands import HandImpedance
 
 SENSINGS = ("realistic", "unquantised", "ideal")
@@ -262,138 +260,6 @@ def colgate_stiffness(b: float, period: float, damping: npt.ArrayLike = 0.0,
     return excess / (0.5 * period + delay)
 
 
-@njit(cache=True)
-def _wall_kernel(
-    l1: float, l2: float, c2: float, c3: float,
-    normal: np.ndarray, origin: np.ndarray,
-    k_wall: np.ndarray, b_wall: np.ndarray, off: np.ndarray,
-    limit: np.ndarray, quantum: np.ndarray,
-    theta: np.ndarray, dtheta: np.ndarray,
-    act: np.ndarray, ctrl: np.ndarray, tau_wall: np.ndarray,
-) -> None:
-    """One servo sample for (n_sim,) rows: the wall's force from the sensed angles
-    ``theta`` and estimated rates ``dtheta`` (n_sim, 3).
-
-    Penetration d = n . (fk(theta) - origin), normal rate v = n . J(theta) dtheta; inside
-    (d > 0) the force is F = -(K d + B v) n, outside 0; the motors get
-    tau = sat_dac(N(theta) + J^T F) (gravity compensation at the sensed angles, as the
-    loop's), held as ``ctrl`` over the sample; ``tau_wall`` = tau - N(theta) is the
-    wall's share, whose work the accounting sums. Rows with ``off`` render no wall."""
-    for a in range(theta.shape[0]):
-        t1, t2, t3 = theta[a, 0], theta[a, 1], theta[a, 2]
-        s1, c1, s2, cc2 = np.sin(t1), np.cos(t1), np.sin(t2), np.cos(t2)
-        s3, cc3 = np.sin(t3), np.cos(t3)
-        rho = l1 * cc2 + l2 * s3
-        # J rows (dp/dtheta), as closedform.jac_tip.
-        j00, j01, j02 = c1 * rho, -l1 * s1 * s2, l2 * s1 * cc3
-        j10, j11, j12 = 0.0, l1 * cc2, l2 * s3
-        j20, j21, j22 = -s1 * rho, -l1 * c1 * s2, l2 * c1 * cc3
-        px = s1 * rho
-        py = l2 - l2 * cc3 + l1 * s2
-        pz = -l1 + c1 * rho
-        d = (normal[0] * (px - origin[0]) + normal[1] * (py - origin[1])
-             + normal[2] * (pz - origin[2]))
-        w0, w1, w2 = dtheta[a, 0], dtheta[a, 1], dtheta[a, 2]
-        v = (normal[0] * (j00 * w0 + j01 * w1 + j02 * w2)
-             + normal[1] * (j10 * w0 + j11 * w1 + j12 * w2)
-             + normal[2] * (j20 * w0 + j21 * w1 + j22 * w2))
-        f = 0.0
-        if d > 0.0 and not off[a]:
-            f = -(k_wall[a] * d + b_wall[a] * v)
-        fx, fy, fz = f * normal[0], f * normal[1], f * normal[2]
-        g = (0.0, c2 * cc2, c3 * s3)
-        tw = (j00 * fx + j10 * fy + j20 * fz,
-              j01 * fx + j11 * fy + j21 * fz,
-              j02 * fx + j12 * fy + j22 * fz)
-        for j in range(3):
-            t = saturate_quantise(g[j] + tw[j], limit[j], quantum[j])
-            ctrl[a, act[j]] = t
-            tau_wall[a, j] = t - g[j]
-
-
-@njit(cache=True)
-def _physics_kernel(
-    step: int, h: float, early_steps: int, late_from: int,
-    qpos: np.ndarray, qvel: np.ndarray, site_xpos: np.ndarray,
-    theta_q: np.ndarray, theta_v: np.ndarray, tip: int, hand: int,
-    damping: np.ndarray, normal: np.ndarray, origin: np.ndarray,
-    k_wall: np.ndarray, eta: float,
-    push: float, k_hand: float, b_hand: float,
-    theta_prev: np.ndarray, tip_prev: np.ndarray, tau_wall: np.ndarray,
-    acc: np.ndarray, flag: np.ndarray, off: np.ndarray, xfrc: np.ndarray,
-) -> None:
-    """After physics step ``step``: the energy accounting, the watch, and the hand's force
-    for the next step, for (n_sim,) rows.
-
-    ``acc`` (n_sim, 9) accumulates: 0 W, the wall's work on the device,
-    sum tau_wall . (theta+ - theta) [J] (the held torque and the true motion); 1 D, the
-    joints' viscous dissipation sum h sum_j c_j dq_j+^2 [J] (implicit damping acts with the
-    end-of-step rate, and dq = h dq+, so this is exact); 2 the largest
-    G - eta D seen, G = W + K max(d, 0)^2 / 2 - D the energy the wall generated beyond what
-    it stores and the damping dissipated [J]; 3 the most energy the wall held, max(-W) [J];
-    4, 5 the sums of the true normal tip speed squared over the first and last windows;
-    6, 7 the least and largest true penetration d [m]; 8 the largest |dq| [rad/s].
-    ``flag`` (n_sim,) int: why a row left the test (0: it did not); a flagged row's wall
-    is switched off (``off``) so that it cannot disturb the batch.
-
-    The hand: F = push n + K_h (origin - x) - B_h v on the tip (its mass is the scene's,
-    welded there), v the backward difference of the tip positions; applied as
-    ``xfrc_applied`` on the hand body, whose centre of mass is the tip."""
-    for a in range(qpos.shape[0]):
-        w = 0.0
-        dis = 0.0
-        top = 0.0
-        for j in range(3):
-            q = qpos[a, theta_q[j]]
-            w += tau_wall[a, j] * (q - theta_prev[a, j])
-            theta_prev[a, j] = q
-        for k in range(qvel.shape[1]):
-            dq = qvel[a, k]
-            dis += damping[k] * dq * dq
-            if abs(dq) > top:
-                top = abs(dq)
-        acc[a, 0] += w
-        acc[a, 1] += h * dis
-        d = 0.0
-        vn = 0.0
-        for c in range(3):
-            x = site_xpos[a, tip, c]
-            v = (x - tip_prev[a, c]) / h
-            tip_prev[a, c] = x
-            d += normal[c] * (x - origin[c])
-            vn += normal[c] * v
-            # The hand's force for the next step, written now: nothing below reads xfrc.
-            xfrc[a, hand, c] = push * normal[c] + k_hand * (origin[c] - x) - b_hand * v
-        dd = d if d > 0.0 else 0.0
-        g = acc[a, 0] + 0.5 * k_wall[a] * dd * dd - acc[a, 1]
-        excess = g - eta * acc[a, 1]
-        if excess > acc[a, 2]:
-            acc[a, 2] = excess
-        if -acc[a, 0] > acc[a, 3]:
-            acc[a, 3] = -acc[a, 0]
-        if step < early_steps:
-            acc[a, 4] += vn * vn
-        if step >= late_from:
-            acc[a, 5] += vn * vn
-        if d < acc[a, 6]:
-            acc[a, 6] = d
-        if d > acc[a, 7]:
-            acc[a, 7] = d
-        if top > acc[a, 8]:
-            acc[a, 8] = top
-        if flag[a] == 0:
-            if not (np.isfinite(d) and np.isfinite(top)):
-                flag[a] = 1
-            elif top > 50.0:
-                flag[a] = 2
-            elif d > 0.010:
-                flag[a] = 3
-            elif d < -0.002:
-                flag[a] = 4
-            if flag[a] != 0:
-                off[a] = True
-
-
 @dataclass
 class ZWidthResult:
     """Every grid point of one device, rows in the order (B outer, K inner)."""
@@ -470,15 +336,17 @@ def run_zwidth(
     progress: Callable[[int, int], None] | None = None,
     record: bool = False,
 ) -> ZWidthResult:
-    """Render every wall of the grid on the device, one row of one ``mujoco.batch`` each.
+    """Render every wall of the grid on the device, one row of one MuJoCo C batch
+    (:class:`telehaptic_mj.backend.cbatch.CBatch`) each.
 
     Per servo sample (period T): the sensor chain
     (:class:`telehaptic_mj.control.sensing.SensorChain`) reads the true angles and rates,
     the wall's force comes from the sensed position and estimated rate and goes to the
     motors as tau = J^T F with the gravity compensation, saturated and rounded by the DAC
-    (:func:`_wall_kernel`), held for the sample; the physics steps under it with the hand
-    pushing (:func:`_physics_kernel`). No MuJoCo contact is involved: the implicit contact
-    solve would be stable for any K and B.
+    (:func:`telehaptic_mj.studies.wall.wall_kernel`), held for the sample; the physics
+    steps under it with the hand pushing (:func:`telehaptic_mj.studies.wall.physics_kernel`).
+    No MuJoCo contact is involved: the implicit contact solve would be stable for any K and
+    B.
 
     Energy balance of the wall's port, over the run: with F_k held over each step and the
     true normal motion d, W = sum F_k . dx, and for a spring inside the wall
@@ -509,7 +377,7 @@ def run_zwidth(
     samples = int(round(s.duration * s.rate))
     steps = samples * hold
 
-    batch = mujoco.batch.Batch(model, n, nthread, persistent=True)
+    batch = CBatch(model, n, nthread)
     qpos = batch.bind("qpos")
     qvel = batch.bind("qvel")
     ctrl = batch.bind("ctrl")
@@ -518,8 +386,8 @@ def run_zwidth(
     qpos[:] = hinge_angles(np.asarray(s.theta0, float))
     qvel[:] = 0.0
     stage_vel = mujoco.mjtStage.mjSTAGE_VEL.value
-    batch.forward(stage=stage_vel)
-    warned = warning_totals(batch.warning)  # MuJoCo's warnings so far, per row
+    batch.forward(stage_vel)
+    warned = warning_totals(batch.warnings)  # MuJoCo's warnings so far, per row
 
     joints = [model.joint(f"theta{i}") for i in (1, 2, 3)]
     theta_q = np.array([j.qposadr[0] for j in joints])
@@ -561,20 +429,18 @@ def run_zwidth(
         np.take(qpos, theta_q, axis=1, out=theta)
         np.take(qvel, theta_v, axis=1, out=dtheta)
         chain.read(k, theta, dtheta, zeros)
-        _wall_kernel(p.l1, p.l2, c2, c3, normal, origin, k_wall, b_wall, off, limit, quantum,
+        wall_kernel(p.l1, p.l2, c2, c3, normal, origin, k_wall, b_wall, off, limit, quantum,
                      chain.theta, chain.dtheta, act, ctrl, tau_wall)
         for _ in range(hold):
-            try:
-                batch.step(stage=stage_vel)
-            except mujoco.batch.SimulationError:
+            if batch.step(stage_vel):
                 _stop_failed_rows(batch, n, flag, off, qpos, qvel, s)
             # A warning (a bad qacc ...) is no error to the batch: MuJoCo resets the row to
             # the model's pose and steps on; such a row is unstable as surely.
-            if warnings_changed(batch.warning, warned):
+            if warnings_changed(batch.warnings, warned):
                 reset = np.zeros(n, dtype=bool)
-                reset[[a for a, _ in new_warnings(batch.warning, warned)]] = True
+                reset[[a for a, _ in new_warnings(batch.warnings, warned)]] = True
                 _stop_failed_rows(batch, n, flag, off, qpos, qvel, s, reset)
-            _physics_kernel(step, h, early_steps, late_from, qpos, qvel, site_xpos, theta_q,
+            physics_kernel(step, h, early_steps, late_from, qpos, qvel, site_xpos, theta_q,
                             theta_v, tip, hand, damping, normal, origin, k_wall,
                             ENERGY_TOLERANCE, s.push, hand_k, hand_b, theta_prev, tip_prev,
                             tau_wall, acc, flag, off, xfrc)
@@ -605,13 +471,14 @@ def run_zwidth(
     )
 
 
-def _stop_failed_rows(batch: mujoco.batch.Batch, n: int, flag: np.ndarray, off: np.ndarray,
+def _stop_failed_rows(batch: CBatch, n: int, flag: np.ndarray, off: np.ndarray,
                       qpos: np.ndarray, qvel: np.ndarray, s: ZWidthSettings,
                       warned: np.ndarray | None = None) -> None:
     """Rows MuJoCo refused to step (an error), or that it reset after a warning
     (``warned`` (n,) bool): flagged, their wall off, put back at the probe pose at rest so
     that the batch goes on."""
-    bad = [a for a in range(n) if batch.error(a) or (warned is not None and warned[a])]
+    failed = set(batch.failed().tolist())
+    bad = [a for a in range(n) if a in failed or (warned is not None and warned[a])]
     for a in bad:
         if flag[a] == 0:
             flag[a] = 5

@@ -22,6 +22,7 @@ from dataclasses import dataclass, field
 import numpy as np
 import numpy.typing as npt
 
+from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.world.spline import cubic_spline_coefficients
 
@@ -299,19 +300,46 @@ def quat_to_mat(q: npt.ArrayLike) -> np.ndarray:
     )
 
 
+@njit(cache=True)
+def torus_distance(r0: float, r1: float, r2: float, a0: float, a1: float, a2: float,
+                   major_radius: float, minor_radius: float) -> float:
+    """Signed distance [m] of one point ``r`` (relative to the torus centre) from a torus of
+    unit axis ``a``: the distance to the ring circle, hypot(|r - (r.a) a| - R, r.a), minus
+    the tube radius (negative inside the tube's material). Compiled: the one copy that
+    :func:`torus_sdf` and the watchdog's pre-check
+    (:func:`telehaptic_mj.engine.watchdog.watch_kernel`) use."""
+    along = r0 * a0 + r1 * a1 + r2 * a2
+    q0, q1, q2 = r0 - along * a0, r1 - along * a1, r2 - along * a2
+    radial = math.sqrt(q0 * q0 + q1 * q1 + q2 * q2)
+    return math.hypot(radial - major_radius, along) - minor_radius
+
+
+@njit(cache=True)
+def _torus_sdf_kernel(rel: np.ndarray, axis: np.ndarray, major_radius: float,
+                      minor_radius: float, out: np.ndarray) -> None:
+    """:func:`torus_distance` of the points ``rel`` (n, 3) from tori of axes ``axis``
+    (n, 3) into ``out`` (n,) [m]."""
+    for a in range(rel.shape[0]):
+        out[a] = torus_distance(rel[a, 0], rel[a, 1], rel[a, 2], axis[a, 0], axis[a, 1],
+                                axis[a, 2], major_radius, minor_radius)
+
+
 def torus_sdf(
     rel: npt.ArrayLike, axis: npt.ArrayLike, major_radius: float, minor_radius: float
 ) -> np.ndarray:
-    """Signed distance [m] from points to tori (negative inside the tube's material).
+    """Signed distance [m] from points to tori (negative inside the tube's material),
+    :func:`torus_distance` over the leading axes.
 
     ``rel`` (..., 3): points relative to the torus centre; ``axis`` (..., 3): unit torus axes
     (broadcast against ``rel``). Distance to the ring circle minus the tube radius.
     """
-    rel = np.asarray(rel, dtype=float)
-    axis = np.asarray(axis, dtype=float)
-    along = np.sum(rel * axis, axis=-1)
-    radial = np.linalg.norm(rel - along[..., None] * axis, axis=-1)
-    return np.hypot(radial - major_radius, along) - minor_radius
+    rel, axis = np.broadcast_arrays(np.asarray(rel, dtype=float), np.asarray(axis, dtype=float))
+    shape = rel.shape[:-1]
+    flat_rel = np.ascontiguousarray(rel.reshape(-1, 3))
+    flat_axis = np.ascontiguousarray(axis.reshape(-1, 3))
+    out = np.empty(flat_rel.shape[0])
+    _torus_sdf_kernel(flat_rel, flat_axis, float(major_radius), float(minor_radius), out)
+    return out.reshape(shape)
 
 
 def torus_ring(
