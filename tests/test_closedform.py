@@ -259,3 +259,66 @@ def test_compiled_ik_kernel_equals_the_closed_form_ik(device_params):
     out = np.empty_like(pos)
     cf.IKKernel(p, len(pos))(pos, out)
     np.testing.assert_allclose(out, cf.ik(p, pos), rtol=0, atol=1e-12)
+
+
+# --- the compiled kernels: one copy of FK, the Jacobian, J^T F and J^-T tau ---------------
+
+
+def test_the_batched_jacobian_kernel_is_the_jacobian_of_the_fk_kernel(device_params):
+    p = device_params
+    theta = _poses(p, 300, seed=3)
+    out = np.empty((len(theta), 3, 3))
+    cf.jac_tip_kernel(p.l1, p.l2, theta, out)
+
+    def fk_compiled(th: np.ndarray) -> np.ndarray:
+        x = np.empty(th.shape)
+        cf.fk_kernel(p.l1, p.l2, np.ascontiguousarray(th), x)
+        return x
+
+    assert np.allclose(out, _central_difference(fk_compiled, theta), rtol=0, atol=1e-9)
+    assert np.array_equal(cf.jac_tip(p, theta), out)  # the numpy API is the kernel
+    assert np.array_equal(cf.fk(p, theta), fk_compiled(theta))
+
+
+def test_tip_torque_kernel_is_the_transpose_of_the_jacobian_kernel(device_params):
+    p = device_params
+    rng = np.random.default_rng(4)
+    theta = _poses(p, 300, seed=4)
+    force = rng.normal(size=(len(theta), 3))
+    jac = cf.jac_tip(p, theta)
+    a, b = np.empty_like(force), np.empty_like(force)
+    cf.tip_torque_kernel(p.l1, p.l2, theta, force, a)
+    cf.transpose_times_kernel(jac, force, b)
+    assert np.array_equal(a, b)
+    assert np.allclose(a, np.einsum("sji,sj->si", jac, force), rtol=0, atol=1e-14)
+
+
+def test_tip_force_kernel_inverts_j_transpose_and_gives_none_at_a_singular_pose(device_params):
+    p = device_params
+    rng = np.random.default_rng(5)
+    theta = _poses(p, 300, seed=5)
+    force = rng.normal(size=(len(theta), 3))
+    tau = np.empty_like(force)
+    cf.tip_torque_kernel(p.l1, p.l2, theta, force, tau)
+    jac = cf.jac_tip(p, theta)
+    back = np.empty_like(force)
+    cf.tip_force_kernel(jac, tau, 0.0, np.zeros((3, 3)), back)
+    assert np.allclose(back, force, rtol=0, atol=1e-8)
+    assert np.allclose(back, cf.tip_force(p, theta, tau), rtol=0, atol=1e-8)
+    # Arm and forearm lined up (theta3 - theta2 = pi/2, the fully stretched arm): det J = 0.
+    stretched = np.array([[0.1, 0.2, 0.2 + np.pi / 2]])
+    one = np.empty((1, 3))
+    cf.tip_force_kernel(cf.jac_tip(p, stretched), np.ones((1, 3)), 0.0, np.zeros((3, 3)), one)
+    assert np.array_equal(one, np.zeros((1, 3)))
+
+
+def test_tip_stiffness_kernel_is_j_inverse_transpose_kp_j_inverse(device_params):
+    p = device_params
+    theta = _poses(p, 100, seed=6)
+    kp = np.random.default_rng(6).uniform(10.0, 50.0, size=(len(theta), 3))
+    jac = cf.jac_tip(p, theta)
+    out = np.empty((len(theta), 3, 3))
+    cf.tip_stiffness_kernel(jac, kp, np.zeros((3, 3)), out)
+    jinv = np.linalg.inv(jac)
+    want = np.swapaxes(jinv, -1, -2) @ (kp[:, :, None] * jinv)
+    assert np.allclose(out, want, rtol=1e-9, atol=0)

@@ -595,3 +595,33 @@ def test_fuzzed_curve_files_load_or_fail_with_a_clean_one_line_error(tmp_path: P
             msg = str(err)
             assert msg.startswith(f"{path}: field '") and "\n" not in msg, msg
     assert failed > 150  # most mutations are caught (some, e.g. a 3x scale, may be valid)
+
+
+def test_the_watchdogs_torus_depth_is_the_curves_torus_distance() -> None:
+    from telehaptic_mj.engine.watchdog import watch_geometry, watch_kernel
+    from telehaptic_mj.world.curves import torus_distance
+
+    rng = np.random.default_rng(7)
+    rel = rng.normal(scale=0.01, size=(50, 3))
+    axis = rng.normal(size=(50, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    want = np.array([torus_distance(*r, *a, 0.009, 0.003) for r, a in zip(rel, axis, strict=True)])
+    assert np.array_equal(torus_sdf(rel, axis, 0.009, 0.003), want)
+
+    class Tori:  # one torus at the origin, as watch_geometry reads a curve
+        primitive = "torus"
+        centres = np.zeros((1, 3))
+        tangents = np.array([[0.0, 0.0, 1.0]])
+        radius, major_radius, minor_radius = None, 0.05, 0.02
+
+    geometry = watch_geometry(Tori())
+    tip_r = geometry[-1]
+    qvel = np.zeros((1, 3))
+    tips = np.array([0])
+    skip = np.zeros(1, dtype=bool)
+    # Tips just past and just short of the watchdog's penetration bound, in the ring's plane.
+    for depth, flagged in ((0.0101, True), (0.0099, False)):
+        d = tip_r - depth  # the torus distance of the tip's centre
+        x = np.array([[[0.05 + 0.02 + d, 0.0, 0.0]]])
+        assert np.isclose(torus_distance(*x[0, 0], 0.0, 0.0, 1.0, 0.05, 0.02), d)
+        assert watch_kernel(qvel, x, tips, skip, geometry) == flagged

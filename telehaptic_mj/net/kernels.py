@@ -27,6 +27,8 @@ from telehaptic_mj.control.sensing import _sense_kernel as sense_kernel
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.engine.drive import _rate_kernel as rate_kernel
 from telehaptic_mj.engine.watchdog import WATCH_EVERY, watch_kernel
+from telehaptic_mj.world.hands import _impedance_kernel as impedance_kernel
+from telehaptic_mj.world.hands import slave_hand_kernel
 
 STEP_OK, STEP_FAILED, STEP_WATCH, STEP_WARNED = 0, 1, 2, 3
 """What :func:`step_kernel` returns: stepped; ``mjb_step`` failed; the watchdog's pre-check
@@ -152,6 +154,40 @@ def slave_torque_kernel(c2: float, c3: float, jac: np.ndarray, servo_force: np.n
         if own:
             for j in range(3):
                 tau[a, j] = tau_servo[a, j]
+
+
+@njit(cache=True)
+def master_hand_kernel(
+    step: int, trainer: tuple, tip: np.ndarray, vtip: np.ndarray, hand_force: np.ndarray,
+    seq: np.ndarray, limit: int, rate: float, seq_seen: np.ndarray, last_new: np.ndarray,
+    silent: np.ndarray, factor: np.ndarray, event: np.ndarray,
+) -> int:
+    """The master's step 2 before the coupling: the trainer's hand on the true tip
+    (:func:`telehaptic_mj.world.hands._impedance_kernel`, ``trainer`` from
+    :meth:`telehaptic_mj.world.hands.TrainerHand.kernel_args`) and the silence ramp
+    (:func:`silence_kernel`, whose count it returns)."""
+    k_hand, b_hand, target, target_vel, c0 = trainer
+    r = step - c0
+    impedance_kernel(k_hand, b_hand, target[r], target_vel[r], tip, vtip, hand_force)
+    return silence_kernel(step, seq, limit, rate, seq_seen, last_new, silent, factor, event)
+
+
+@njit(cache=True)
+def slave_hand_inbox_kernel(
+    step: int, trainee: tuple, tip: np.ndarray, vtip: np.ndarray, f_env: np.ndarray,
+    hand_force: np.ndarray, seq: np.ndarray, limit: int, rate: float, seq_seen: np.ndarray,
+    last_new: np.ndarray, silent: np.ndarray, factor: np.ndarray, event: np.ndarray,
+    now: float, playout: float, timestamp: np.ndarray, longest: float, age: np.ndarray,
+) -> int:
+    """The slave's step 2 before the coupling: the trainee's hand on the true tip
+    (:func:`telehaptic_mj.world.hands.slave_hand_kernel`, ``trainee`` from
+    :meth:`telehaptic_mj.world.hands.TraineeHand.kernel_args`), the silence ramp
+    (:func:`silence_kernel`, whose count it returns) and the inbox's age
+    (:func:`age_kernel`)."""
+    slave_hand_kernel(step, trainee, tip, vtip, f_env, hand_force)
+    n = silence_kernel(step, seq, limit, rate, seq_seen, last_new, silent, factor, event)
+    age_kernel(now, playout, seq, timestamp, longest, age)
+    return n
 
 
 @njit(cache=True)

@@ -12,7 +12,11 @@ Each side has its own copy of the virtual environment (the curve's geoms in its 
 its own sensing chain (:mod:`telehaptic_mj.control.sensing`); it acts on the latest state
 from its peer (:class:`telehaptic_mj.net.couplings.Inbox`) and fills the next packet's
 fields (``x``, ``v`` and the coupling's ``out_*``). Every array has a leading axis of
-simulations (one ``mujoco.batch`` per side).
+simulations (one MuJoCo C batch per side, :class:`telehaptic_mj.backend.cbatch.CBatch`).
+
+A step is compiled as the one-process loop's (:mod:`telehaptic_mj.net.kernels`, which call
+the engine's component kernels): read (one call), the hand and the silence ramp (one), the
+coupling's own method, the servo or the master's torques (one or two), ``mjb_step`` (one).
 """
 
 from __future__ import annotations
@@ -28,7 +32,13 @@ from telehaptic_mj.engine.drive import STAGE_VEL
 from telehaptic_mj.engine.watchdog import Watchdog, watch_geometry
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.net import kernels as k
-from telehaptic_mj.net.couplings import COUPLINGS, Coupling, Inbox, LinkSettings
+from telehaptic_mj.net.couplings import (
+    COUPLINGS,
+    MAX_EXTRAPOLATION,
+    Coupling,
+    Inbox,
+    LinkSettings,
+)
 from telehaptic_mj.net.predict import SlavePredictor, check_predict
 from telehaptic_mj.world.scene import HandMass, build_scene, set_pose
 
@@ -53,16 +63,22 @@ class Silence:
         self.seq_seen = np.full(n_sim, -1, dtype=np.int64)
         self.silent = np.zeros(n_sim, dtype=bool)
         self.events: list[tuple[int, int, str]] = []
-        self._event = np.zeros(n_sim, dtype=np.int64)
+        self.event = np.zeros(n_sim, dtype=np.int64)
+        """Each simulation's event of the latest step (0 none, 1 up, 2 silent, 3 resumed)."""
 
     def update(self, step: int, seq: np.ndarray) -> np.ndarray:
         """The factor (n_sim,) at ``step`` given the newest accepted ``seq`` (n_sim,) per
-        simulation (:func:`telehaptic_mj.net.kernels.silence_kernel`)."""
+        simulation (:func:`telehaptic_mj.net.kernels.silence_kernel`; the sides call it
+        fused with their hands')."""
         if k.silence_kernel(step, seq, self.limit, self.rate, self.seq_seen, self.last_new,
-                            self.silent, self.factor, self._event):
-            for a in np.flatnonzero(self._event):
-                self.events.append((step, int(a), _EVENTS[self._event[a]]))
+                            self.silent, self.factor, self.event):
+            self.record(step)
         return self.factor
+
+    def record(self, step: int) -> None:
+        """List the events of ``step`` (:attr:`event`)."""
+        for a in np.flatnonzero(self.event):
+            self.events.append((step, int(a), _EVENTS[self.event[a]]))
 
 
 class _Side:
@@ -141,6 +157,16 @@ class _Side:
         """The tip Jacobian at the sensed angles."""
         self._jtf = np.zeros((self.n, 3))
         self.l1, self.l2 = float(self.params.l1), float(self.params.l2)
+        self._hand: tuple = ()
+        self._hand_end = -1  # the step after the hand's chunk in self._hand
+
+    def _hand_args(self, step: int) -> tuple:
+        """The hand's kernel arguments for ``step`` (its ``kernel_args``, kept for the
+        chunk of its plan that holds the step)."""
+        if step >= self._hand_end:
+            person = self.actors.trainer if self.role == "master" else self.actors.trainee
+            self._hand, self._hand_end = person.kernel_args(step)
+        return self._hand
 
     def read(self, step: int) -> None:
         """Step 1: the true state at t = step h and the sensor chain's readings
@@ -189,8 +215,13 @@ class MasterSide(_Side):
 
     def compute(self, step: int) -> None:
         """Step 2: the trainer's hand and the master's torques, from the inbox."""
-        self.actors.trainer.force(step, self.tip, self.vtip, self.hand_force)
-        r = self.silence.update(step, self.inbox.seq)
+        sl = self.silence
+        # The trainer's hand and the silence ramp (Silence.update), fused.
+        if k.master_hand_kernel(step, self._hand_args(step), self.tip, self.vtip,
+                                self.hand_force, self.inbox.seq, sl.limit, sl.rate,
+                                sl.seq_seen, sl.last_new, sl.silent, sl.factor, sl.event):
+            sl.record(step)
+        r = sl.factor
         c = self.coupling
         f = c.master_force(self.x_sensed, self.v_sensed, self.inbox)
         # The force after the silence ramp, booked at the master's port (the coupling's
@@ -236,9 +267,16 @@ class SlaveSide(_Side):
 
     def compute(self, step: int) -> None:
         """Step 2: the trainee's hand and the slave's torques, from the inbox."""
-        self.actors.trainee.force(step, self.tip, self.vtip, self.f_env, self.hand_force)
-        r = self.silence.update(step, self.inbox.seq)
-        self.inbox.update_age(step * self.h, self.settings.playout)
+        sl, box = self.silence, self.inbox
+        # The trainee's hand, the silence ramp (Silence.update) and the inbox's age
+        # (Inbox.update_age), fused.
+        if k.slave_hand_inbox_kernel(step, self._hand_args(step), self.tip, self.vtip,
+                                     self.f_env, self.hand_force, box.seq, sl.limit, sl.rate,
+                                     sl.seq_seen, sl.last_new, sl.silent, sl.factor, sl.event,
+                                     step * self.h, self.settings.playout, box.timestamp,
+                                     MAX_EXTRAPOLATION, box.age):
+            sl.record(step)
+        r = sl.factor
         c = self.coupling
         x_ref = c.slave_reference(self.x_sensed, self.inbox, self._tip_stiffness())
         # The servo as the one-process loop's (the reference rate the backward difference
