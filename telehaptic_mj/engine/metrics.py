@@ -11,6 +11,7 @@ RMS(theta_ref - theta_slave) / RMS(theta_ref) per joint.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
@@ -58,6 +59,33 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     return out
 
 
+PATH_SAMPLES = 4000
+"""Points at equal arc length on which :func:`path_distance` measures the distance to a path."""
+
+
+def path_distance(curve: Any, tips: np.ndarray) -> np.ndarray:
+    """Distance of each tip centre from the nearest of :data:`PATH_SAMPLES` points of the
+    curve's path, shape (n_steps, n_sim) [m] for ``tips`` (n_steps, n_sim, 3) [m].
+
+    The nearest sample comes from a k-d tree (``scipy.spatial.cKDTree``, exact nearest
+    neighbour); the distance is then |tip - sample| as numpy computes it, so the result is
+    the minimum over all samples without an (n_steps, PATH_SAMPLES) distance matrix."""
+    path, tree = _path_tree(curve)
+    pts = np.asarray(tips, dtype=float).reshape(-1, 3)
+    _, nearest = tree.query(pts)
+    return np.linalg.norm(pts - path[nearest], axis=-1).reshape(tips.shape[:-1])
+
+
+@functools.lru_cache(maxsize=8)
+def _path_tree(curve: Any) -> tuple[np.ndarray, Any]:
+    """:func:`path_distance`'s samples (PATH_SAMPLES, 3) [m] of a curve and their k-d tree,
+    made once per curve (a curve is immutable; a run's metrics use it at every chunk)."""
+    from scipy.spatial import cKDTree  # a metric's import, paid once per process
+
+    path = curve.point_at(np.linspace(0.0, curve.length, PATH_SAMPLES))
+    return path, cKDTree(path)
+
+
 def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
     """For a tube: the largest distance of the tip *centre* beyond the bore (the rings'
     inner circle), (n_sim,) [m]; <= 0 means the tip never left the tube (to leave between
@@ -66,18 +94,7 @@ def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
     if curve is None or curve.primitive != "torus":
         return np.full(tips.shape[1], np.nan)
     bore = curve.major_radius - curve.minor_radius
-    s = np.linspace(0.0, curve.length, 4000)
-    path = curve.point_at(s)
-    out = np.empty(tips.shape[1])
-    for sim in range(tips.shape[1]):
-        pts = tips[:, sim]
-        worst = -np.inf
-        for start in range(0, len(pts), 1000):
-            chunk = pts[start : start + 1000]
-            d = np.linalg.norm(chunk[:, None, :] - path[None, :, :], axis=-1).min(axis=1)
-            worst = max(worst, float(d.max()))
-        out[sim] = worst - bore
-    return out
+    return path_distance(curve, tips).max(axis=0) - bore
 
 
 def saturated_fraction(tau_cmd: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -137,17 +154,7 @@ def limit_cycle_time(tau: np.ndarray, limit: np.ndarray, timestep: float) -> np.
 def path_deviation(curve: Any, tips: np.ndarray) -> np.ndarray:
     """Largest distance of the tip centre from the curve's path (its centre line),
     (n_sim,) [m]."""
-    s = np.linspace(0.0, curve.length, 4000)
-    path = curve.point_at(s)
-    out = np.empty(tips.shape[1])
-    for sim in range(tips.shape[1]):
-        worst = 0.0
-        for start in range(0, tips.shape[0], 1000):
-            chunk = tips[start : start + 1000, sim]
-            d = np.linalg.norm(chunk[:, None, :] - path[None, :, :], axis=-1).min(axis=1)
-            worst = max(worst, float(d.max()))
-        out[sim] = worst
-    return out
+    return path_distance(curve, tips).max(axis=0)
 
 
 def tube_slack(curve: Any, tip_radius: float) -> float:
