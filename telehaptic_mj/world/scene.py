@@ -165,6 +165,11 @@ def build_scene(
     root.option.timestep = 0.001
     root.option.gravity = [0.0, -master.gravity, 0.0]
     root.option.integrator = "implicitfast"
+    # Every collidable pair is a tip (one geom in its body) against the curve's geoms (all in
+    # the world body): without the midphase MuJoCo tests those geoms' bounding spheres
+    # against the tip's directly, which costs less than descending the world body's bounding
+    # volume tree with oriented-box tests, and makes the same contacts in the same order.
+    root.option.flag.midphase = "disable"
     root.visual.headlight.ambient = [0.4, 0.4, 0.4]
     params = {"master": master, "slave": slave}
     hands = {"master": trainer_hand, "slave": trainee_hand}
