@@ -1,6 +1,8 @@
 """Measure two ways of making a MuJoCo torus: the SDF plugin and a ring of capsules.
 
     python scripts/measure_torus.py [--samples 300] [--steps 3000] [--json out.json]
+    python scripts/measure_torus.py --feel [--seeds 0 1 2 3] [--midphase]
+    python scripts/measure_torus.py --cost [--repeats 3] [--midphase]
 
 Constructions: ``mujoco.sdf.torus`` with MuJoCo's default SDF options (40 initial points)
 and with 8; capsule rings of N = 8 ... 32 chords (:func:`telehaptic_mj.world.curves.torus_ring`).
@@ -24,6 +26,21 @@ Cost, tube: microseconds per ``mj_step`` for the probe dragged along the tube by
 spring while pressed outward against the wall with 1 N ("touch"), and with no press, the
 probe on the tube's axis touching nothing ("free"); best of three runs.
 
+Feel, case 4 (``--feel``): the default 12 s case 4 run per seed; of the slave's tip (the
+trainee's) the deepest and the RMS analytic penetration into the tube's wall (RMS over the
+steps with the tip in the wall) and the contact fraction (steps whose contact torque on the
+slave is non-zero, as ``telehaptic run`` counts it), with MuJoCo's contacts per step.
+
+Cost, cases 3 and 4 (``--cost``): CPU and wall time per step of the telehaptic loop alone
+(actors built beforehand; bounded memory as ``telehaptic run`` runs it, so the CPU time
+includes the metrics accumulated every 10,000 steps and at the end, and the wall time, as
+``telehaptic run``'s real-time factor, the first of them), the two cases alternating in one
+process, the minimum of ``--repeats`` runs each, and their ratio; and the CPU time per
+``mj_forward`` over the states the run kept, replayed, with MuJoCo's profiler timers for
+collision and kinematics.
+``--midphase`` turns MuJoCo's collision midphase back on in the scenes (the scenes turn it
+off; contacts are the same either way, only the cost differs).
+
 Results go in ``assets/curves/README.md``.
 """
 
@@ -44,6 +61,10 @@ from dm_control import mjcf  # noqa: E402
 from telehaptic_mj.devices.closedform import ik  # noqa: E402
 from telehaptic_mj.devices.mjcf import TIP_RADIUS  # noqa: E402
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP  # noqa: E402
+from telehaptic_mj.engine.actors import build_actors  # noqa: E402
+from telehaptic_mj.engine.loop import TelehapticLoop  # noqa: E402
+from telehaptic_mj.engine.metrics import touching  # noqa: E402
+from telehaptic_mj.experiments.cases import case_config  # noqa: E402
 from telehaptic_mj.world.curve_files import builtin_curve, builtin_curve_names  # noqa: E402
 from telehaptic_mj.world.curve_geoms import add_curve_geoms  # noqa: E402
 from telehaptic_mj.world.curves import Curve, torus_ring_deviation  # noqa: E402
@@ -321,6 +342,92 @@ def curve_table() -> None:
         )
 
 
+def _actors(key: str, seed: int, midphase: bool):
+    """The actors of case ``key``'s default run with one seed; ``midphase``: MuJoCo's
+    collision midphase turned back on in its scene."""
+    act = build_actors(case_config(key, seeds=(seed,)))
+    if midphase:
+        act.scene.model.opt.disableflags &= ~int(mujoco.mjtDisableBit.mjDSBL_MIDPHASE)
+    return act
+
+
+def feel(seeds: list[int], midphase: bool) -> list[dict]:
+    """Case 4 per seed: the slave tip's penetration into the tube and its contact fraction."""
+    rows = []
+    for seed in seeds:
+        act = _actors("4", seed, midphase)
+        result = TelehapticLoop(act).run()
+        tr, curve = result.trace, act.config.curve
+        depth = np.concatenate([
+            curve.penetration(tr.tip_slave[a : a + 2000, 0]).max(axis=1)
+            for a in range(0, tr.steps_done, 2000)
+        ])
+        wall = depth[depth > 0.0]
+        model, data = act.scene.model, mujoco.MjData(act.scene.model)
+        ncon = []
+        for q in tr.qpos[::10, 0]:
+            data.qpos[:] = q
+            mujoco.mj_forward(model, data)
+            ncon.append(data.ncon)
+        rows.append({
+            "seed": seed,
+            "max_depth_mm": 1e3 * float(depth.max(initial=0.0)),
+            "rms_depth_mm": 1e3 * float(np.sqrt(np.mean(wall**2))) if wall.size else 0.0,
+            "wall_fraction": float(wall.size / depth.size),
+            "contact_fraction": float(touching(tr.tau_env_slave[:, 0]).mean()),
+            "master_contact_fraction": float(touching(tr.tau_env_master[:, 0]).mean()),
+            "contacts_per_step": float(np.mean(ncon)),
+        })
+    return rows
+
+
+def _forward_cost(model: mujoco.MjModel, qpos: np.ndarray) -> dict:
+    """CPU us per mj_forward over the states ``qpos`` (k, nq), and MuJoCo's timers [us]."""
+    data = mujoco.MjData(model)
+    t0 = time.process_time()
+    for q in qpos:
+        data.qpos[:] = q
+        mujoco.mj_forward(model, data)
+    cpu = 1e6 * (time.process_time() - t0) / len(qpos)
+    timers = {
+        name: 1e6 * data.timer[int(t)].duration / max(data.timer[int(t)].number, 1)
+        for name, t in (
+            ("collision", mujoco.mjtTimer.mjTIMER_POS_COLLISION),
+            ("kinematics", mujoco.mjtTimer.mjTIMER_POS_KINEMATICS),
+            ("position", mujoco.mjtTimer.mjTIMER_POSITION),
+        )
+    }
+    return {"forward_us": cpu, **timers}
+
+
+def loop_cost(repeats: int, midphase: bool) -> dict:
+    """Cases 3 and 4 alternating: the loop's CPU and wall us per step (min of ``repeats``)."""
+    out: dict[str, dict] = {k: {"cpu": [], "wall": [], "forward": []} for k in ("3", "4")}
+    for _ in range(repeats):
+        for key in ("3", "4"):
+            act = _actors(key, 0, midphase)
+            t0 = time.process_time()
+            result = TelehapticLoop(act).run(bounded=True)  # as telehaptic run does
+            n = act.n_steps
+            out[key]["cpu"].append(1e6 * (time.process_time() - t0) / n)
+            out[key]["wall"].append(1e6 * result.wall_time / n)
+            # The bounded run keeps every TRACE_EVERY-th state: replay those.
+            out[key]["forward"].append(_forward_cost(act.scene.model, result.trace.qpos[:, 0]))
+            out[key]["ngeom"] = int(act.scene.model.ngeom)
+    summary = {}
+    for key, r in out.items():
+        fwd = min(r["forward"], key=lambda f: f["forward_us"])
+        summary[key] = {
+            "ngeom": r["ngeom"],
+            "cpu_us_per_step": min(r["cpu"]),
+            "wall_us_per_step": min(r["wall"]),
+            "realtime_factor": 1e3 / min(r["wall"]),
+            **fwd,
+        }
+    summary["ratio_cpu_4_to_3"] = summary["4"]["cpu_us_per_step"] / summary["3"]["cpu_us_per_step"]
+    return summary
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--samples", type=int, default=300)
@@ -329,9 +436,38 @@ def main() -> None:
     ap.add_argument("--json", type=str, default=None)
     ap.add_argument("--kinds", type=str, default=None, help="comma list, e.g. sdf,cap12")
     ap.add_argument("--curves", action="store_true", help="print the built-in curves' geometry")
+    ap.add_argument("--feel", action="store_true", help="case 4's penetration and contact")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2, 3])
+    ap.add_argument("--cost", action="store_true", help="cases 3 and 4: the loop's cost")
+    ap.add_argument("--repeats", type=int, default=3)
+    ap.add_argument("--midphase", action="store_true", help="MuJoCo's midphase back on")
     args = ap.parse_args()
     if args.curves:
         curve_table()
+        return
+    if args.feel:
+        print(f"case 4, midphase {'on' if args.midphase else 'off'}: seed  max_depth_mm  "
+              "rms_depth_mm  wall_fraction  contact_fraction  master_contact_fraction  "
+              "contacts/step")
+        for r in feel(args.seeds, args.midphase):
+            print(f"  {r['seed']:4d}  {r['max_depth_mm']:.6f}  {r['rms_depth_mm']:.6f}  "
+                  f"{r['wall_fraction']:.4f}  {r['contact_fraction']:.4f}  "
+                  f"{r['master_contact_fraction']:.4f}  {r['contacts_per_step']:.3f}")
+        return
+    if args.cost:
+        res = loop_cost(args.repeats, args.midphase)
+        print(f"midphase {'on' if args.midphase else 'off'}; min of {args.repeats} runs each")
+        for key in ("3", "4"):
+            r = res[key]
+            print(f"case {key}: {r['ngeom']} geoms, loop {r['cpu_us_per_step']:.1f} us CPU / "
+                  f"{r['wall_us_per_step']:.1f} us wall per step ({r['realtime_factor']:.1f}x "
+                  f"real time); mj_forward {r['forward_us']:.1f} us CPU (timers: position "
+                  f"{r['position']:.1f}, kinematics {r['kinematics']:.1f}, collision "
+                  f"{r['collision']:.1f} us)")
+        print(f"case 4 / case 3, CPU per step: {res['ratio_cpu_4_to_3']:.2f}")
+        if args.json:
+            with open(args.json, "w") as fh:
+                json.dump(res, fh, indent=2)
         return
 
     tube = builtin_curve("cubic_tori")
