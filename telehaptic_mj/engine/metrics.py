@@ -16,6 +16,9 @@ from typing import Any
 
 import numpy as np
 
+from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.world.curves import torus_sdf
+
 TOUCH_THRESHOLD = 1e-6
 """A tip touches when its contact torque exceeds this [N m] (the solver's zero is exact)."""
 
@@ -47,6 +50,8 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     [m] (analytic geometry; 0 in free space)."""
     if curve is None:
         return np.zeros(tips.shape[1])
+    if curve.primitive == "torus":
+        return _torus_penetration(curve, tips)
     n_steps, n_sim, _ = tips.shape
     out = np.zeros(n_sim)
     # In chunks: penetration() is (k, count) per call.
@@ -57,6 +62,43 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
             depth = max(depth, float(curve.penetration(pts[start : start + 2000]).max()))
         out[sim] = max(depth, 0.0)
     return out
+
+
+NEAREST_TORI = 16
+"""Tori per tip that :func:`_torus_penetration` evaluates: the nearest by centre."""
+
+
+def _torus_penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
+    """:func:`penetration` for a tube: the depth TIP_RADIUS - :func:`torus_sdf` of each tip
+    in its :data:`NEAREST_TORI` nearest tori (by centre, a k-d tree), (n_sim,) [m].
+
+    A torus (ring radius R, tube r) is at least |p - c| - R - r from a point p at distance
+    |p - c| from its centre, so a tip penetrates it only if |p - c| < R + r + tip radius. A
+    tip whose NEAREST_TORI-th nearest centre is no closer than that meets every torus it
+    penetrates among them; any other tip (a dense tube) is evaluated against all. Each
+    (tip, torus) depth is the same arithmetic as :meth:`Curve.penetration`'s."""
+    n_steps, n_sim, _ = tips.shape
+    pts = np.asarray(tips, dtype=float).reshape(-1, 3)
+    k = min(NEAREST_TORI, curve.count)
+    distance, nearest = _centre_tree(curve).query(pts, k=k)
+    distance, nearest = distance.reshape(-1, k), nearest.reshape(-1, k)
+    reach = float(curve.major_radius) + float(curve.minor_radius) + TIP_RADIUS
+    dense = distance[:, -1] < reach * (1.0 + 1e-9) if k < curve.count else np.zeros(len(pts), bool)
+    rel = pts[:, None, :] - curve.centres[nearest]
+    depth = TIP_RADIUS - torus_sdf(rel, curve.tangents[nearest], curve.major_radius,
+                                   curve.minor_radius)
+    deepest = depth.max(axis=1)
+    if dense.any():
+        deepest[dense] = curve.penetration(pts[dense]).max(axis=1)
+    return np.maximum(deepest.reshape(n_steps, n_sim).max(axis=0, initial=0.0), 0.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _centre_tree(curve: Any) -> Any:
+    """A k-d tree of the curve's primitive centres (a curve is immutable)."""
+    from scipy.spatial import cKDTree  # a metric's import, paid once per process
+
+    return cKDTree(curve.centres)
 
 
 PATH_SAMPLES = 4000
