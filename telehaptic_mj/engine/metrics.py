@@ -11,9 +11,13 @@ RMS(theta_ref - theta_slave) / RMS(theta_ref) per joint.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 import numpy as np
+
+from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.world.curves import torus_sdf
 
 TOUCH_THRESHOLD = 1e-6
 """A tip touches when its contact torque exceeds this [N m] (the solver's zero is exact)."""
@@ -46,6 +50,8 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     [m] (analytic geometry; 0 in free space)."""
     if curve is None:
         return np.zeros(tips.shape[1])
+    if curve.primitive == "torus":
+        return _torus_penetration(curve, tips)
     n_steps, n_sim, _ = tips.shape
     out = np.zeros(n_sim)
     # In chunks: penetration() is (k, count) per call.
@@ -58,6 +64,70 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     return out
 
 
+NEAREST_TORI = 16
+"""Tori per tip that :func:`_torus_penetration` evaluates: the nearest by centre."""
+
+
+def _torus_penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
+    """:func:`penetration` for a tube: the depth TIP_RADIUS - :func:`torus_sdf` of each tip
+    in its :data:`NEAREST_TORI` nearest tori (by centre, a k-d tree), (n_sim,) [m].
+
+    A torus (ring radius R, tube r) is at least |p - c| - R - r from a point p at distance
+    |p - c| from its centre, so a tip penetrates it only if |p - c| < R + r + tip radius. A
+    tip whose NEAREST_TORI-th nearest centre is no closer than that meets every torus it
+    penetrates among them; any other tip (a dense tube) is evaluated against all. Each
+    (tip, torus) depth is the same arithmetic as :meth:`Curve.penetration`'s."""
+    n_steps, n_sim, _ = tips.shape
+    pts = np.asarray(tips, dtype=float).reshape(-1, 3)
+    k = min(NEAREST_TORI, curve.count)
+    distance, nearest = _centre_tree(curve).query(pts, k=k)
+    distance, nearest = distance.reshape(-1, k), nearest.reshape(-1, k)
+    reach = float(curve.major_radius) + float(curve.minor_radius) + TIP_RADIUS
+    dense = distance[:, -1] < reach * (1.0 + 1e-9) if k < curve.count else np.zeros(len(pts), bool)
+    rel = pts[:, None, :] - curve.centres[nearest]
+    depth = TIP_RADIUS - torus_sdf(rel, curve.tangents[nearest], curve.major_radius,
+                                   curve.minor_radius)
+    deepest = depth.max(axis=1)
+    if dense.any():
+        deepest[dense] = curve.penetration(pts[dense]).max(axis=1)
+    return np.maximum(deepest.reshape(n_steps, n_sim).max(axis=0, initial=0.0), 0.0)
+
+
+@functools.lru_cache(maxsize=8)
+def _centre_tree(curve: Any) -> Any:
+    """A k-d tree of the curve's primitive centres (a curve is immutable)."""
+    from scipy.spatial import cKDTree  # a metric's import, paid once per process
+
+    return cKDTree(curve.centres)
+
+
+PATH_SAMPLES = 4000
+"""Points at equal arc length on which :func:`path_distance` measures the distance to a path."""
+
+
+def path_distance(curve: Any, tips: np.ndarray) -> np.ndarray:
+    """Distance of each tip centre from the nearest of :data:`PATH_SAMPLES` points of the
+    curve's path, shape (n_steps, n_sim) [m] for ``tips`` (n_steps, n_sim, 3) [m].
+
+    The nearest sample comes from a k-d tree (``scipy.spatial.cKDTree``, exact nearest
+    neighbour); the distance is then |tip - sample| as numpy computes it, so the result is
+    the minimum over all samples without an (n_steps, PATH_SAMPLES) distance matrix."""
+    path, tree = _path_tree(curve)
+    pts = np.asarray(tips, dtype=float).reshape(-1, 3)
+    _, nearest = tree.query(pts)
+    return np.linalg.norm(pts - path[nearest], axis=-1).reshape(tips.shape[:-1])
+
+
+@functools.lru_cache(maxsize=8)
+def _path_tree(curve: Any) -> tuple[np.ndarray, Any]:
+    """:func:`path_distance`'s samples (PATH_SAMPLES, 3) [m] of a curve and their k-d tree,
+    made once per curve (a curve is immutable; a run's metrics use it at every chunk)."""
+    from scipy.spatial import cKDTree  # a metric's import, paid once per process
+
+    path = curve.point_at(np.linspace(0.0, curve.length, PATH_SAMPLES))
+    return path, cKDTree(path)
+
+
 def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
     """For a tube: the largest distance of the tip *centre* beyond the bore (the rings'
     inner circle), (n_sim,) [m]; <= 0 means the tip never left the tube (to leave between
@@ -66,18 +136,7 @@ def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
     if curve is None or curve.primitive != "torus":
         return np.full(tips.shape[1], np.nan)
     bore = curve.major_radius - curve.minor_radius
-    s = np.linspace(0.0, curve.length, 4000)
-    path = curve.point_at(s)
-    out = np.empty(tips.shape[1])
-    for sim in range(tips.shape[1]):
-        pts = tips[:, sim]
-        worst = -np.inf
-        for start in range(0, len(pts), 1000):
-            chunk = pts[start : start + 1000]
-            d = np.linalg.norm(chunk[:, None, :] - path[None, :, :], axis=-1).min(axis=1)
-            worst = max(worst, float(d.max()))
-        out[sim] = worst - bore
-    return out
+    return path_distance(curve, tips).max(axis=0) - bore
 
 
 def saturated_fraction(tau_cmd: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -137,17 +196,7 @@ def limit_cycle_time(tau: np.ndarray, limit: np.ndarray, timestep: float) -> np.
 def path_deviation(curve: Any, tips: np.ndarray) -> np.ndarray:
     """Largest distance of the tip centre from the curve's path (its centre line),
     (n_sim,) [m]."""
-    s = np.linspace(0.0, curve.length, 4000)
-    path = curve.point_at(s)
-    out = np.empty(tips.shape[1])
-    for sim in range(tips.shape[1]):
-        worst = 0.0
-        for start in range(0, tips.shape[0], 1000):
-            chunk = tips[start : start + 1000, sim]
-            d = np.linalg.norm(chunk[:, None, :] - path[None, :, :], axis=-1).min(axis=1)
-            worst = max(worst, float(d.max()))
-        out[sim] = worst
-    return out
+    return path_distance(curve, tips).max(axis=0)
 
 
 def tube_slack(curve: Any, tip_radius: float) -> float:
