@@ -33,7 +33,7 @@ from telehaptic_mj.engine.actors import Actors, build_actors
 from telehaptic_mj.engine.loop import TelehapticLoop
 from telehaptic_mj.engine.metrics import tip_error, touching
 from telehaptic_mj.experiments.cases import case_config
-from telehaptic_mj.world.hands import TraineeBehaviour
+from telehaptic_mj.world.trainee import TraineeBehaviour
 
 AFTER = 1000
 """Steps after a push in which its tip error is counted (the slave settles in ~0.2 s)."""

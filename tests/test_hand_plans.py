@@ -16,7 +16,7 @@ from telehaptic_mj.engine import loop as loop_module
 from telehaptic_mj.engine.actors import _across, build_actors
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.experiments.cases import case_config
-from telehaptic_mj.world import hands
+from telehaptic_mj.world import hands, trainee
 from telehaptic_mj.world.curves import _CHUNK as CURVE_CHUNK
 from telehaptic_mj.world.hands import PLAN_CHUNK
 
@@ -148,6 +148,7 @@ def test_a_bounded_run_grows_by_its_decimated_trace_alone(monkeypatch: pytest.Mo
     # second; plans held whole would add 104 kB a second. Bound: 50 kB a second.
     monkeypatch.setattr(loop_module, "CHUNK_STEPS", 700)
     monkeypatch.setattr(hands, "PLAN_CHUNK", 1024)
+    monkeypatch.setattr(trainee, "PLAN_CHUNK", 1024)
 
     def run(duration: float) -> None:
         simulate(case_config("3", duration=duration), bounded=True)

@@ -21,7 +21,7 @@ from telehaptic_mj.engine.metrics import (
     limit_cycle_time,
 )
 from telehaptic_mj.experiments.cases import case_config
-from telehaptic_mj.world import hands
+from telehaptic_mj.world import hands, trainee
 
 EXACT = ("max_tip_error_mm", "contact_fraction", "slave_contact_fraction", "max_torque_ratio",
          "saturated_fraction", "limit_cycle_s", "max_penetration_mm", "max_tube_escape_mm",
@@ -110,6 +110,7 @@ def test_bounded_memory_grows_far_slower_than_the_trace(
     # of 1,024 steps, so a plan chunk (and the curve's inversion temporaries, ~1.8 kB a
     # step of a chunk) is the same size in both runs, as in a long run.
     monkeypatch.setattr(hands, "PLAN_CHUNK", 1024)
+    monkeypatch.setattr(trainee, "PLAN_CHUNK", 1024)
 
     def peak(duration: float, bounded: bool) -> int:
         loop = TelehapticLoop(loop_module.build_actors(case_config("3", duration=duration)))

@@ -20,14 +20,8 @@ from telehaptic_mj.engine.metrics import tip_error
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world.curve_files import builtin_curve
-from telehaptic_mj.world.hands import (
-    PASS_TIME,
-    HandImpedance,
-    TraineeBehaviour,
-    TraineeHand,
-    TrainerHand,
-    TrainerPlan,
-)
+from telehaptic_mj.world.hands import PASS_TIME, HandImpedance, TrainerHand, TrainerPlan
+from telehaptic_mj.world.trainee import TraineeBehaviour, TraineeHand
 
 H = 0.001
 PRESS = 0.005

@@ -64,11 +64,14 @@ def _version() -> str:
 def key(args: Sequence[Any]) -> str:
     """The argument types as numba types them, without numba: per array its dtype, number
     of dimensions, layout (C-contiguous or not) and whether it is writeable; per scalar
-    bool, int or float; tuples nested."""
+    bool, int or float; tuples nested, a NamedTuple with its class's name."""
     out = []
     for x in args:
         if isinstance(x, tuple):
-            out.append("(" + key(x) + ")")
+            # A record (a NamedTuple) by its class too: records of the same field types
+            # choose different kernels.
+            name = f"{type(x).__module__}.{type(x).__qualname__}" if hasattr(x, "_fields") else ""
+            out.append(name + "(" + key(x) + ")")
         elif isinstance(x, np.ndarray):
             layout = "C" if x.flags.c_contiguous else ("F" if x.flags.f_contiguous else "A")
             out.append(f"{x.dtype.str}{x.ndim}{layout}{'w' if x.flags.writeable else 'r'}")

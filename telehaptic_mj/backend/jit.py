@@ -1,7 +1,8 @@
 """numba, imported only when something is compiled.
 
-* :func:`njit`, :func:`intrinsic` — numba's decorators, deferred: a decorated function is a
-  :class:`Lazy` until the first call of any of them (or :func:`materialize`) imports numba;
+* :func:`njit`, :func:`intrinsic`, :func:`overload` — numba's decorators, deferred: a
+  decorated function is a :class:`Lazy` until the first call of any of them (or
+  :func:`materialize`) imports numba;
 * :func:`materialize` — import numba, make every deferred function what numba's decorator
   makes, and put those in place of the :class:`Lazy` objects in the package's modules, so
   that numba finds compiled functions when it compiles their callers.
@@ -41,6 +42,9 @@ class Lazy:
 
             if self.kind == "njit":
                 self.real = numba.njit(**self.options)(self.func)
+            elif self.kind == "overload":
+                numba.extending.overload(self.options["target"])(self.func)
+                self.real = self.func
             else:
                 self.real = numba.extending.intrinsic(self.func)
         return self.real
@@ -73,6 +77,12 @@ def njit(func: Callable | None = None, **options: Any) -> Any:
 def intrinsic(func: Callable) -> Any:
     """``numba.extending.intrinsic``, deferred."""
     return _deferred("intrinsic", func, {})
+
+
+def overload(target: Callable) -> Callable[[Callable], Any]:
+    """``numba.extending.overload(target)``, deferred: the typing function it decorates is
+    registered with numba when numba is imported, before anything is compiled."""
+    return lambda typer: _deferred("overload", typer, {"target": target})
 
 
 def materialize(lazy: Lazy | None = None) -> Any:

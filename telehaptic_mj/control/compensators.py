@@ -1,52 +1,73 @@
 """The compensators that choose the slave's correction torque tau_c.
 
-* :class:`Compensator` — what the controller and the loop need of one;
-* :class:`NoCompensation` — tau_c = 0 (case 2);
+* :class:`Compensator` — what the controller and the loop need of one: its state is a
+  record (:mod:`telehaptic_mj.backend.records`) whose class names its two kernels,
+  ``kernel(record, error, tau_env, tau_servo) -> tau_c`` and
+  ``applied(record, tau_c, tau_servo)``, which :meth:`Compensator.update` and
+  :meth:`Compensator.applied` call and the compiled loop calls alike;
+* :class:`NoCompensation` — tau_c = 0 (case 2; :class:`NoCompensationState`);
 * :class:`FeedforwardCompensation` — tau_c = -tau_env(t-1), the measured environment
-  torque cancelled one step late (baseline ``3ff``);
-* :class:`RLSCompensation` — the thesis's per-joint RLS filters (Section 4.10, cases 3, 4);
+  torque cancelled one step late (baseline ``3ff``; :class:`FeedforwardState`);
+* :class:`RLSCompensation` — the thesis's per-joint RLS filters (Section 4.10, cases 3, 4;
+  :class:`RLSState`);
 * :func:`joint_arx_prior` — the filters' start, the Chapter 3 model of a joint;
 * :class:`RLSSettings` — their settings: forgetting, weighting, projection, budget;
-* :data:`COMPENSATORS` — the compensators by ``RunConfig.compensation``.
+* :data:`COMPENSATORS` — the compensators by ``RunConfig.compensation``: adding one is a
+  module with its class, record and kernels, and an entry here (:func:`register`).
 """
 
 from __future__ import annotations
 
-from abc import ABC, abstractmethod
 from dataclasses import dataclass
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
+from telehaptic_mj.backend.records import COPY, ROW, SHARED, hook, run
 from telehaptic_mj.control.rls import BatchRLS, rls_update_kernel
 from telehaptic_mj.errors import OptionError
 
+run_applied = hook("applied")
+"""``run_applied(record, tau_c, tau_servo)``: a compensator's second step, after saturation
+(``type(record).applied``)."""
 
-class Compensator(ABC):
+
+@njit(cache=True)
+def nothing_applied_kernel(comp: NamedTuple, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
+    """The ``applied`` step of a compensator that keeps no history: nothing."""
+
+
+class Compensator:
     """The correction torque tau_c of a batch of ``n_sim`` simulations, (n_sim, 3) [N m].
 
     Per step the controller calls :meth:`update` with the tracking error, then
-    :meth:`applied` with what saturation let through. :meth:`coefficients` is the model
-    the loop logs (None without one), :attr:`history_width` its width per simulation.
+    :meth:`applied` with what saturation let through; both call the kernels of the
+    compensator's record :attr:`state`, which the compiled loop calls. A subclass makes its
+    record in ``__init__``. :meth:`coefficients` is the model the loop logs (None without
+    one), :attr:`history_width` its width per simulation.
     """
 
     name: ClassVar[str]
     history_width: ClassVar[int] = 0
     """Values per simulation of :meth:`coefficients` (0: no model to log)."""
+    state: NamedTuple
+    """The compensator's record: ``tau`` (n_sim, 3) [N m], its last correction, and
+    whatever else its kernels need."""
 
     def __init__(self, n_sim: int) -> None:
         self.tau = np.zeros((n_sim, 3))
 
-    @abstractmethod
     def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
         """The correction for this step [N m], (n_sim, 3), from the tracking error e(t)
         [rad], the environment torque of the last step and this step's servo torque [N m],
-        each (n_sim, 3)."""
+        each (n_sim, 3) (the record's ``kernel``)."""
+        return run(self.state, error, tau_env, tau_servo)
 
-    def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:  # noqa: B027 - an optional hook
+    def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
         """The correction actually applied after saturation and this step's servo torque
-        [N m], (n_sim, 3) (for the filters' history)."""
+        [N m], (n_sim, 3), for the filters' history (the record's ``applied``)."""
+        run_applied(self.state, tau_c, tau_servo)
 
     def coefficients(self) -> np.ndarray | None:
         """The compensator's model, updated in place every step (a read-only view of
@@ -57,10 +78,28 @@ class Compensator(ABC):
         """trace(P) of the model's estimator per simulation and joint, (n_sim, 3), or None."""
         return None
 
-    def kernel_args(self) -> tuple:
-        """The arguments of :func:`compensator_kernel` (the compiled loop's form of
-        :meth:`update` and :meth:`applied`); the base's is mode 0, tau_c = 0."""
-        return _compensator_args(0, self.tau)
+    def covariance_trace_max(self) -> np.ndarray | None:
+        """The largest trace(P) per simulation and joint so far, (n_sim, 3), kept by the
+        kernel that updates the estimator, or None."""
+        return None
+
+
+@njit(cache=True)
+def no_compensation_kernel(comp: NoCompensationState, error: np.ndarray, tau_env: np.ndarray,
+                           tau_servo: np.ndarray) -> np.ndarray:
+    """tau_c = 0 (``comp.tau`` stays zero)."""
+    return comp.tau
+
+
+class NoCompensationState(NamedTuple):
+    """:class:`NoCompensation`'s record."""
+
+    tau: np.ndarray
+    """tau_c = 0, (n_sim, 3) [N m]."""
+
+    axes = {"tau": ROW}
+    kernel = no_compensation_kernel
+    applied = nothing_applied_kernel
 
 
 class NoCompensation(Compensator):
@@ -68,8 +107,31 @@ class NoCompensation(Compensator):
 
     name = "none"
 
-    def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
-        return self.tau
+    def __init__(self, n_sim: int) -> None:
+        super().__init__(n_sim)
+        self.state = NoCompensationState(self.tau)
+
+
+@njit(cache=True)
+def feedforward_kernel(comp: FeedforwardState, error: np.ndarray, tau_env: np.ndarray,
+                       tau_servo: np.ndarray) -> np.ndarray:
+    """tau_c(t) = -tau_env(t-1), (n_sim, 3) [N m]."""
+    tau = comp.tau
+    for a in range(tau.shape[0]):
+        for j in range(3):
+            tau[a, j] = -tau_env[a, j]
+    return tau
+
+
+class FeedforwardState(NamedTuple):
+    """:class:`FeedforwardCompensation`'s record."""
+
+    tau: np.ndarray
+    """tau_c (n_sim, 3) [N m]."""
+
+    axes = {"tau": ROW}
+    kernel = feedforward_kernel
+    applied = nothing_applied_kernel
 
 
 class FeedforwardCompensation(Compensator):
@@ -77,12 +139,9 @@ class FeedforwardCompensation(Compensator):
 
     name = "feedforward"
 
-    def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
-        np.negative(tau_env, out=self.tau)
-        return self.tau
-
-    def kernel_args(self) -> tuple:
-        return _compensator_args(1, self.tau)
+    def __init__(self, n_sim: int) -> None:
+        super().__init__(n_sim)
+        self.state = FeedforwardState(self.tau)
 
 
 @dataclass(frozen=True)
@@ -306,32 +365,11 @@ class RLSCompensation(Compensator):
         self._phi = np.zeros((n_sim, 3, 4))
         self._work = np.zeros(5)
         self._e = np.zeros((n_sim, 3))
-        self._count = np.zeros(1, dtype=np.int64)  # steps so far (the compiled loop counts too)
-
-    def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
-        """Update with e(t), tau_env(t-1) and tau_servo(t); return tau_c(t) [N m], (n_sim, 3)."""
-        st = self.settings
-        steps = int(self._count[0])
-        update = steps >= 2 and st.adapt  # the regressor needs two steps of history
-        self._count[0] = steps + 1
-        _rls_correction_kernel(
-            self.rls.q, self._work, self._e, self._phi, error, tau_env, tau_servo,
-            self._hist, self.lam, self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
-            st.b1_min,
-            update, steps + 1 > st.warmup, st.disturbance, self.dead_zone, self.tau,
-        )
-        return self.tau
-
-    def kernel_args(self) -> tuple:
-        st = self.settings
-        return (2, self.tau, self.rls.q, self._work, self._e, self._phi, self._hist, self.lam,
-                self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail,
-                float(st.b1_min), bool(st.adapt), int(st.warmup), bool(st.disturbance),
-                self.dead_zone, self._count)
-
-    def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
-        # d(t) = tau_servo(t) + tau_c(t); tau_env(t) is added at the next step.
-        _store_torque_kernel(tau_c, tau_servo, self._hist)
+        self.state = RLSState(
+            self.tau, self.rls.q, self._work, self._e, self._phi, self._hist, self.lam,
+            self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail, float(s.b1_min),
+            bool(s.adapt), int(s.warmup), bool(s.disturbance), self.dead_zone,
+            np.zeros(n_sim, dtype=np.int64), self.covariance_trace())
 
     def coefficients(self) -> np.ndarray:
         return self.rls.theta
@@ -340,43 +378,90 @@ class RLSCompensation(Compensator):
         n = self.rls.q.shape[-1] - 1
         return np.trace(self.rls.q[..., :n, :n], axis1=2, axis2=3)
 
-
-def _compensator_args(mode: int, tau: np.ndarray) -> tuple:
-    """:func:`compensator_kernel`'s arguments for a compensator without a model (mode 0:
-    none, 1: feedforward): the RLS arrays are empty placeholders of their types."""
-    z2, z3, z4 = np.zeros((0, 3)), np.zeros((0, 3, 4)), np.zeros((0, 3, 5, 5))
-    return (int(mode), tau, z4, np.zeros(5), z2.copy(), z3, z3.copy(), np.zeros(0), -1.0,
-            z2.copy(), z2.copy(), np.zeros(0), z2.copy(), 0.0, False, 0, False, np.zeros(3),
-            np.zeros(1, dtype=np.int64))
+    def covariance_trace_max(self) -> np.ndarray:
+        return self.state.trace_max
 
 
 @njit(cache=True)
-def compensator_kernel(args: tuple, error: np.ndarray, tau_env: np.ndarray,
-                       tau_servo: np.ndarray) -> np.ndarray:
-    """:meth:`Compensator.update` compiled, for the three compensators (mode 0 none, 1
-    feedforward, 2 RLS; ``args`` from :meth:`Compensator.kernel_args`): tau_c(t) [N m]
-    (n_sim, 3), from e(t), tau_env(t-1), tau_servo(t)."""
-    (mode, tau, q, work, e_buf, phi, hist, lam, p_max, b1_max, b1_lo, rho, k_avail, b1_min,
-     adapt, warmup, disturbance, dead_zone, count) = args
-    if mode == 1:
-        for a in range(tau.shape[0]):
-            for j in range(3):
-                tau[a, j] = -tau_env[a, j]
-    elif mode == 2:
-        steps = count[0]
-        update = steps >= 2 and adapt
-        count[0] = steps + 1
-        _rls_correction_kernel(q, work, e_buf, phi, error, tau_env, tau_servo, hist, lam,
-                               p_max, b1_max, b1_lo, rho, k_avail, b1_min, update,
-                               steps + 1 > warmup, disturbance, dead_zone, tau)
-    return tau
+def rls_compensator_kernel(comp: RLSState, error: np.ndarray, tau_env: np.ndarray,
+                           tau_servo: np.ndarray) -> np.ndarray:
+    """One step of :class:`RLSCompensation` (its record ``comp``): the filters updated
+    with e(t), tau_env(t-1) and tau_servo(t) (from the third step on, the regressor
+    needing two steps of history), and tau_c(t) [N m] (n_sim, 3) returned
+    (:func:`_rls_correction_kernel`); ``comp.trace_max`` keeps the largest trace(P) per
+    simulation and joint."""
+    steps = comp.count[0]
+    update = steps >= 2 and comp.adapt
+    for a in range(comp.count.shape[0]):
+        comp.count[a] = steps + 1
+    _rls_correction_kernel(comp.q, comp.work, comp.e_buf, comp.phi, error, tau_env, tau_servo,
+                           comp.hist, comp.lam, comp.p_max, comp.b1_max, comp.b1_lo, comp.rho,
+                           comp.k_avail, comp.b1_min, update, steps + 1 > comp.warmup,
+                           comp.disturbance, comp.dead_zone, comp.tau)
+    n = comp.q.shape[2] - 1
+    for a in range(comp.q.shape[0]):
+        for j in range(comp.q.shape[1]):
+            trace = 0.0
+            for i in range(n):
+                trace += comp.q[a, j, i, i]
+            comp.trace_max[a, j] = max(comp.trace_max[a, j], trace)
+    return comp.tau
 
 
 @njit(cache=True)
-def compensator_applied_kernel(args: tuple, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
-    """:meth:`Compensator.applied` compiled (``args`` as for :func:`compensator_kernel`)."""
-    if args[0] == 2:
-        _store_torque_kernel(tau_c, tau_servo, args[6])
+def rls_applied_kernel(comp: RLSState, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
+    """d(t) = tau_servo(t) + tau_c(t) into the filters' history (tau_env(t) is added at the
+    next step)."""
+    _store_torque_kernel(tau_c, tau_servo, comp.hist)
+
+
+class RLSState(NamedTuple):
+    """:class:`RLSCompensation`'s record (its docstring for the equations)."""
+
+    tau: np.ndarray
+    """tau_c (n_sim, 3) [N m]."""
+    q: np.ndarray
+    """The filters' state Q = [[P, theta], [theta^T, -V]] (n_sim, 3, 5, 5)
+    (:class:`telehaptic_mj.control.rls.BatchRLS`)."""
+    work: np.ndarray
+    """Scratch (5,)."""
+    e_buf: np.ndarray
+    """The last a-priori prediction errors (n_sim, 3) [rad]."""
+    phi: np.ndarray
+    """The regressors (n_sim, 3, 4)."""
+    hist: np.ndarray
+    """e(t-1), e(t-2) [rad], d(t-1), d(t-2) [N m] (n_sim, 3, 4)."""
+    lam: np.ndarray
+    """The forgetting factor per simulation (n_sim,)."""
+    p_max: float
+    """The wind-up guard on trace(P) (<= 0: none)."""
+    b1_max: np.ndarray
+    """The projection's upper bound of b1 (n_sim, 3) [rad/(N m)]."""
+    b1_lo: np.ndarray
+    """Its lower bound (n_sim, 3) [rad/(N m)]."""
+    rho: np.ndarray
+    """The control weighting per simulation (n_sim,) [rad^2/(N m)^2]."""
+    k_avail: np.ndarray
+    """The stiffness the correction may add (n_sim, 3) [N m/rad]."""
+    b1_min: float
+    """[rad/(N m)] (:attr:`RLSSettings.b1_min`)."""
+    adapt: bool
+    warmup: int
+    """Steps before the correction acts."""
+    disturbance: bool
+    dead_zone: np.ndarray
+    """The filters' dead zone per joint (3,) [rad]."""
+    count: np.ndarray
+    """Steps taken so far, per simulation (n_sim,) int."""
+    trace_max: np.ndarray
+    """The largest trace(P) so far, per simulation and joint (n_sim, 3)."""
+
+    axes = {"tau": ROW, "q": ROW, "work": COPY, "e_buf": ROW, "phi": ROW, "hist": ROW,
+            "lam": ROW, "p_max": SHARED, "b1_max": ROW, "b1_lo": ROW, "rho": ROW,
+            "k_avail": ROW, "b1_min": SHARED, "adapt": SHARED, "warmup": SHARED,
+            "disturbance": SHARED, "dead_zone": SHARED, "count": ROW, "trace_max": ROW}
+    kernel = rls_compensator_kernel
+    applied = rls_applied_kernel
 
 
 def joint_arx_prior(inertia: np.ndarray, timestep: float) -> np.ndarray:
@@ -401,4 +486,11 @@ COMPENSATORS: dict[str, type[Compensator]] = {
     "feedforward": FeedforwardCompensation,
     "rls": RLSCompensation,
 }
-"""The compensators by name (``RunConfig.compensation``)."""
+"""The compensators by name (``RunConfig.compensation``); a compensator other than
+:class:`RLSCompensation` is made as ``cls(n_sim)``."""
+
+
+def register(cls: type[Compensator]) -> type[Compensator]:
+    """Add ``cls`` to :data:`COMPENSATORS` under its ``name`` (usable as a decorator)."""
+    COMPENSATORS[cls.name] = cls
+    return cls

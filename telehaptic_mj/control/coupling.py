@@ -8,7 +8,7 @@
   with theta_ref the slave's inverse kinematics of the master tip, N the closed-form
   gravity torque (eq. 3.89-3.90), ``sat`` the device's torque limits, ``dac`` the rounding
   to the DAC's step and tau_c a :class:`telehaptic_mj.control.compensators.Compensator`'s
-  correction;
+  correction; its record :class:`CouplingState`, stepped by :func:`controller_kernel`;
 * :func:`saturate_quantise` — one torque through the limits and the DAC.
 """
 
@@ -16,15 +16,13 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.control.compensators import (
-    Compensator,
-    compensator_applied_kernel,
-    compensator_kernel,
-)
+from telehaptic_mj.backend.records import ROW, SHARED, run
+from telehaptic_mj.control.compensators import Compensator, run_applied
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
@@ -77,13 +75,11 @@ class SlaveController:
         """The command before saturation and the DAC's rounding [N m]."""
         self.quantum = np.zeros(3) if torque_quantum is None else np.asarray(torque_quantum)
 
-    def kernel_args(self) -> tuple:
-        """The arguments of :func:`controller_kernel`, the compiled form of :meth:`command`
-        (the arrays are this controller's own, updated in place)."""
-        return ((self.kp, self.kd, self.error, self.tau_servo, float(self.c2), float(self.c3),
-                 np.ascontiguousarray(self.limit, dtype=float),
-                 np.ascontiguousarray(self.quantum, dtype=float), self.tau, self.tau_c,
-                 self.tau_cmd), self.compensator.kernel_args())
+        self.state = CouplingState(
+            self.kp, self.kd, self.error, self.tau_servo, float(self.c2), float(self.c3),
+            np.ascontiguousarray(self.limit, dtype=float),
+            np.ascontiguousarray(self.quantum, dtype=float), self.tau, self.tau_c, self.tau_cmd)
+        """The coupling's record (the same arrays), which the compiled loop steps."""
 
     def command(
         self,
@@ -94,33 +90,65 @@ class SlaveController:
         tau_env: np.ndarray,
     ) -> np.ndarray:
         """Joint torques [N m] (n_sim, 3) from reference and state (n_sim, 3) [rad, rad/s]
-        and the environment torque of the last step [N m]."""
-        _servo_kernel(self.kp, self.kd, theta_ref, dtheta_ref, theta, dtheta, self.error,
-                      self.tau_servo)
-        tau_c = self.compensator.update(self.error, tau_env, self.tau_servo)
-        _finish_kernel(self.c2, self.c3, self.limit, self.quantum, theta, self.tau_servo, tau_c,
-                       self.tau, self.tau_c, self.tau_cmd)
-        self.compensator.applied(self.tau_c, self.tau_servo)
-        return self.tau
+        and the environment torque of the last step [N m] (:func:`controller_kernel`, with
+        the compensator's kernels)."""
+        return controller_kernel(self.state, self.compensator.state, theta_ref, dtheta_ref,
+                                 theta, dtheta, tau_env)
 
 
 @njit(cache=True)
 def controller_kernel(
-    args: tuple,
+    ctl: CouplingState,
+    comp: NamedTuple,
     theta_ref: np.ndarray,
     dtheta_ref: np.ndarray,
     theta: np.ndarray,
     dtheta: np.ndarray,
     tau_env: np.ndarray,
 ) -> np.ndarray:
-    """:meth:`SlaveController.command` compiled (``args`` from
-    :meth:`SlaveController.kernel_args`): the joint torques [N m] (n_sim, 3)."""
-    (kp, kd, error, tau_servo, c2, c3, limit, quantum, tau, tau_c, tau_cmd), comp = args
-    _servo_kernel(kp, kd, theta_ref, dtheta_ref, theta, dtheta, error, tau_servo)
-    tc = compensator_kernel(comp, error, tau_env, tau_servo)
-    _finish_kernel(c2, c3, limit, quantum, theta, tau_servo, tc, tau, tau_c, tau_cmd)
-    compensator_applied_kernel(comp, tau_c, tau_servo)
-    return tau
+    """One step of :class:`SlaveController` (its record ``ctl``, its compensator's record
+    ``comp``): the servo (:func:`_servo_kernel`), the compensator's correction (its
+    record's ``kernel``), the sum saturated and rounded (:func:`_finish_kernel`) and the
+    correction let through given back to the compensator (its ``applied``). Returns the
+    joint torques [N m] (n_sim, 3)."""
+    _servo_kernel(ctl.kp, ctl.kd, theta_ref, dtheta_ref, theta, dtheta, ctl.error,
+                  ctl.tau_servo)
+    tau_c = run(comp, ctl.error, tau_env, ctl.tau_servo)
+    _finish_kernel(ctl.c2, ctl.c3, ctl.limit, ctl.quantum, theta, ctl.tau_servo, tau_c, ctl.tau,
+                   ctl.tau_c, ctl.tau_cmd)
+    run_applied(comp, ctl.tau_c, ctl.tau_servo)
+    return ctl.tau
+
+
+class CouplingState(NamedTuple):
+    """The joint-space PD coupling's record (:class:`SlaveController`), (n_sim, 3) arrays
+    per simulation and joint."""
+
+    kp: np.ndarray
+    """[N m/rad]"""
+    kd: np.ndarray
+    """[N m s/rad]"""
+    error: np.ndarray
+    """e = theta_ref - theta [rad]."""
+    tau_servo: np.ndarray
+    """Kp e + Kd (dtheta_ref - dtheta) [N m]."""
+    c2: float
+    """The gravity torque's coefficients [N m] (eq. 3.89-3.90)."""
+    c3: float
+    limit: np.ndarray
+    """The torque limits (3,) [N m]."""
+    quantum: np.ndarray
+    """The DAC's step (3,) [N m] (0: exact)."""
+    tau: np.ndarray
+    """The torques applied [N m]."""
+    tau_c: np.ndarray
+    """The correction saturation and rounding let through [N m]."""
+    tau_cmd: np.ndarray
+    """The command before saturation and rounding [N m]."""
+
+    axes = {"kp": ROW, "kd": ROW, "error": ROW, "tau_servo": ROW, "c2": SHARED, "c3": SHARED,
+            "limit": SHARED, "quantum": SHARED, "tau": ROW, "tau_c": ROW, "tau_cmd": ROW}
+    kernel = controller_kernel
 
 
 @njit(cache=True)

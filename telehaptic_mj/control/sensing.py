@@ -1,7 +1,8 @@
 """What the controllers see of a device: encoders, estimated velocities, delay, the DAC.
 
 * :class:`SensorChain` — encoders, velocity filter, delay and DAC between the physics and
-  the controllers, per device and per step, for every simulation;
+  the controllers, per device and per step, for every simulation; its state is a
+  :class:`SensorState` record, stepped by :func:`sensor_chain_kernel`;
 * :class:`SensorProfile` — how a device is sensed and driven; :func:`realistic_profile` and
   :func:`ideal_profile` make one, :class:`Sensing` chooses one for a run;
 * :func:`encoder_quantum`, :func:`torque_quantum`, :func:`joint_friction`, :func:`levers`
@@ -14,10 +15,12 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
+from telehaptic_mj.backend.records import COLUMN, ROW, SHARED
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
 
@@ -213,6 +216,48 @@ def _sense_kernel(
             prev[a, j] = x
 
 
+@njit(cache=True)
+def sensor_chain_kernel(
+    chain: SensorState, step: int, theta: np.ndarray, dtheta: np.ndarray, tau_env: np.ndarray
+) -> None:
+    """One step of a :class:`SensorChain` (its record ``chain``): the true angles [rad],
+    rates [rad/s] and contact torques [N m] of ``step``, (n_sim, 3), in; the readings the
+    controller acts on (``chain.theta``, ``chain.dtheta``, ``chain.tau_env``) out. The
+    noise (L, n_sim, 3) holds one row per step, or one row of zeros."""
+    noise = chain.noise[step if chain.noise.shape[0] > 1 else 0]
+    _sense_kernel(step, theta, dtheta, tau_env, noise, chain.quantum, chain.alpha, chain.h,
+                  chain.buf, chain.vel, chain.prev, chain.theta, chain.dtheta, chain.tau_env)
+
+
+class SensorState(NamedTuple):
+    """A device's sensor chain for ``n_sim`` simulations (:class:`SensorChain`)."""
+
+    noise: np.ndarray
+    """White angle noise [rad] per step, (n_steps, n_sim, 3), or (1, n_sim, 3) zeros."""
+    quantum: np.ndarray
+    """The encoders' angle per count [rad], (3,) (0: exact)."""
+    alpha: float
+    """The velocity filter's gain 1 - exp(-2 pi f_c h) (0: the true rates)."""
+    h: float
+    """The time step [s]."""
+    buf: np.ndarray
+    """The ring of readings (n_sim, delay + 1, 9): angles, true rates, contact torques."""
+    vel: np.ndarray
+    """The filtered velocity [rad/s], (n_sim, 3)."""
+    prev: np.ndarray
+    """The last reading's angles [rad], (n_sim, 3)."""
+    theta: np.ndarray
+    """The angles the controller reads [rad], (n_sim, 3)."""
+    dtheta: np.ndarray
+    """The rates the controller reads [rad/s], (n_sim, 3)."""
+    tau_env: np.ndarray
+    """The contact torques the controller reads [N m], (n_sim, 3)."""
+
+    axes = {"noise": COLUMN, "quantum": SHARED, "alpha": SHARED, "h": SHARED, "buf": ROW,
+            "vel": ROW, "prev": ROW, "theta": ROW, "dtheta": ROW, "tau_env": ROW}
+    kernel = sensor_chain_kernel
+
+
 class SensorChain:
     """Encoders, velocity estimate and delay for one device in a batch of ``n_sim``
     simulations. Allocation-free per step.
@@ -276,9 +321,12 @@ class SensorChain:
             )
         else:
             self.noise = np.zeros((1, n_sim, 3))
+        self.state = SensorState(self.noise, self.quantum, float(self.alpha), float(h),
+                                 self.buf, self.vel, self.prev, self.theta, self.dtheta,
+                                 self.tau_env)
+        """The chain's record (the same arrays), which the compiled loop steps."""
 
     def read(self, step: int, theta: np.ndarray, dtheta: np.ndarray, tau_env: np.ndarray) -> None:
-        """Take the true state of ``step`` (n_sim, 3) and update the controller's readings."""
-        noise = self.noise[step if self.noise.shape[0] > 1 else 0]
-        _sense_kernel(step, theta, dtheta, tau_env, noise, self.quantum, self.alpha, self.h,
-                      self.buf, self.vel, self.prev, self.theta, self.dtheta, self.tau_env)
+        """Take the true state of ``step`` (n_sim, 3) and update the controller's readings
+        (:func:`sensor_chain_kernel`)."""
+        sensor_chain_kernel(self.state, step, theta, dtheta, tau_env)

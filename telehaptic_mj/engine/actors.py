@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import Protocol
+from typing import NamedTuple, Protocol
 
 import mujoco
 import numpy as np
@@ -34,12 +34,19 @@ from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.engine.config import ROW_FIELDS, RunConfig, shared_part
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.world.hands import TraineeDraw, TraineeHand, TrainerHand
+from telehaptic_mj.world.hands import TrainerHand
 from telehaptic_mj.world.scene import HandMass, Scene, build_scene, set_pose
+from telehaptic_mj.world.trainee import TraineeDraw, TraineeHand
 
 
 class MasterHand(Protocol):
     """A hand on the master's tip (:class:`telehaptic_mj.world.hands.TrainerHand`)."""
+
+    def record(self, step: int) -> tuple[NamedTuple, int]:
+        """The hand's record for the part of its plan that holds ``step`` (its class's
+        ``kernel(hand, step, x_tip, v_tip, out)`` is :meth:`force`'s law), and the step
+        after that part."""
+        ...
 
     def force(self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, out: np.ndarray) -> np.ndarray:
         """Force on the master tip [N], (n_sim, 3), from its position [m] and velocity
@@ -48,7 +55,13 @@ class MasterHand(Protocol):
 
 
 class SlaveHand(Protocol):
-    """A hand on the slave's tip (:class:`telehaptic_mj.world.hands.TraineeHand`, a probe)."""
+    """A hand on the slave's tip (:class:`telehaptic_mj.world.trainee.TraineeHand`, a probe)."""
+
+    def record(self, step: int) -> tuple[NamedTuple, int]:
+        """The hand's record for the part of its plan that holds ``step`` (its class's
+        ``kernel(hand, step, x_tip, v_tip, f_env, out)`` is :meth:`force`'s law), and the
+        step after that part."""
+        ...
 
     def force(
         self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, f_env: np.ndarray, out: np.ndarray

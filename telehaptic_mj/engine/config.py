@@ -13,7 +13,8 @@ from telehaptic_mj.control.sensing import Sensing
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.contact import ContactParams
 from telehaptic_mj.world.field import FieldParams
-from telehaptic_mj.world.hands import HandImpedance, TraineeBehaviour, TrainerPlan
+from telehaptic_mj.world.hands import HandImpedance, TrainerPlan
+from telehaptic_mj.world.trainee import TraineeBehaviour
 
 DEFAULT_HOLD = 0.5
 """[s] The trainer's rest before the first pass (the thesis's 12 s run: 0.5 s, 11 s, 0.5 s)."""

@@ -18,13 +18,15 @@ import numpy as np
 from telehaptic_mj.control.sensing import torque_quantum
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.engine.actors import Actors, build_actors
+from telehaptic_mj.engine.components import Actuation, LogRow, Readout, Reference
 from telehaptic_mj.engine.config import RunConfig
-from telehaptic_mj.engine.groups import Group, chain_arrays, row_groups
+from telehaptic_mj.engine.drive import Components
+from telehaptic_mj.engine.groups import Group, row_groups
 from telehaptic_mj.engine.metrics import StreamingMetrics
 from telehaptic_mj.engine.trace import RunResult, row_layout, trace_from_log
-from telehaptic_mj.engine.watchdog import Watchdog, watch_geometry
+from telehaptic_mj.engine.watchdog import WATCH_EVERY, Watch, Watchdog, watch_geometry
 from telehaptic_mj.errors import SimulationUnstable
-from telehaptic_mj.world.field import FieldRenderer
+from telehaptic_mj.world.field import FieldRenderer, NoField
 from telehaptic_mj.world.scene import Scene, last_mujoco_warning
 
 CHUNK_STEPS = 10_000
@@ -122,7 +124,7 @@ class TelehapticLoop:
         width = ctl.compensator.history_width
 
         # One log row per step: the state and the hands' forces are views into ``row`` that
-        # the kernels write in place; _log_kernel adds the commands and copies the row.
+        # the kernels write in place; log_kernel adds the commands and copies the row.
         layout = row_layout(m.nq, width)
         stream = bounded and not keep_going and steps > CHUNK_STEPS
         log = np.empty((CHUNK_STEPS if stream else steps, n, layout["width"]))
@@ -136,19 +138,10 @@ class TelehapticLoop:
         th, th_ref, tau_env = view["theta"], view["theta_ref"], view["tau_env"]
         th_sensed, tau_m = view["theta_sensed"], view["tau_master"]
         tip = view["tips"].reshape(n, 2, 3)
-        f_m, f_s = view["force_trainer"], view["force_trainee"]
         sense_m, sense_s = act.sensor_chains(th_sensed[:, 0:3], th_sensed[:, 3:6])
-        alpha_ref = sense_m.alpha
-        chain_m, chain_s = chain_arrays(sense_m), chain_arrays(sense_s)
-        ml1, ml2 = float(mp.l1), float(mp.l2)
         # Work buffers.
-        dth = np.empty((n, 6))
         tip_prev = np.empty((n, 2, 3))
-        vtip = np.empty((n, 2, 3))
-        tip_ref = np.empty((n, 3))
-        f_env = np.zeros((n, 2, 3))
         th_ref_prev = np.empty((n, 3))
-        dth_ref = np.zeros((n, 3))
         ik = closedform.IKKernel(sp, n)
 
         def flush(rows: int) -> None:
@@ -165,21 +158,20 @@ class TelehapticLoop:
         for g in groups:
             np.take(g.site_xpos, tips, axis=1, out=tip_prev[g.rows])
         ik(tip_prev[:, 0], th_ref_prev)
-        # The log kernel's column starts: commands, correction, qpos, RLS coefficients,
-        # the command before saturation.
+        # The log kernel's column starts: commands, correction, qpos, the compensator's
+        # model, the command before saturation.
         sl = layout["slices"]
         cols = np.array(
             [sl["tau_slave"][0], sl["tau_comp"][0], sl["qpos"][0], sl.get("rls", (0, 0))[0],
              sl["tau_cmd"][0]]
         )
-        coef = ctl.compensator.coefficients()
-        coef = np.zeros((0, 3, 4)) if coef is None else coef
+        model = ctl.compensator.coefficients()
+        model = np.zeros((0, 3, 0)) if model is None else model
         # The field follows the curve's ride line; in free space (the stiffness probe) that
         # of the path, so the probe measures what the trainee feels near the curve.
-        field = None if c.field is None else FieldRenderer(
+        field = NoField() if c.field is None else FieldRenderer(
             c.field, c.curve if c.curve is not None else c.path_curve, sp, n,
-            torque_quantum(sp, act.profiles[1]))
-
+            torque_quantum(sp, act.profiles[1])).state
         failure: SimulationUnstable | None = None
         row_fail: list[SimulationUnstable | None] = [None] * n
         row_steps = [steps] * n
@@ -187,30 +179,34 @@ class TelehapticLoop:
         every = max(steps // 100, 1)
         watchdog = Watchdog(c.curve)
         last_mujoco_warning()  # forget warnings from before this run
-        # The components' arrays, in the compiled step's layout (drive_steps), each group's rows
-        # of them. The hands' plans come in chunks: each call of drive_steps ends at the chunk's
-        # end, at a progress report, at a flush of the log, or at a step the watchdog or
-        # MuJoCo flags.
-        io = (None, None, None, None, theta_q, theta_v, tips, force_adr, lengths, h, th, dth,
-              tip, tip_prev, vtip, f_env, tau_env)
-        ref = (ml1, ml2, float(ik.l1), float(ik.l2), tip_ref, th_ref, th_ref_prev,
-               float(alpha_ref), dth_ref)
-        ctl_args = ctl.kernel_args()
-        field_args = field.kernel_args() if field is not None else FieldRenderer.no_field_args(n)
-        apply = (c2m, c3m, lim_m, dac_m, f_m, f_s, act_m, act_s, hand_m, hand_s, None, None,
-                 tau_m, row, ctl.tau_c, coef, ctl.tau_cmd, cols)
-        geometry = watch_geometry(c.curve)
+        # The components' records, each group's rows of them (drive_steps steps them). The
+        # hands' plans come in chunks: each call of drive_steps ends at the chunk's end, at
+        # a progress report, at a flush of the log, or at a step the watchdog or MuJoCo
+        # flags.
+        readout = Readout(theta_q, theta_v, tips, force_adr, lengths, h, th, np.empty((n, 6)),
+                          tip, tip_prev, np.empty((n, 2, 3)), np.zeros((n, 2, 3)), tau_env)
+        reference = Reference(float(mp.l1), float(mp.l2), float(ik.l1), float(ik.l2),
+                              np.empty((n, 3)), th_ref, th_ref_prev, float(sense_m.alpha),
+                              np.zeros((n, 3)))
+        actuation = Actuation(c2m, c3m, lim_m, dac_m, act_m, act_s, hand_m, hand_s,
+                              view["force_trainer"], view["force_trainee"], tau_m)
+        parts = Components(
+            readout=readout, master_sensors=sense_m.state, slave_sensors=sense_s.state,
+            reference=reference, master_hand=trainer.record(0)[0],
+            slave_hand=trainee.record(0)[0], coupling=ctl.state,
+            compensator=ctl.compensator.state, field=field, actuation=actuation,
+            log=LogRow(row, ctl.tau_c, ctl.tau_cmd, model, cols),
+            watch=Watch(WATCH_EVERY, stopped, watch_geometry(c.curve)))
         for g in groups:
-            g.fixed(io, chain_m, chain_s, ref, ctl_args, field_args, apply, log, stopped,
-                    geometry)
+            g.fixed(parts, log)
         pool = ThreadPoolExecutor(len(groups)) if len(groups) > 1 else None
         t0 = time.perf_counter()
         i = 0
         broke = False
         try:
             while i < steps:
-                trainer_args, t_end = trainer.kernel_args(i)
-                trainee_args, s_end = trainee.kernel_args(i)
+                trainer_hand, t_end = trainer.record(i)
+                trainee_hand, s_end = trainee.record(i)
                 stop = min(steps, t_end, s_end, c0 + CHUNK_STEPS if stream else steps)
                 if i == 0:
                     stop = 1  # the clock starts after the first step (and the kernels' loading)
@@ -218,7 +214,7 @@ class TelehapticLoop:
                     stop = min(stop, (i + every - 1) // every * every + 1)
                 for g in groups:
                     g.cursor = i
-                    g.hands(trainer_args, trainee_args)
+                    g.hands(trainer_hand, trainee_hand)
                 # Every group to ``stop``: a group that a failure stopped early goes on from
                 # the next step (keep_going), or the run ends at the earliest failure.
                 first: tuple[int, int, SimulationUnstable] | None = None
@@ -258,8 +254,6 @@ class TelehapticLoop:
         finally:
             if pool is not None:
                 pool.shutdown()
-            for g in groups:
-                g.settle(ctl_args)
         if not broke:
             i = steps
         wall = time.perf_counter() - t0

@@ -2,16 +2,19 @@
 
 * :class:`Watchdog` — judges each simulation's state (finite, joint speed, penetration);
 * :func:`watch_kernel` — the compiled loop's cheap pre-check, a superset of the watchdog's
-  failures, so the watchdog judges only the steps it flags.
+  failures, so the watchdog judges only the steps it flags; its record :class:`Watch`, the
+  curve's shape for it :class:`CurveGeometry` (:func:`watch_geometry`).
 """
 
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
+from telehaptic_mj.backend.records import ROW, SHARED
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.world.scene import last_mujoco_warning
@@ -26,15 +29,32 @@ MAX_PENETRATION = 0.010
 """[m] A tip 10 mm inside a surface (5x the 2 mm design bound) has tunnelled through it."""
 
 
+class CurveGeometry(NamedTuple):
+    """The curve's shape for :func:`watch_kernel`'s penetration check, SI units."""
+
+    kind: int
+    """0 no curve, 1 spheres, 2 tori (:func:`telehaptic_mj.world.curves.torus_sdf`)."""
+    centres: np.ndarray
+    """(k, 3) [m]."""
+    tangents: np.ndarray
+    """The tori's axes (k, 3), or (0, 3)."""
+    radius: float
+    major: float
+    minor: float
+    tip_radius: float
+
+    axes = {"kind": SHARED, "centres": SHARED, "tangents": SHARED, "radius": SHARED,
+            "major": SHARED, "minor": SHARED, "tip_radius": SHARED}
+
+
 @njit(cache=True)
 def watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
-                  skip: np.ndarray, geometry: tuple) -> bool:
+                  skip: np.ndarray, geometry: CurveGeometry) -> bool:
     """Whether any simulation not in ``skip`` may fail :meth:`Watchdog.check_rows`: a
     non-finite state, a joint speed or a tip penetration within a hair (1e-9 relative, 1 nm)
     of its bound. A superset: the watchdog then judges those steps exactly.
 
-    ``geometry`` (kind, centres (k, 3), tangents (k, 3), radius, major, minor, tip radius):
-    kind 0 no curve, 1 spheres of ``radius``, 2 tori (:func:`telehaptic_mj.world.curves.torus_sdf`).
+    ``geometry``: the curve's spheres of ``radius`` or tori (:class:`CurveGeometry`).
     """
     kind, centres, tangents, radius, major, minor, tip_r = geometry
     for a in range(qvel.shape[0]):
@@ -66,16 +86,28 @@ def watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
 
 
 
-def watch_geometry(curve: object | None) -> tuple:
+def watch_geometry(curve: object | None) -> CurveGeometry:
     """:func:`watch_kernel`'s ``geometry`` for ``curve`` (None: no curve)."""
     z = np.zeros((0, 3))
     if curve is None:
-        return (0, z, z, 0.0, 0.0, 0.0, 0.0)
+        return CurveGeometry(0, z, z, 0.0, 0.0, 0.0, 0.0)
     kind = 1 if curve.primitive == "sphere" else 2
     tangents = np.ascontiguousarray(curve.tangents, dtype=float) if kind == 2 else z
-    return (kind, np.ascontiguousarray(curve.centres, dtype=float), tangents,
-            float(curve.radius or 0.0), float(curve.major_radius or 0.0),
-            float(curve.minor_radius or 0.0), float(TIP_RADIUS))
+    return CurveGeometry(kind, np.ascontiguousarray(curve.centres, dtype=float), tangents,
+                         float(curve.radius or 0.0), float(curve.major_radius or 0.0),
+                         float(curve.minor_radius or 0.0), float(TIP_RADIUS))
+
+
+class Watch(NamedTuple):
+    """The compiled loop's watch on its simulations (:func:`watch_kernel`)."""
+
+    every: int
+    """Steps between checks (:data:`WATCH_EVERY`)."""
+    skip: np.ndarray
+    """The simulations that have stopped (n_sim,) bool."""
+    geometry: CurveGeometry
+
+    axes = {"every": SHARED, "skip": ROW}
 
 
 

@@ -28,7 +28,7 @@ from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import TelehapticLoop
 from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.world.hands import TrainerHand, _impedance_kernel, slave_hand_args
+from telehaptic_mj.world.hands import ProbeHandState, TrainerHand, probe_hand_kernel
 
 DIRECTIONS: dict[str, tuple[float, float, float]] = {
     "+x": (1.0, 0.0, 0.0),
@@ -100,23 +100,22 @@ class ProbeHand:
         self.b = float(damping)
         self._rest = np.zeros(3)  # the anchor's velocity
 
-    def kernel_args(self, step: int) -> tuple[tuple, int]:
-        """What the compiled loop needs (mode 1 of
-        :func:`telehaptic_mj.world.hands.slave_hand_args`: this law) for the whole run, and
-        the run's length."""
-        return slave_hand_args(1, push=self.push, anchor=self.anchor, k_s=self.k,
-                               b_s=self.b), int(self.push.shape[0])
+    def record(self, step: int) -> tuple[ProbeHandState, int]:
+        """The probe's record for the whole run (the compiled loop steps it,
+        :func:`telehaptic_mj.world.hands.probe_hand_kernel`) and the run's length."""
+        return ProbeHandState(self.k, self.b, self.anchor, self._rest, self.push,
+                              0), int(self.push.shape[0])
 
     def force(
         self, step: int, x_tip: np.ndarray, v_tip: np.ndarray, f_env: np.ndarray, out: np.ndarray
     ) -> np.ndarray:
-        """Force of the probe on the slave tip [N], (n_sim, 3), written to ``out``.
+        """Force of the probe on the slave tip [N], (n_sim, 3), written to ``out``
+        (:func:`telehaptic_mj.world.hands.probe_hand_kernel`).
 
         ``x_tip``, ``v_tip``: (n_sim, 3) slave tip position [m] and velocity [m/s];
         ``f_env`` (n_sim, 3) [N], the environment's force, is not used (free space).
         """
-        _impedance_kernel(self.k, self.b, self.anchor, self._rest, x_tip, v_tip, out)
-        np.add(out, self.push[step], out=out)
+        probe_hand_kernel(self.record(step)[0], step, x_tip, v_tip, f_env, out)
         return out
 
 

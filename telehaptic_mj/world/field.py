@@ -12,17 +12,21 @@ cost); OpenHaptics' snap constraint is the same idea.
 * :func:`field_energy` — its potential, for energy checks;
 * :class:`FieldRenderer` — the per-step form the 1 kHz loop calls: the force at the
   slave's *sensed* tip, rendered by its motors as tau = J^T F, saturated and rounded
-  by its DAC like every other torque it outputs.
+  by its DAC like every other torque it outputs; its record :class:`FieldState`, stepped
+  by :func:`field_kernel`;
+* :class:`NoField` — the record of a run without a field.
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
+from typing import NamedTuple
 
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
+from telehaptic_mj.backend.records import ROW, SHARED
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
@@ -311,17 +315,83 @@ def _add_torque_kernel(
 
 
 @njit(cache=True)
-def field_kernel(args: tuple, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray) -> None:
-    """:meth:`FieldRenderer.add_torque` compiled (``args`` from
-    :meth:`FieldRenderer.kernel_args`, or :meth:`FieldRenderer.no_field_args`: nothing)."""
-    (on, l1, l2, tip, vel, points, normal, depth, w, d, t, hint, window, capture, u, k_spring,
-     b, f_damp_max, force, limit, quantum) = args
-    if not on:
-        return
-    _render_kernel(l1, l2, theta, dtheta, tip, vel)
-    _nearest_kernel(points, normal, depth, tip, w, d, t, hint, window, capture, u)
-    _force_kernel(k_spring, capture, b, f_damp_max, w, d, t, vel, force)
-    _add_torque_kernel(l1, l2, theta, force, limit, quantum, tau)
+def field_kernel(field: FieldState, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray
+                 ) -> None:
+    """One step of :class:`FieldRenderer` (its record ``field``): the force at the tip of
+    the sensed angles ``theta`` [rad] moving at J dtheta (``dtheta`` [rad/s], (n_sim, 3)),
+    its J^T F added to ``tau`` (n_sim, 3) [N m] in place, saturated and rounded."""
+    _render_kernel(field.l1, field.l2, theta, dtheta, field.tip, field.vel)
+    _nearest_kernel(field.points, field.normal, field.depth, field.tip, field.w, field.d,
+                    field.t, field.hint, field.window, field.capture, field.u)
+    _force_kernel(field.stiffness, field.capture, field.damping, field.max_damping_force,
+                  field.w, field.d, field.t, field.vel, field.force)
+    _add_torque_kernel(field.l1, field.l2, theta, field.force, field.limit, field.quantum, tau)
+
+
+class FieldState(NamedTuple):
+    """The field as the slave renders it (:class:`FieldRenderer`) for ``n_sim``
+    simulations; SI units."""
+
+    l1: float
+    """The slave's link lengths [m]."""
+    l2: float
+    tip: np.ndarray
+    """The sensed tip (n_sim, 3) [m]."""
+    vel: np.ndarray
+    """Its velocity J dtheta (n_sim, 3) [m/s]."""
+    points: np.ndarray
+    """The ride line's polyline (k, 3) [m] (:class:`RideLine`)."""
+    normal: np.ndarray
+    """Its ribbon's normal (3,), or zero."""
+    depth: float
+    """How far the ribbon runs back along -normal [m]."""
+    w: np.ndarray
+    """From the ribbon's nearest point to the tip (n_sim, 3) [m]."""
+    d: np.ndarray
+    """Its length (n_sim,) [m]."""
+    t: np.ndarray
+    """The line's unit tangent there (n_sim, 3)."""
+    hint: np.ndarray
+    """The segment nearest each tip last step (n_sim,) int (-1: search all)."""
+    window: int
+    """Segments searched either side of the hint (:data:`SEARCH_WINDOW`)."""
+    capture: float
+    """R [m] (:class:`FieldParams`)."""
+    u: np.ndarray
+    """The nearest point's place in its segment (n_sim,), 0 to 1."""
+    stiffness: float
+    """K [N/m]."""
+    damping: float
+    """B [N s/m]."""
+    max_damping_force: float
+    """[N]"""
+    force: np.ndarray
+    """The last step's field force (n_sim, 3) [N]."""
+    limit: np.ndarray
+    """The slave's torque limits (3,) [N m]."""
+    quantum: np.ndarray
+    """Its DAC's step (3,) [N m] (0: exact)."""
+
+    axes = {"l1": SHARED, "l2": SHARED, "tip": ROW, "vel": ROW, "points": SHARED,
+            "normal": SHARED, "depth": SHARED, "w": ROW, "d": ROW, "t": ROW, "hint": ROW,
+            "window": SHARED, "capture": SHARED, "u": ROW, "stiffness": SHARED,
+            "damping": SHARED, "max_damping_force": SHARED, "force": ROW, "limit": SHARED,
+            "quantum": SHARED}
+    kernel = field_kernel
+
+
+@njit(cache=True)
+def no_field_kernel(field: NoField, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray
+                    ) -> None:
+    """A run without a field: ``tau`` stays as it is."""
+
+
+class NoField(NamedTuple):
+    """No field: a record without state, whose kernel adds nothing (the compiled loop for
+    it has no field step at all)."""
+
+    axes = {}
+    kernel = no_field_kernel
 
 
 class FieldRenderer:
@@ -349,31 +419,16 @@ class FieldRenderer:
         self.hint = np.full(n_sim, -1, dtype=np.int64)
         """The polyline segment nearest to each tip last step (-1: search all)."""
         self.u = np.zeros(n_sim)
-
-    def kernel_args(self) -> tuple:
-        """The arguments of :func:`field_kernel` (the compiled form of :meth:`add_torque`;
-        the work arrays are this renderer's own)."""
-        p, ln = self.params, self.line
-        return (True, self.l1, self.l2, self.tip, self.vel, ln.points, ln.normal,
-                float(ln.depth), self.w, self.d, self.t, self.hint, SEARCH_WINDOW,
-                float(p.capture), self.u, float(p.stiffness), float(p.damping),
-                float(p.max_damping_force), self.force, self.limit, self.quantum)
-
-    @staticmethod
-    def no_field_args(n_sim: int) -> tuple:
-        """:func:`field_kernel`'s arguments for a run without a field (it adds nothing)."""
-        z1, z2 = np.zeros(0), np.zeros((0, 3))
-        return (False, 0.0, 0.0, z2, z2, z2, np.zeros(3), 0.0, z2, z1, z2,
-                np.zeros(0, dtype=np.int64), 0, 0.0, z1, 0.0, 0.0, 0.0, z2, np.zeros(3),
-                np.zeros(3))
+        ln = self.line
+        self.state = FieldState(
+            self.l1, self.l2, self.tip, self.vel, ln.points, ln.normal, float(ln.depth),
+            self.w, self.d, self.t, self.hint, SEARCH_WINDOW, float(params.capture), self.u,
+            float(params.stiffness), float(params.damping), float(params.max_damping_force),
+            self.force, self.limit, self.quantum)
+        """The renderer's record (the same arrays), which the compiled loop steps."""
 
     def add_torque(self, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray) -> None:
         """Add the field's J^T F to ``tau`` (n_sim, 3) [N m] in place, saturated and
-        rounded; ``theta``, ``dtheta`` (n_sim, 3): the slave's sensed angles and rates."""
-        p = self.params
-        _render_kernel(self.l1, self.l2, theta, dtheta, self.tip, self.vel)
-        _nearest_kernel(self.line.points, self.line.normal, self.line.depth, self.tip, self.w,
-                        self.d, self.t, self.hint, SEARCH_WINDOW, p.capture, self.u)
-        _force_kernel(p.stiffness, p.capture, p.damping, p.max_damping_force, self.w, self.d,
-                      self.t, self.vel, self.force)
-        _add_torque_kernel(self.l1, self.l2, theta, self.force, self.limit, self.quantum, tau)
+        rounded; ``theta``, ``dtheta`` (n_sim, 3): the slave's sensed angles and rates
+        (:func:`field_kernel`)."""
+        field_kernel(self.state, theta, dtheta, tau)
