@@ -9,17 +9,15 @@ Runs one case for the given seeds (one batch) and prints, per seed:
 * the RMS and largest tip error, when the largest happens and what is going on then: the
   trainer's leg and intent speed, the trainee's push (the summed pulses) and wander, whether
   the master and the slave touch the curve, which slave joints are at their torque limit,
-  the RLS coefficients and trace(P) of each joint;
+  the RLS coefficients of each joint;
 * the pushes, by kind: "overlapping" where two pulses overlap and their sum exceeds
   ``push_force``, "single" otherwise; how many hold a slave joint at its torque limit for
   20 ms or more and the largest tip error within a second of each;
 * the largest tip error outside every push (and the second after it);
 * the wander's std in the first and the last tenth of the run and its largest norm, the
-  master's contact fraction, trace(P) and the coefficients' range over the run, and the
-  smallest margin of the slave's joints to their limits.
-
-trace(P) is read every step by wrapping the compensator's update (a Python call a step:
-this script runs slower than ``telehaptic run``).
+  master's contact fraction, the largest trace(P) of each joint's filter over the run (as
+  the compiled step keeps it, ``RunResult.covariance_trace_max``) and the coefficients'
+  range, and the smallest margin of the slave's joints to their limits.
 """
 
 from __future__ import annotations
@@ -29,7 +27,7 @@ import sys
 
 import numpy as np
 
-from telehaptic_mj.engine.actors import Actors, build_actors
+from telehaptic_mj.engine.actors import build_actors
 from telehaptic_mj.engine.loop import TelehapticLoop
 from telehaptic_mj.engine.metrics import tip_error, touching
 from telehaptic_mj.experiments.cases import case_config
@@ -53,30 +51,6 @@ def _sustained(mask: np.ndarray, k: int) -> np.ndarray:
             if hi - lo >= k:
                 out[lo:hi, a] = True
     return out
-
-
-def _instrument(actors: Actors, trace_p: np.ndarray) -> None:
-    """Record trace(P) (n_steps, n_sim, 3) of every run of ``actors`` after each update."""
-    make = actors.make_controller
-
-    def make_recorded():  # noqa: ANN202 - a script's closure
-        ctl = make()
-        comp = ctl.compensator
-        if comp.covariance_trace() is None:
-            return ctl
-        update, step = comp.update, [0]
-
-        def recorded(error, tau_env, tau_servo):  # noqa: ANN001, ANN202
-            out = update(error, tau_env, tau_servo)
-            if step[0] < len(trace_p):
-                trace_p[step[0]] = comp.covariance_trace()
-            step[0] += 1
-            return out
-
-        comp.update = recorded
-        return ctl
-
-    actors.make_controller = make_recorded
 
 
 def _pushes(push: np.ndarray, width: int, peak: float) -> list[tuple[int, int, bool]]:
@@ -103,8 +77,6 @@ def main(argv: list[str] | None = None) -> int:
     config = case_config(args.case, duration=args.duration, speed=args.speed, seeds=seeds,
                          **extra)
     actors = build_actors(config)
-    trace_p = np.zeros((actors.n_steps, actors.n_sim, 3))
-    _instrument(actors, trace_p)
     result = TelehapticLoop(actors).run()
     tr, h, b = result.trace, actors.h, config.behaviour
     n = tr.steps_done
@@ -137,8 +109,9 @@ def main(argv: list[str] | None = None) -> int:
             c = tr.rls_coefficients[:n, a]
             print(f"  RLS [a1 a2 b1 b2] per joint then: "
                   f"{np.array2string(c[i], precision=4, max_line_width=200)}")
-            print(f"  trace(P) then {np.round(trace_p[i, a], 0).tolist()}, largest over the run "
-                  f"{trace_p[:n, a].max():.6g}; over the run a1 in [{c[..., 0].min():.4f}, "
+            trace_p = result.covariance_trace_max[a]
+            print(f"  trace(P) largest over the run {np.round(trace_p, 0).tolist()} per joint; "
+                  f"over the run a1 in [{c[..., 0].min():.4f}, "
                   f"{c[..., 0].max():.4f}], a2 in [{c[..., 1].min():.4f}, {c[..., 1].max():.4f}]"
                   f", b1 in [{c[..., 2].min():.3g}, {c[..., 2].max():.3g}] rad/(N m)")
         kinds: dict[str, list[float]] = {"single": [], "overlapping": []}

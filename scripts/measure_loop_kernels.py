@@ -1,21 +1,27 @@
-"""What each part of the compiled 1 kHz step costs, one simulation of case 3.
+"""What each part of the compiled 1 kHz step costs, one simulation of a case.
 
-Runs a short case 3 run to get the loop's arguments as the loop builds them, then times
-each kernel the step (``telehaptic_mj.engine.drive.drive_steps``) calls, 20,000 times in a compiled
-loop on those arrays, and prints the shortest of 5 repetitions in ns per call. MuJoCo's step
-is not among them (``telehaptic bench`` times it).
+Runs a short run of the case to get the loop's records as the loop builds them, then times
+each component's kernel as the step (``telehaptic_mj.engine.drive.drive_steps``) calls it,
+20,000 times in a compiled loop on those records, and prints the shortest of 5
+repetitions in ns per call (wall time: run it on an idle machine, or compare parts side by
+side). MuJoCo's step is not among them (``telehaptic bench`` times it).
 
-Usage: ``python scripts/measure_loop_kernels.py``.
+Usage: ``python scripts/measure_loop_kernels.py [case]`` (default 3).
 """
 
 from __future__ import annotations
 
+import sys
 import time
+from collections.abc import Callable
 
 from numba import njit
 
-import telehaptic_mj.engine.loop as loop
 from telehaptic_mj.backend.jit import materialize
+from telehaptic_mj.backend.records import run
+from telehaptic_mj.control.compensators import run_applied
+from telehaptic_mj.control.coupling import run_finish, run_servo
+from telehaptic_mj.engine import components, groups, loop, watchdog
 from telehaptic_mj.engine.actors import build_actors
 from telehaptic_mj.experiments.cases import case_config
 
@@ -25,88 +31,104 @@ N = 20_000
 
 
 @njit
-def _read(n, io, cm, cs):  # noqa: ANN001, ANN202
-    (qpos, qvel, site_xpos, sensordata, theta_q, theta_v, tips, force_adr, lengths, h, th,
-     dth, tip, tip_prev, vtip, f_env, tau_env) = io
+def _read(n, batch, parts):  # noqa: ANN001, ANN202
+    r = parts.readout
     for _ in range(n):
-        loop._read_sense_kernel(5, qpos, qvel, site_xpos, sensordata, theta_q, theta_v, tips,
-                                force_adr, lengths, h, th, dth, tip, tip_prev, vtip, f_env,
-                                tau_env, *cm, *cs)
+        components.read_kernel(r, batch, 5)
+        run(parts.master_sensors, 5, r.theta[:, 0:3], r.dtheta[:, 0:3], r.tau_env[:, 0:3])
+        run(parts.slave_sensors, 5, r.theta[:, 3:6], r.dtheta[:, 3:6], r.tau_env[:, 3:6])
 
 
 @njit
-def _trainee(n, io, trainee, f_s):  # noqa: ANN001, ANN202
+def _hands(n, parts, step):  # noqa: ANN001, ANN202
+    r, act = parts.readout, parts.actuation
     for _ in range(n):
-        loop.slave_hand_kernel(trainee[5], trainee, io[12][:, 1], io[14][:, 1], io[15][:, 1], f_s)
+        run(parts.master_hand, step, r.tip[:, 0], r.vtip[:, 0], act.force_trainer)
+        run(parts.slave_hand, step, r.tip[:, 1], r.vtip[:, 1], r.f_env[:, 1], act.force_trainee)
 
 
 @njit
-def _reference(n, ref, mth, h):  # noqa: ANN001, ANN202
-    (ml1, ml2, sl1, sl2, tip_ref, th_ref, th_ref_prev, alpha, dth_ref) = ref
+def _reference(n, parts):  # noqa: ANN001, ANN202
     for _ in range(n):
-        loop._reference_kernel(ml1, ml2, sl1, sl2, mth, tip_ref, th_ref, th_ref_prev, h, True,
-                          alpha, dth_ref)
+        components.reference_kernel(parts.reference, parts.master_sensors.theta,
+                                    parts.readout.h, True)
 
 
 @njit
-def _controller(n, ctl, ref, cs):  # noqa: ANN001, ANN202
+def _coupling(n, parts):  # noqa: ANN001, ANN202
+    ref, slave, ctl, comp = parts.reference, parts.slave_sensors, parts.coupling, parts.compensator
     for _ in range(n):
-        loop.controller_kernel(ctl, ref[5], ref[8], cs[6], cs[7], cs[8])
+        run_servo(ctl, ref.theta_ref, ref.rate, slave.theta, slave.dtheta)
+        tau_c = run(comp, ctl.error, slave.tau_env, ctl.tau_servo)
+        run_finish(ctl, slave.theta, tau_c)
+        run_applied(comp, ctl.tau_c, ctl.tau_servo)
 
 
 @njit
-def _apply(n, ap, mth, qpos, log):  # noqa: ANN001, ANN202
-    (c2m, c3m, lim_m, dac_m, f_m, f_s, act_m, act_s, hand_m, hand_s, ctrl, xfrc, tau_m, row,
-     tau_c, coef, tau_cmd, cols) = ap
+def _field(n, parts):  # noqa: ANN001, ANN202
+    slave = parts.slave_sensors
     for _ in range(n):
-        loop._apply_log_kernel(c2m, c3m, lim_m, dac_m, mth, tau_c, f_m, f_s, act_m, act_s, hand_m,
-                          hand_s, ctrl, xfrc, tau_m, row, log[5], tau_c, qpos, coef, tau_cmd,
-                          cols)
+        run(parts.field, slave.theta, slave.dtheta, parts.coupling.tau)
 
 
 @njit
-def _watch(n, qvel, site_xpos, tips, skip, geometry):  # noqa: ANN001, ANN202
+def _apply(n, batch, parts, log):  # noqa: ANN001, ANN202
+    for _ in range(n):
+        components.apply_kernel(parts.actuation, batch, parts.master_sensors.theta,
+                                parts.coupling.tau)
+        components.log_kernel(parts.log, log[5], parts.coupling.tau, batch.qpos)
+
+
+@njit
+def _watch(n, batch, parts):  # noqa: ANN001, ANN202
     k = 0
+    w = parts.watch
     for _ in range(n):
-        k += loop.watch_kernel(qvel, site_xpos, tips, skip, geometry)
+        k += watchdog.watch_kernel(batch.qvel, batch.site_xpos, parts.readout.tips, w.skip,
+                                   w.geometry)
     return k
 
 
-def main() -> None:
-    seen: dict[str, object] = {}
-    drive = loop.Group.drive
+def main(argv: list[str]) -> None:
+    case = argv[0] if argv else "3"
+    seen: dict[str, groups.Group] = {}
+    drive = groups.Group.drive
 
-    def keep(group: loop.Group, stop: int, c0: int) -> tuple[int, int]:
+    def keep(group: groups.Group, stop: int, c0: int) -> tuple[int, int]:
         seen["group"] = group
         return drive(group, stop, c0)
 
-    loop.Group.drive = keep
-    actors = build_actors(case_config("3", duration=2.0))
+    groups.Group.drive = keep
+    actors = build_actors(case_config(case, duration=2.0))
     result = loop.TelehapticLoop(actors).run()  # the group (and its batch) stays alive
-    loop.Group.drive = drive
+    groups.Group.drive = drive
+    if "group" not in seen:
+        raise SystemExit("the run never reached the compiled step")
     g = seen["group"]
-    io, cm, cs, ref, ap = g.io, g.chain_m, g.chain_s, g.ref, g.apply
-    parts = {
-        "read and both sensor chains": lambda: _read(N, io, cm, cs),
-        "trainee's hand": lambda: _trainee(N, io, g.trainee, ap[5]),
-        "reference (FK, IK, rate)": lambda: _reference(N, ref, cm[6], io[9]),
-        "controller (servo, RLS, DAC)": lambda: _controller(N, g.ctl, ref, cs),
-        "apply and log": lambda: _apply(N, ap, cm[6], io[0], g.log),
-        "watchdog pre-check (every 10 steps)": lambda: _watch(N, io[1], io[2], io[6],
-                                                             g.watch[1], g.watch[2]),
+    b, p = g.arrays, g.parts
+    step = p.slave_hand.c0  # a step inside the hands' last chunk
+    parts: dict[str, Callable[[], object]] = {
+        "read and both sensor chains": lambda: _read(N, b, p),
+        "both hands": lambda: _hands(N, p, step),
+        "reference (FK, IK, rate)": lambda: _reference(N, p),
+        "coupling and compensator": lambda: _coupling(N, p),
+        "field": lambda: _field(N, p),
+        "apply and log": lambda: _apply(N, b, p, g.log),
+        "watchdog pre-check (every 10 steps)": lambda: _watch(N, b, p),
     }
-    print(f"case 3, one simulation, {result.trace.steps_done} steps run first; ns per call:")
+    print(f"case {case}, one simulation, {result.trace.steps_done} steps run first "
+          f"({type(p.compensator).__name__}, {type(p.field).__name__}); ns per call:")
     for name, f in parts.items():
         f()  # compile
         best = min(_timed(f) for _ in range(5))
         print(f"  {name:<38}{1e9 * best / N:8.0f}")
 
 
-def _timed(f) -> float:  # noqa: ANN001
+def _timed(f: Callable[[], object]) -> float:
     t0 = time.perf_counter()
     f()
     return time.perf_counter() - t0
 
 
 if __name__ == "__main__":
-    main()
+    main(sys.argv[1:])

@@ -12,7 +12,9 @@ import numpy as np
 import pytest
 
 from telehaptic_mj.backend import aot
+from telehaptic_mj.engine import drive as drive_module
 from telehaptic_mj.engine import loop
+from telehaptic_mj.experiments import ahead as build
 from telehaptic_mj.experiments.cases import case_config
 
 
@@ -23,8 +25,8 @@ def built(tmp_path_factory: pytest.TempPathFactory) -> Path:
     old = os.environ.get("TELEHAPTIC_AOT_DIR")
     os.environ["TELEHAPTIC_AOT_DIR"] = str(folder)
     aot._loaded.clear()
-    assert loop.kernels_to_compile()  # nothing there yet
-    loop.compile_ahead()
+    assert build.kernels_to_compile()  # nothing there yet
+    build.compile_ahead()
     yield folder
     if old is None:
         del os.environ["TELEHAPTIC_AOT_DIR"]
@@ -40,7 +42,7 @@ def _run(case: str, ahead: bool, monkeypatch: pytest.MonkeyPatch) -> tuple[objec
 
     def spy(group: loop.Group, stop: int, c0: int) -> tuple[int, int]:
         if not ahead:
-            group.step_fn = loop.drive_steps
+            group.step_fn = drive_module.drive_steps
         out = drive(group, stop, c0)
         used.add(group.step_fn)
         return out
@@ -57,9 +59,9 @@ def test_a_run_through_the_ahead_of_time_build_equals_numbas_bit_for_bit(
 ) -> None:
     ahead, used_ahead = _run(case, True, monkeypatch)
     jit, used_jit = _run(case, False, monkeypatch)
-    assert loop.kernels_to_compile() == []
-    assert used_jit == {loop.drive_steps}
-    assert loop.drive_steps not in used_ahead and len(used_ahead) == 1  # the build's export
+    assert build.kernels_to_compile() == []
+    assert used_jit == {drive_module.drive_steps}
+    assert drive_module.drive_steps not in used_ahead and len(used_ahead) == 1  # the build's export
     for name in ("qpos", "tau_slave", "tau_master", "theta_ref", "tip_slave", "tau_comp",
                  "rls_coefficients"):
         a, b = getattr(ahead.trace, name), getattr(jit.trace, name)

@@ -196,27 +196,14 @@ def test_a_slow_pass_keeps_the_estimator_bounded_and_the_trainee_near_the_path()
     # thesis's speed, poor excitation for the filters.
     config = case_config("3", duration=60.0, speed=0.1, seeds=SEEDS)
     actors = build_actors(config)
-    trace_p = np.zeros((actors.n_steps, len(SEEDS), 3))
-    make = actors.make_controller
-
-    def recorded_controller():  # noqa: ANN202 - records trace(P) after every update
-        ctl = make()
-        comp, step = ctl.compensator, [0]
-        update = comp.update
-
-        def update_and_record(error, tau_env, tau_servo):  # noqa: ANN001, ANN202
-            out = update(error, tau_env, tau_servo)
-            trace_p[step[0]] = comp.covariance_trace()
-            step[0] += 1
-            return out
-
-        comp.update = update_and_record
-        return ctl
-
-    actors.make_controller = recorded_controller
     result = TelehapticLoop(actors).run()
     assert result.failure is None
-    # trace(P) never exceeds the wind-up guard, the trace of P(0) = 1e4 I.
+    # trace(P) never exceeds the wind-up guard, the trace of P(0) = 1e4 I: the largest
+    # over the run, as the compiled step keeps it per simulation and joint (0 before the
+    # first step, so reaching P(0)'s trace shows the step kept it).
+    trace_p = result.covariance_trace_max
+    assert trace_p.shape == (len(SEEDS), 3)
+    assert (trace_p >= 4 * config.rls.p0 * (1 - 1e-9)).all()
     assert trace_p.max() <= config.rls.p_max * (1 + 1e-9)
     # The coefficients: test_a_slow_pass_keeps_the_coefficients_near_the_prior.
     # The trainee does not drift: the wander is as wide at the end as at the start, and the

@@ -16,8 +16,8 @@ the field, the watchdog, the log) keeps its state in a :class:`typing.NamedTuple
 Each record class says, beside its fields:
 
 * ``axes`` — the axis of simulations of each field: :data:`ROW` (axis 0), :data:`COLUMN`
-  (axis 1), :data:`SHARED` (the same for every row) or :data:`COPY` (scratch each group
-  needs its own copy of); a field that is a record is taken by its own ``axes``;
+  (axis 1), :data:`SHARED` (the same for every row), :data:`COPY` (scratch each group
+  needs its own copy of) or :data:`NESTED` (a record, taken by its own ``axes``);
 * ``kernel`` — its compiled step, ``kernel(record, ...)``, which :func:`run` calls (a
   component with a second step names it too, reached by its own :func:`hook`).
 
@@ -42,26 +42,21 @@ SHARED = None
 """Every simulation shares the field (a constant, an index map, a polyline)."""
 COPY = "copy"
 """Scratch that each group of rows needs its own copy of (groups step on threads)."""
-
-
-def is_record(x: object) -> bool:
-    """Whether ``x`` is a record (a NamedTuple)."""
-    return isinstance(x, tuple) and hasattr(x, "_fields")
+NESTED = "record"
+"""The field is a record, taken by its own ``axes``."""
 
 
 def take_rows(record: NamedTuple, rows: slice) -> NamedTuple:
     """The rows ``rows`` of a record, by its class's ``axes``: views, so the kernels write
-    through to the whole run's arrays (a :data:`COPY` field is copied). Every field that is
-    not itself a record must have an axis."""
+    through to the whole run's arrays (a :data:`COPY` field is copied)."""
     axes = type(record).axes
     out = {}
     for name in record._fields:
         x = getattr(record, name)
-        if is_record(x):
-            out[name] = take_rows(x, rows)
-            continue
         ax = axes[name]
-        if ax is SHARED:
+        if ax == NESTED:
+            out[name] = take_rows(x, rows)
+        elif ax is SHARED:
             out[name] = x
         elif ax == COPY:
             out[name] = x.copy()
@@ -73,9 +68,11 @@ def take_rows(record: NamedTuple, rows: slice) -> NamedTuple:
 
 
 def missing_axes(record_class: type) -> list[str]:
-    """The fields of ``record_class`` whose axis it does not say (none for a sound one)."""
+    """The fields of ``record_class`` whose axis it does not say, or says wrong (none for a
+    sound one)."""
     axes = getattr(record_class, "axes", {})
-    return [f for f in record_class._fields if f not in axes]
+    known = (ROW, COLUMN, SHARED, COPY, NESTED)
+    return [f for f in record_class._fields if f not in axes or axes[f] not in known]
 
 
 def hook(name: str) -> Callable[..., Any]:

@@ -369,7 +369,7 @@ class RLSCompensation(Compensator):
             self.tau, self.rls.q, self._work, self._e, self._phi, self._hist, self.lam,
             self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail, float(s.b1_min),
             bool(s.adapt), int(s.warmup), bool(s.disturbance), self.dead_zone,
-            np.zeros(n_sim, dtype=np.int64), self.covariance_trace())
+            np.zeros(n_sim, dtype=np.int64), np.zeros((n_sim, 3)))
 
     def coefficients(self) -> np.ndarray:
         return self.rls.theta
@@ -454,7 +454,8 @@ class RLSState(NamedTuple):
     count: np.ndarray
     """Steps taken so far, per simulation (n_sim,) int."""
     trace_max: np.ndarray
-    """The largest trace(P) so far, per simulation and joint (n_sim, 3)."""
+    """The largest trace(P) over the steps so far, per simulation and joint (n_sim, 3)
+    (0 before the first)."""
 
     axes = {"tau": ROW, "q": ROW, "work": COPY, "e_buf": ROW, "phi": ROW, "hist": ROW,
             "lam": ROW, "p_max": SHARED, "b1_max": ROW, "b1_lo": ROW, "rho": ROW,

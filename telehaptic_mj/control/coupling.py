@@ -8,7 +8,8 @@
   with theta_ref the slave's inverse kinematics of the master tip, N the closed-form
   gravity torque (eq. 3.89-3.90), ``sat`` the device's torque limits, ``dac`` the rounding
   to the DAC's step and tau_c a :class:`telehaptic_mj.control.compensators.Compensator`'s
-  correction; its record :class:`CouplingState`, stepped by :func:`controller_kernel`;
+  correction; its record :class:`CouplingState`, stepped by :func:`servo_kernel` and
+  :func:`finish_kernel` around the compensator's step;
 * :func:`saturate_quantise` — one torque through the limits and the DAC.
 """
 
@@ -21,8 +22,8 @@ from typing import NamedTuple
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.backend.records import ROW, SHARED, run
-from telehaptic_mj.control.compensators import Compensator, run_applied
+from telehaptic_mj.backend.records import ROW, SHARED, hook
+from telehaptic_mj.control.compensators import Compensator
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
@@ -90,39 +91,49 @@ class SlaveController:
         tau_env: np.ndarray,
     ) -> np.ndarray:
         """Joint torques [N m] (n_sim, 3) from reference and state (n_sim, 3) [rad, rad/s]
-        and the environment torque of the last step [N m] (:func:`controller_kernel`, with
-        the compensator's kernels)."""
-        return controller_kernel(self.state, self.compensator.state, theta_ref, dtheta_ref,
-                                 theta, dtheta, tau_env)
+        and the environment torque of the last step [N m]: the coupling's two steps
+        (:func:`servo_kernel`, :func:`finish_kernel`) around the compensator's, as the
+        compiled loop takes them."""
+        st = self.state
+        servo_kernel(st, theta_ref, dtheta_ref, theta, dtheta)
+        tau_c = self.compensator.update(st.error, tau_env, st.tau_servo)
+        finish_kernel(st, theta, tau_c)
+        self.compensator.applied(st.tau_c, st.tau_servo)
+        return st.tau
 
 
 @njit(cache=True)
-def controller_kernel(
-    ctl: CouplingState,
-    comp: NamedTuple,
-    theta_ref: np.ndarray,
-    dtheta_ref: np.ndarray,
-    theta: np.ndarray,
-    dtheta: np.ndarray,
-    tau_env: np.ndarray,
-) -> np.ndarray:
-    """One step of :class:`SlaveController` (its record ``ctl``, its compensator's record
-    ``comp``): the servo (:func:`_servo_kernel`), the compensator's correction (its
-    record's ``kernel``), the sum saturated and rounded (:func:`_finish_kernel`) and the
-    correction let through given back to the compensator (its ``applied``). Returns the
-    joint torques [N m] (n_sim, 3)."""
+def servo_kernel(ctl: CouplingState, theta_ref: np.ndarray, dtheta_ref: np.ndarray,
+                 theta: np.ndarray, dtheta: np.ndarray) -> None:
+    """The coupling's first step (its record ``ctl``): the error and the servo torque
+    (:func:`_servo_kernel`) from the reference and the sensed state (n_sim, 3)
+    [rad, rad/s], into ``ctl.error`` and ``ctl.tau_servo``."""
     _servo_kernel(ctl.kp, ctl.kd, theta_ref, dtheta_ref, theta, dtheta, ctl.error,
                   ctl.tau_servo)
-    tau_c = run(comp, ctl.error, tau_env, ctl.tau_servo)
+
+
+@njit(cache=True)
+def finish_kernel(ctl: CouplingState, theta: np.ndarray, tau_c: np.ndarray) -> np.ndarray:
+    """The coupling's second step: the servo torque, the compensator's correction ``tau_c``
+    and the gravity torque at the sensed angles ``theta``, saturated and rounded
+    (:func:`_finish_kernel`); returns the joint torques ``ctl.tau`` [N m] (n_sim, 3) and
+    leaves the correction let through in ``ctl.tau_c``."""
     _finish_kernel(ctl.c2, ctl.c3, ctl.limit, ctl.quantum, theta, ctl.tau_servo, tau_c, ctl.tau,
                    ctl.tau_c, ctl.tau_cmd)
-    run_applied(comp, ctl.tau_c, ctl.tau_servo)
     return ctl.tau
+
+
+run_servo = hook("servo")
+"""``run_servo(coupling, theta_ref, dtheta_ref, theta, dtheta)``: a coupling's first step."""
+run_finish = hook("finish")
+"""``run_finish(coupling, theta, tau_c) -> tau``: a coupling's second step."""
 
 
 class CouplingState(NamedTuple):
     """The joint-space PD coupling's record (:class:`SlaveController`), (n_sim, 3) arrays
-    per simulation and joint."""
+    per simulation and joint. A coupling's record names two kernels, ``servo`` and
+    ``finish``, between which its compensator acts on ``error`` and ``tau_servo``, and
+    after which the compensator is given ``tau_c``."""
 
     kp: np.ndarray
     """[N m/rad]"""
@@ -148,7 +159,8 @@ class CouplingState(NamedTuple):
 
     axes = {"kp": ROW, "kd": ROW, "error": ROW, "tau_servo": ROW, "c2": SHARED, "c3": SHARED,
             "limit": SHARED, "quantum": SHARED, "tau": ROW, "tau_c": ROW, "tau_cmd": ROW}
-    kernel = controller_kernel
+    servo = servo_kernel
+    finish = finish_kernel
 
 
 @njit(cache=True)

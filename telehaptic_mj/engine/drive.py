@@ -18,6 +18,7 @@ change.
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import NamedTuple
 
 import mujoco
@@ -25,7 +26,9 @@ import numpy as np
 
 from telehaptic_mj.backend.cbatch import mjb_step_call, warnings_changed
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.backend.records import run
+from telehaptic_mj.backend.records import NESTED, run
+from telehaptic_mj.control.compensators import run_applied
+from telehaptic_mj.control.coupling import run_finish, run_servo
 from telehaptic_mj.engine.components import (
     Actuation,
     BatchArrays,
@@ -62,10 +65,12 @@ class Components(NamedTuple):
     (:class:`telehaptic_mj.world.trainee.TraineeHandState`,
     :class:`telehaptic_mj.world.hands.ProbeHandState`)."""
     coupling: NamedTuple
-    """The slave's coupling: ``kernel(coupling, compensator, theta_ref, dtheta_ref, theta,
-    dtheta, tau_env) -> tau`` (:class:`telehaptic_mj.control.coupling.CouplingState`)."""
+    """The slave's coupling: ``servo(coupling, theta_ref, dtheta_ref, theta, dtheta)``, then
+    ``finish(coupling, theta, tau_c) -> tau``, with fields ``error``, ``tau_servo`` and
+    ``tau_c`` (:class:`telehaptic_mj.control.coupling.CouplingState`)."""
     compensator: NamedTuple
-    """Its compensator (:mod:`telehaptic_mj.control.compensators`)."""
+    """Its compensator, between the two: ``kernel(comp, error, tau_env, tau_servo) -> tau_c``
+    and ``applied(comp, tau_c, tau_servo)`` (:mod:`telehaptic_mj.control.compensators`)."""
     field: NamedTuple
     """An effect on the slave's torques: ``kernel(field, theta, dtheta, tau)``
     (:class:`telehaptic_mj.world.field.FieldState`, :class:`telehaptic_mj.world.field.NoField`)."""
@@ -73,11 +78,11 @@ class Components(NamedTuple):
     log: LogRow
     watch: Watch
 
-    axes = {}  # every field is a record, taken by its own axes
+
+Components.axes = dict.fromkeys(Components._fields, NESTED)  # each field taken by its own axes
 
 
-@njit(cache=True, nogil=True)
-def drive_steps(
+def _drive(
     i0: int,
     i1: int,
     fn_step: int,
@@ -112,8 +117,11 @@ def drive_steps(
         run(parts.slave_hand, i, tip[:, 1], vtip[:, 1], f_env[:, 1],
             parts.actuation.force_trainee)
         reference_kernel(ref, master.theta, readout.h, i > 0)
-        tau_slave = run(parts.coupling, parts.compensator, ref.theta_ref, ref.rate,
-                        slave.theta, slave.dtheta, slave.tau_env)
+        coupling, comp = parts.coupling, parts.compensator
+        run_servo(coupling, ref.theta_ref, ref.rate, slave.theta, slave.dtheta)
+        tau_c = run(comp, coupling.error, slave.tau_env, coupling.tau_servo)
+        tau_slave = run_finish(coupling, slave.theta, tau_c)
+        run_applied(comp, coupling.tau_c, coupling.tau_servo)
         run(parts.field, slave.theta, slave.dtheta, tau_slave)
         # 3. Apply (and the master's gravity compensation); log the state at t and the
         # commands applied over [t, t + h].
@@ -128,3 +136,19 @@ def drive_steps(
                                                  watch.skip, watch.geometry):
             return i, 2
     return i1 - 1, 0
+
+
+drive_steps = njit(cache=True, nogil=True)(_drive)
+"""The compiled drive, which numba caches per combination of record classes."""
+_drive_uncached = njit(nogil=True)(_drive)
+
+
+def drive_for(parts: Components) -> Callable[..., tuple[int, int]]:
+    """The compiled drive for ``parts``: :data:`drive_steps` when every record's class is
+    the package's, else a twin of it that numba does not cache: numba's cache index of a
+    function holds the types of every compilation, a record class defined elsewhere (a
+    user's compensator in a script) among them, and a process that cannot import that
+    class could not read the index at all."""
+    if all(type(x).__module__.startswith("telehaptic_mj.") for x in parts):
+        return drive_steps
+    return _drive_uncached

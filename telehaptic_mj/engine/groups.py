@@ -19,7 +19,7 @@ from telehaptic_mj.backend.cbatch import (
 )
 from telehaptic_mj.backend.records import take_rows
 from telehaptic_mj.engine.components import BatchArrays
-from telehaptic_mj.engine.drive import STAGE_VEL, Components, drive_steps
+from telehaptic_mj.engine.drive import STAGE_VEL, Components, drive_for
 from telehaptic_mj.engine.watchdog import Watchdog
 from telehaptic_mj.errors import SimulationUnstable
 
@@ -80,10 +80,12 @@ class Group:
     def drive(self, stop: int, log_c0: int) -> tuple[int, int]:
         """:func:`drive_steps` from the group's cursor to ``stop``: its ahead-of-time build when
         there is one for these arguments and the group is the run's only one (the build
-        holds Python's lock, which a group beside another must release), else numba's."""
+        holds Python's lock, which a group beside another must release), else numba's
+        (:func:`telehaptic_mj.engine.drive.drive_for`)."""
         args = self.args(stop, log_c0)
         if self.step_fn is None:
-            self.step_fn = (aot.find("drive", args) if self.alone else None) or drive_steps
+            self.step_fn = ((aot.find("drive", args) if self.alone else None)
+                            or drive_for(self.parts))
         return self.step_fn(*args)
 
     def judge(self, step: int, code: int, watchdog: Watchdog, tips: np.ndarray,

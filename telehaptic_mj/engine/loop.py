@@ -262,10 +262,12 @@ class TelehapticLoop:
             done = max(row_steps)
         if progress is not None:
             progress(steps, steps)
+        p_max = ctl.compensator.covariance_trace_max()
+        p_max = None if p_max is None else p_max.copy()
         if not stream:
             tr = trace_from_log(log[:done], layout, np.arange(done) * h)
             result = RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
-                               rows=act.rows)
+                               rows=act.rows, covariance_trace_max=p_max)
             if keep_going and failure is not None:
                 result.row_failures, result.row_steps = tuple(row_fail), tuple(row_steps)
             return result
@@ -274,7 +276,8 @@ class TelehapticLoop:
         tr = trace_from_log(kept[:n_kept], layout, np.arange(n_kept) * TRACE_EVERY * h)
         tr.every = TRACE_EVERY
         return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
-                         rows=act.rows, metrics=acc.metrics(0.0), steps=done)
+                         rows=act.rows, metrics=acc.metrics(0.0), steps=done,
+                         covariance_trace_max=p_max)
 
 
 

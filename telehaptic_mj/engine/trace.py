@@ -92,6 +92,11 @@ class RunResult:
     them from it)."""
     steps: int | None = None
     """Steps simulated; None: ``trace.steps_done`` (a trace of every step)."""
+    covariance_trace_max: np.ndarray | None = None
+    """The largest trace(P) of the compensator's estimator over the run, per simulation and
+    joint (n_sim, 3), as the compiled step kept it
+    (:meth:`telehaptic_mj.control.compensators.Compensator.covariance_trace_max`); None
+    without an estimator."""
 
     @property
     def steps_done(self) -> int:
@@ -104,8 +109,10 @@ class RunResult:
         n = self.row_steps[sim] if self.row_steps else self.trace.steps_done
         fail = self.row_failures[sim] if self.row_failures else None
         config = self.rows[sim] if self.rows else self.config
+        p_max = self.covariance_trace_max
         return RunResult(config=config, scene=self.scene, trace=self.trace.row(sim, n),
-                         wall_time=self.wall_time, failure=fail, rows=(config,))
+                         wall_time=self.wall_time, failure=fail, rows=(config,),
+                         covariance_trace_max=None if p_max is None else p_max[sim : sim + 1])
 
     @property
     def realtime_factor(self) -> float:

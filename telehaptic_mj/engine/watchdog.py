@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.backend.records import ROW, SHARED
+from telehaptic_mj.backend.records import NESTED, ROW, SHARED
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.world.scene import last_mujoco_warning
@@ -107,7 +107,7 @@ class Watch(NamedTuple):
     """The simulations that have stopped (n_sim,) bool."""
     geometry: CurveGeometry
 
-    axes = {"every": SHARED, "skip": ROW}
+    axes = {"every": SHARED, "skip": ROW, "geometry": NESTED}
 
 
 
