@@ -14,7 +14,6 @@ import pytest
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.engine import loop as loop_module
 from telehaptic_mj.engine.actors import _across, build_actors
-from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.world import hands, trainee
 from telehaptic_mj.world.curves import _CHUNK as CURVE_CHUNK
@@ -151,8 +150,15 @@ def test_a_bounded_run_grows_by_its_decimated_trace_alone(monkeypatch: pytest.Mo
     monkeypatch.setattr(trainee, "PLAN_CHUNK", 1024)
 
     def run(duration: float) -> None:
-        simulate(case_config("3", duration=duration), bounded=True)
+        loop = loop_module.TelehapticLoop(build_actors(case_config("3", duration=duration)))
+        result = loop.run(bounded=True)
+        # The small chunks were the run's: its log streamed (a 5 s run, under the default
+        # chunk, would not) and both hands' last plan chunks start on 1,024 steps.
+        last = loop.actors.n_steps - 1
+        assert result.metrics is not None
+        assert loop.actors.trainer.chunk(last)[0] == loop.actors.trainee.chunk(last)[0] == (
+            last // 1024 * 1024)
 
-    run(1.0)  # kernels and imports outside the measurement
+    run(1.1)  # kernels and imports outside the measurement
     per_second = (_peak(lambda: run(15.0)) - _peak(lambda: run(5.0))) / 10.0
     assert per_second < 50_000, f"{per_second:.0f} B per simulated second"

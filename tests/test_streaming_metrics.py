@@ -118,9 +118,14 @@ def test_bounded_memory_grows_far_slower_than_the_trace(
         try:
             result = loop.run(bounded=bounded)
             case_metrics(result)
-            return tracemalloc.get_traced_memory()[1]
+            peak_bytes = tracemalloc.get_traced_memory()[1]
         finally:
             tracemalloc.stop()
+        # The hands made their plans in the small chunks: the last starts on 1,024.
+        last = loop.actors.n_steps - 1
+        assert loop.actors.trainer.chunk(last)[0] == loop.actors.trainee.chunk(last)[0]
+        assert loop.actors.trainee.chunk(last)[0] == last // 1024 * 1024 > 0
+        return peak_bytes
 
     growth_full = (peak(6.0, False) - peak(2.0, False)) / 4000
     growth_bounded = (peak(6.0, True) - peak(2.0, True)) / 4000
@@ -138,7 +143,7 @@ def test_a_fresh_install_lists_the_loop_as_left_to_compile(tmp_path: Path) -> No
 
     # A fresh build folder (a fresh install): the loop's step and IK are still to compile
     # (tests/test_aot.py builds them and checks that none is left).
-    code = ("from telehaptic_mj.engine.loop import kernels_to_compile\n"
+    code = ("from telehaptic_mj.experiments.ahead import kernels_to_compile\n"
             "print('\\n'.join(kernels_to_compile()))\n")
     env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(tmp_path / "aot")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
