@@ -2,6 +2,11 @@
 
 Each fixture compiles a fresh ``MjModel`` (about a millisecond), so a test may change
 options such as gravity without leaking into other tests.
+
+The loop is built ahead of time once per session, before any test runs (in the controlling
+process when pytest-xdist spreads the tests over workers): the first ``telehaptic run`` of
+a fresh install builds it otherwise, inside whichever test comes first, and says so on
+stderr, which a test of the command's output does not expect.
 """
 
 from __future__ import annotations
@@ -10,6 +15,15 @@ import mujoco
 import pytest
 
 from telehaptic_mj.devices.params import DEVICES, PHANTOM_15, PHANTOM_DESKTOP, DeviceParams
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    if hasattr(config, "workerinput"):  # an xdist worker: the controller has built it
+        return
+    from telehaptic_mj.experiments.ahead import compile_ahead, kernels_to_compile
+
+    if kernels_to_compile():
+        compile_ahead()
 
 
 def _compile(params: DeviceParams) -> mujoco.MjModel:

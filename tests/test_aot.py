@@ -120,18 +120,19 @@ def test_a_read_only_install_builds_in_the_users_cache(tmp_path: Path,
         package.chmod(0o755)
 
 
-COMPILED = {"telehaptic_mj.engine.drive", "telehaptic_mj.backend.cbatch",
-            "telehaptic_mj.devices.closedform", "telehaptic_mj.control.coupling",
-            "telehaptic_mj.control.sensing", "telehaptic_mj.engine.watchdog",
-            "telehaptic_mj.world.field", "telehaptic_mj.world.hands"}
-"""Modules the loop's step calls kernels of, as drive.py's code reads."""
+COMPILED = {"telehaptic_mj.engine.drive", "telehaptic_mj.engine.components",
+            "telehaptic_mj.backend.cbatch", "telehaptic_mj.devices.closedform",
+            "telehaptic_mj.control.coupling", "telehaptic_mj.engine.watchdog",
+            "telehaptic_mj.world.curves"}
+"""Modules the loop's step calls kernels of by name, as drive.py's code reads (the records'
+kernels are in :func:`aot.records_key`)."""
 
 
 def test_the_build_compiles_the_modules_the_steps_kernels_come_from() -> None:
     functions = aot.compiled_functions(drive_steps)
     modules = {f.__module__ for f in functions.values()}
     assert COMPILED <= modules
-    assert "telehaptic_mj.engine.drive:_read_kernel" in functions  # a global it calls
+    assert "telehaptic_mj.engine.components:read_kernel" in functions  # a global it calls
     assert "telehaptic_mj.devices.closedform:tip_torque_kernel" in functions  # a module's
     assert "telehaptic_mj.backend.cbatch:mjb_step_call" in functions  # an intrinsic
     assert not {"telehaptic_mj.engine.loop", "telehaptic_mj.engine.groups",
@@ -206,3 +207,18 @@ def test_the_installed_versions_are_those_of_the_packages_metadata(
     for name in ("numba", "numpy", "scipy", "mujoco"):
         monkeypatch.delitem(sys.modules, name, raising=False)  # from the dist-info folder
         assert aot.installed_version(name) == version(name), name
+
+
+def test_editing_a_module_a_records_kernel_comes_from_changes_the_records_key() -> None:
+    # The drive reaches a record's kernels through the record's class (compiled dispatch),
+    # never by a name in its code: each export holds the key of its records' kernels'
+    # sources, so a build made before an edit of a compensator is not used after it.
+    examples: list[tuple] = []
+    loop.simulate(case_config("3", duration=0.01), drive_examples=examples)
+    args = examples[0]
+    key = aot.records_key(args)
+    for module in ("telehaptic_mj.control.compensators", "telehaptic_mj.control.sensing",
+                   "telehaptic_mj.control.coupling", "telehaptic_mj.world.hands",
+                   "telehaptic_mj.world.trainee", "telehaptic_mj.control.rls"):
+        assert aot.records_key(args, _edited(module, b"\n# edited\n")) != key, module
+    assert aot.records_key(args, _edited("telehaptic_mj.cli.run", b"\n# edited\n")) == key

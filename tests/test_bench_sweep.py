@@ -73,11 +73,11 @@ def test_bench_reports_each_number_beside_its_target(bench_run: tuple[dict, str]
     assert doc["realtime_factor"] == pytest.approx(doc["simulated_s"] / doc["loop_s"])
     assert doc["loop_over_bare"] == pytest.approx(doc["loop_s"] / doc["bare_s"])
     targets = doc["targets"]
-    assert targets["realtime_factor"]["target"] == 50.0
+    assert targets["realtime_factor"]["target"] == 60.0
     assert targets["realtime_factor_recording"]["target"] == 10.0
-    assert targets["loop_over_bare"]["target"] == 2.0
+    assert targets["loop_over_bare"]["target"] == 1.5
     assert targets["startup_s"]["target"] == 0.5
-    assert targets["batch_3_fraction_of_bare"]["target"] == 0.7
+    assert targets["batch_3_fraction_of_bare"]["target"] == 0.8
     for name in ("realtime_factor", "loop_over_bare", "startup_s", "batch_3_fraction_of_bare"):
         assert targets[name]["status"] in ("PASS", "MISS")
         assert targets[name]["status"] in printed

@@ -60,11 +60,12 @@ CHROMIUM_ARGS = [
     "--disable-quic",
 ]
 VIEWPORT = {"width": 1400, "height": 800}
-LOAD_TIMEOUT = 40.0 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
-"""[s] How long the viewer may take to load and draw: 40 s on an idle machine, longer in
-proportion to the load per core (the viewer's WebAssembly and Chromium's software WebGL share
-the cores with whatever else runs; a deadline is how long to wait before calling it broken,
-not a claim about the viewer's speed)."""
+LOAD_TIMEOUT = 120.0 * max(1.0, os.getloadavg()[0] / (os.cpu_count() or 1))
+"""[s] How long the viewer may take to load and draw before the test calls it broken: the
+viewer's WebAssembly and Chromium's software WebGL share the cores with whatever else runs
+(the suite's other worker, at least), and took more than 40 s beside it; longer still in
+proportion to the load per core. A deadline, not a claim about the viewer's speed: on an
+idle machine the page loads in a few seconds."""
 STABLE_POLLS = 3
 """Polls (1 s apart) the recording's size must hold before it counts as loaded: a loaded
 machine pauses the stream for longer than one poll."""

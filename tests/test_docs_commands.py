@@ -307,9 +307,10 @@ def test_a_marker_is_read_from_the_comment_only(tmp_path: Path) -> None:
 
 
 def test_the_readme_test_command_is_the_one_ci_runs() -> None:
-    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").strip().splitlines()[-1]
+    # CI runs the README's test command as written (and may check more after it).
+    ci = (ROOT / ".ci" / "run").read_text(encoding="utf-8").splitlines()
     readme = [c.text for c in commands(ROOT / "README.md")]
-    assert ci in readme
+    assert any(line.strip() in readme and "pytest" in line for line in ci), readme
 
 
 def test_the_readme_is_at_most_200_lines_and_maps_every_docs_page() -> None:

@@ -21,7 +21,7 @@ from telehaptic_mj.engine.metrics import (
     limit_cycle_time,
 )
 from telehaptic_mj.experiments.cases import case_config
-from telehaptic_mj.world import hands
+from telehaptic_mj.world import hands, trainee
 
 EXACT = ("max_tip_error_mm", "contact_fraction", "slave_contact_fraction", "max_torque_ratio",
          "saturated_fraction", "limit_cycle_s", "max_penetration_mm", "max_tube_escape_mm",
@@ -110,6 +110,7 @@ def test_bounded_memory_grows_far_slower_than_the_trace(
     # of 1,024 steps, so a plan chunk (and the curve's inversion temporaries, ~1.8 kB a
     # step of a chunk) is the same size in both runs, as in a long run.
     monkeypatch.setattr(hands, "PLAN_CHUNK", 1024)
+    monkeypatch.setattr(trainee, "PLAN_CHUNK", 1024)
 
     def peak(duration: float, bounded: bool) -> int:
         loop = TelehapticLoop(loop_module.build_actors(case_config("3", duration=duration)))
@@ -117,9 +118,14 @@ def test_bounded_memory_grows_far_slower_than_the_trace(
         try:
             result = loop.run(bounded=bounded)
             case_metrics(result)
-            return tracemalloc.get_traced_memory()[1]
+            peak_bytes = tracemalloc.get_traced_memory()[1]
         finally:
             tracemalloc.stop()
+        # The hands made their plans in the small chunks: the last starts on 1,024.
+        last = loop.actors.n_steps - 1
+        assert loop.actors.trainer.chunk(last)[0] == loop.actors.trainee.chunk(last)[0]
+        assert loop.actors.trainee.chunk(last)[0] == last // 1024 * 1024 > 0
+        return peak_bytes
 
     growth_full = (peak(6.0, False) - peak(2.0, False)) / 4000
     growth_bounded = (peak(6.0, True) - peak(2.0, True)) / 4000

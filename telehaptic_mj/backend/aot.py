@@ -174,14 +174,48 @@ def source_key(root: Any, read: Callable[[str], bytes] = _read_source) -> str:
     return h.hexdigest()[:16]
 
 
+def _record_classes(args: Sequence[Any]) -> set[type]:
+    """The record classes (NamedTuples) among ``args``, nested records included."""
+    out: set[type] = set()
+    for x in args:
+        if isinstance(x, tuple):
+            if hasattr(x, "_fields"):
+                out.add(type(x))
+            out |= _record_classes(x)
+    return out
+
+
+def records_key(args: Sequence[Any], read: Callable[[str], bytes] = _read_source) -> str:
+    """A hash of the sources of the modules whose functions the records among ``args`` bring
+    into a build: a record's class names its kernels (:mod:`telehaptic_mj.backend.records`),
+    which a compiled caller reaches through the record's type, never by a name in its code,
+    so :func:`source_key` cannot see them; each export of a build is kept with this key and
+    used only while it holds."""
+    functions: dict[str, FunctionType] = {}
+    for cls in sorted(_record_classes(args), key=lambda c: f"{c.__module__}.{c.__qualname__}"):
+        for value in vars(cls).values():
+            if _kernel(value) is not None:
+                functions.update(compiled_functions(value))
+    h = hashlib.sha256()
+    for module in sorted({f.__module__ for f in functions.values()}):
+        h.update(module.encode())
+        h.update(read(module))
+    for name, f in sorted(functions.items()):
+        h.update(f"{name}:{_constants(f)}".encode())
+    return h.hexdigest()[:16]
+
+
 def key(args: Sequence[Any]) -> str:
     """The argument types as numba types them, without numba: per array its dtype, number
     of dimensions, layout (C-contiguous or not) and whether it is writeable; per scalar
-    bool, int or float; tuples nested."""
+    bool, int or float; tuples nested, a NamedTuple with its class's name."""
     out = []
     for x in args:
         if isinstance(x, tuple):
-            out.append("(" + key(x) + ")")
+            # A record (a NamedTuple) by its class too: records of the same field types
+            # choose different kernels.
+            name = f"{type(x).__module__}.{type(x).__qualname__}" if hasattr(x, "_fields") else ""
+            out.append(name + "(" + key(x) + ")")
         elif isinstance(x, np.ndarray):
             layout = "C" if x.flags.c_contiguous else ("F" if x.flags.f_contiguous else "A")
             out.append(f"{x.dtype.str}{x.ndim}{layout}{'w' if x.flags.writeable else 'r'}")
@@ -204,7 +238,7 @@ def _paths(root: Any) -> tuple[Path, Path, str]:
     return folder / f"{name}{suffix}", folder / f"{name}.json", name
 
 
-def _module(root: Any) -> tuple[ModuleType | None, dict[str, str]]:
+def _module(root: Any) -> tuple[ModuleType | None, dict[str, dict[str, str]]]:
     """The loaded build of ``root`` and its manifest (None, {}: no build loads)."""
     if id(root) not in _loaded:
         so, manifest, name = _paths(root)
@@ -232,8 +266,10 @@ def find(root: Any, args: Sequence[Any]) -> Callable | None:
     module, table = _module(root)
     if module is None:
         return None
-    export = table.get(key(args))
-    return None if export is None else getattr(module, export, None)
+    entry = table.get(key(args))
+    if not isinstance(entry, dict) or entry.get("records") != records_key(args):
+        return None
+    return getattr(module, entry["export"], None)
 
 
 def build(examples: dict[Any, list[Sequence[Any]]]) -> list[Path]:
@@ -261,7 +297,7 @@ def build(examples: dict[Any, list[Sequence[Any]]]) -> list[Path]:
         so.parent.mkdir(parents=True, exist_ok=True)
         jitted = root.make() if isinstance(root, Lazy) else root
         cc = CC(name)
-        table: dict[str, str] = {}
+        table: dict[str, dict[str, str]] = {}
         for args in cases:
             k = key(args)
             if k in table:
@@ -271,7 +307,7 @@ def build(examples: dict[Any, list[Sequence[Any]]]) -> list[Path]:
             jitted.compile(types)  # from numba's cache when it is there
             result = jitted.overloads[types].signature.return_type
             cc.export(export, result(*types))(jitted.py_func)
-            table[k] = export
+            table[k] = {"export": export, "records": records_key(args)}
         with tempfile.TemporaryDirectory(dir=so.parent) as tmp:
             cc.output_dir = tmp
             cc.verbose = False

@@ -2,6 +2,8 @@
 
 * :func:`njit`, :func:`intrinsic` — numba's decorators, deferred: a decorated function is a
   :class:`Lazy` until its first call (or :func:`materialize`) imports numba;
+* :func:`overload` — ``numba.extending.overload``, deferred: registered when numba is
+  imported, before anything is compiled;
 * :func:`materialize` — import numba and teach it to type a :class:`Lazy` as what it
   stands for, so that a compiled function calls a deferred one as numba's own.
 
@@ -46,6 +48,9 @@ class Lazy:
 
             if self.kind == "njit":
                 self.real = numba.njit(**self.options)(self.func)
+            elif self.kind == "overload":
+                numba.extending.overload(self.options["target"])(self.func)
+                self.real = self.func
             else:
                 self.real = numba.extending.intrinsic(self.func)
         return self.real
@@ -80,6 +85,25 @@ def intrinsic(func: Callable) -> Any:
     return _deferred("intrinsic", func, {})
 
 
+_OVERLOADS: list[Lazy] = []
+"""Deferred overloads, registered by :func:`materialize` (a compiled caller reaches an
+overload through its target, never through a :class:`Lazy` value numba could type)."""
+
+
+def overload(target: Callable) -> Callable[[Callable], Any]:
+    """``numba.extending.overload(target)``, deferred: the typing function it decorates is
+    registered with numba when numba is imported, before anything is compiled."""
+
+    def wrap(typer: Callable) -> Any:
+        lazy = Lazy("overload", typer, {"target": target})
+        if _DONE:
+            return lazy.make()
+        _OVERLOADS.append(lazy)
+        return lazy
+
+    return wrap
+
+
 def materialize(lazy: Lazy | None = None) -> Any:
     """Import numba and register how it types a :class:`Lazy` (as the dispatcher or
     intrinsic it makes, made then); returns what ``lazy`` became (None: nothing asked)."""
@@ -96,6 +120,9 @@ def materialize(lazy: Lazy | None = None) -> Any:
             return typing.resolve_value_type(real)
 
         _DONE = True
+        for deferred in _OVERLOADS:
+            deferred.make()
+        _OVERLOADS.clear()
     return None if lazy is None else lazy.make()
 
 

@@ -15,6 +15,9 @@ The printed spatial Jacobian (3.22) is not dp/dtheta; it is not used for torques
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
 import numpy.typing as npt
 
@@ -29,13 +32,18 @@ def _angles(theta: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
 
 
 def fk(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
-    """Tip position p(theta) of eq. (3.10), shape (..., 3) [m], in the kinematic frame: the
-    compiled :func:`fk_kernel` over the leading axes."""
-    th = np.asarray(theta, dtype=float)
-    flat = np.ascontiguousarray(th.reshape(-1, 3))
-    out = np.empty(flat.shape)
-    fk_kernel(float(p.l1), float(p.l2), flat, out)
-    return out.reshape(th.shape)
+    """Tip position p(theta) of eq. (3.10), shape (..., 3) [m], in the kinematic frame:
+    :func:`tip_point`'s equations evaluated by numpy over the leading axes (the kernel's own
+    Python function: one copy of the equations, and no numba import before a run's first
+    step)."""
+    t1, t2, t3 = _angles(theta)
+    return np.stack(_python(tip_point)(float(p.l1), float(p.l2), t1, t2, t3), axis=-1)
+
+
+def _python(kernel: Any) -> Callable[..., Any]:
+    """The Python function a deferred kernel is made from
+    (:class:`~telehaptic_mj.backend.jit.Lazy`)."""
+    return kernel.func
 
 
 def ik(p: DeviceParams, pos: npt.ArrayLike) -> np.ndarray:
@@ -231,17 +239,16 @@ def tip_stiffness_kernel(jac: np.ndarray, kp: np.ndarray, scratch: np.ndarray,
 
 
 def jac_tip(p: DeviceParams, theta: npt.ArrayLike) -> np.ndarray:
-    """Tip-position Jacobian dp/dtheta of (3.10), shape (..., 3, 3) [m/rad]: the compiled
-    :func:`jac_tip_kernel` over the leading axes.
+    """Tip-position Jacobian dp/dtheta of (3.10), shape (..., 3, 3) [m/rad]:
+    :func:`jac_entries`'s equations evaluated by numpy over the leading axes.
 
     Row i is d p_i, column j is d theta_j; joint torques from a tip force F [N] are
     tau = J^T F [N m].
     """
-    th = np.asarray(theta, dtype=float)
-    flat = np.ascontiguousarray(th.reshape(-1, 3))
-    out = np.empty((flat.shape[0], 3, 3))
-    jac_tip_kernel(float(p.l1), float(p.l2), flat, out)
-    return out.reshape(th.shape[:-1] + (3, 3))
+    t1, t2, t3 = _angles(theta)
+    j = _python(jac_entries)(float(p.l1), float(p.l2), t1, t2, t3)
+    j = np.stack(np.broadcast_arrays(*j), axis=-1)
+    return j.reshape(j.shape[:-1] + (3, 3))
 
 
 def tip_force(p: DeviceParams, theta: npt.ArrayLike, tau: npt.ArrayLike) -> np.ndarray:

@@ -18,17 +18,18 @@ The arithmetic is that of the one-process loop's kernels, which these call.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from telehaptic_mj.backend.cbatch import mjb_step_call, warnings_changed
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.control.coupling import controller_kernel, saturate_quantise
+from telehaptic_mj.backend.records import run
+from telehaptic_mj.control.coupling import controller_step, saturate_quantise
 from telehaptic_mj.control.sensing import _sense_kernel as sense_kernel
 from telehaptic_mj.devices import closedform
-from telehaptic_mj.engine.drive import _rate_kernel as rate_kernel
+from telehaptic_mj.engine.components import rate_kernel
 from telehaptic_mj.engine.watchdog import WATCH_EVERY, watch_kernel
-from telehaptic_mj.world.hands import _impedance_kernel as impedance_kernel
-from telehaptic_mj.world.hands import slave_hand_kernel
 
 STEP_OK, STEP_FAILED, STEP_WATCH, STEP_WARNED = 0, 1, 2, 3
 """What :func:`step_kernel` returns: stepped; ``mjb_step`` failed; the watchdog's pre-check
@@ -158,33 +159,32 @@ def slave_torque_kernel(c2: float, c3: float, jac: np.ndarray, servo_force: np.n
 
 @njit(cache=True)
 def master_hand_kernel(
-    step: int, trainer: tuple, tip: np.ndarray, vtip: np.ndarray, hand_force: np.ndarray,
+    step: int, trainer: NamedTuple, tip: np.ndarray, vtip: np.ndarray, hand_force: np.ndarray,
     seq: np.ndarray, limit: int, rate: float, seq_seen: np.ndarray, last_new: np.ndarray,
     silent: np.ndarray, factor: np.ndarray, event: np.ndarray,
 ) -> int:
     """The master's step 2 before the coupling: the trainer's hand on the true tip
-    (:func:`telehaptic_mj.world.hands._impedance_kernel`, ``trainer`` from
-    :meth:`telehaptic_mj.world.hands.TrainerHand.kernel_args`) and the silence ramp
-    (:func:`silence_kernel`, whose count it returns)."""
-    k_hand, b_hand, target, target_vel, c0 = trainer
-    r = step - c0
-    impedance_kernel(k_hand, b_hand, target[r], target_vel[r], tip, vtip, hand_force)
+    (its record's kernel, ``trainer`` from
+    :meth:`telehaptic_mj.world.hands.TrainerHand.record`)
+    and the silence ramp (:func:`silence_kernel`, whose count it returns)."""
+    run(trainer, step, tip, vtip, hand_force)
     return silence_kernel(step, seq, limit, rate, seq_seen, last_new, silent, factor, event)
 
 
 @njit(cache=True)
 def slave_hand_inbox_kernel(
-    step: int, trainee: tuple, tip: np.ndarray, vtip: np.ndarray, f_env: np.ndarray,
+    step: int, trainee: NamedTuple, tip: np.ndarray, vtip: np.ndarray, f_env: np.ndarray,
     hand_force: np.ndarray, seq: np.ndarray, limit: int, rate: float, seq_seen: np.ndarray,
     last_new: np.ndarray, silent: np.ndarray, factor: np.ndarray, event: np.ndarray,
     now: float, playout: float, timestamp: np.ndarray, longest: float, age: np.ndarray,
 ) -> int:
     """The slave's step 2 before the coupling: the trainee's hand on the true tip
-    (:func:`telehaptic_mj.world.hands.slave_hand_kernel`, ``trainee`` from
-    :meth:`telehaptic_mj.world.hands.TraineeHand.kernel_args`), the silence ramp
+    (its record's kernel, ``trainee`` from
+    :meth:`telehaptic_mj.world.trainee.TraineeHand.record`),
+    the silence ramp
     (:func:`silence_kernel`, whose count it returns) and the inbox's age
     (:func:`age_kernel`)."""
-    slave_hand_kernel(step, trainee, tip, vtip, f_env, hand_force)
+    run(trainee, step, tip, vtip, f_env, hand_force)
     n = silence_kernel(step, seq, limit, rate, seq_seen, last_new, silent, factor, event)
     age_kernel(now, playout, seq, timestamp, longest, age)
     return n
@@ -209,7 +209,7 @@ def master_apply_kernel(c2: float, c3: float, jac: np.ndarray, force: np.ndarray
 def slave_servo_kernel(
     step: int, h: float, l1: float, l2: float, c2: float, c3: float, alpha: float,
     reference_rate: bool, x_ref: np.ndarray, theta_ref: np.ndarray,
-    theta_ref_prev: np.ndarray, dtheta_ref: np.ndarray, controller: tuple,
+    theta_ref_prev: np.ndarray, dtheta_ref: np.ndarray, coupling: NamedTuple, comp: NamedTuple,
     theta: np.ndarray, dtheta: np.ndarray, tau_env: np.ndarray, jac: np.ndarray,
     scratch: np.ndarray, rest: np.ndarray, force: np.ndarray,
 ) -> np.ndarray:
@@ -217,15 +217,15 @@ def slave_servo_kernel(
     one-process loop's: the reference angles (IK, eq. 3.11-3.20,
     :func:`telehaptic_mj.devices.closedform._ik_kernel`), their rate (the backward
     difference through the sensors' low-pass ``alpha``; zero unless ``reference_rate``),
-    the controller's torques (:func:`telehaptic_mj.control.coupling.controller_kernel`,
-    ``controller`` from :meth:`telehaptic_mj.control.coupling.SlaveController.kernel_args`)
-    at the sensed state, and the link's force those torques make at the tip
-    (:func:`slave_force_kernel`). Returns the torques (n_sim, 3) [N m]."""
+    the controller's torques (:func:`telehaptic_mj.control.coupling.controller_step`, the
+    coupling's and its compensator's records) at the sensed state, and the link's force
+    those torques make at the tip (:func:`slave_force_kernel`). Returns the torques
+    (n_sim, 3) [N m]."""
     closedform._ik_kernel(l1, l2, x_ref, theta_ref)  # IKKernel's, fused here
     rate_kernel(theta_ref, theta_ref_prev, h, step > 0, alpha, dtheta_ref)
     if not reference_rate:
         dtheta_ref[:] = 0.0
-    tau = controller_kernel(controller, theta_ref, dtheta_ref, theta, dtheta, tau_env)
+    tau = controller_step(coupling, comp, theta_ref, dtheta_ref, theta, dtheta, tau_env)
     slave_force_kernel(c2, c3, jac, tau, theta, scratch, rest, force)
     return tau
 

@@ -21,6 +21,8 @@ coupling's own method, the servo or the master's torques (one or two), ``mjb_ste
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import mujoco
 import numpy as np
 
@@ -157,15 +159,15 @@ class _Side:
         """The tip Jacobian at the sensed angles."""
         self._jtf = np.zeros((self.n, 3))
         self.l1, self.l2 = float(self.params.l1), float(self.params.l2)
-        self._hand: tuple = ()
+        self._hand: NamedTuple | tuple = ()
         self._hand_end = -1  # the step after the hand's chunk in self._hand
 
     def _hand_args(self, step: int) -> tuple:
-        """The hand's kernel arguments for ``step`` (its ``kernel_args``, kept for the
+        """The hand's kernel arguments for ``step`` (its ``record``, kept for the
         chunk of its plan that holds the step)."""
         if step >= self._hand_end:
             person = self.actors.trainer if self.role == "master" else self.actors.trainee
-            self._hand, self._hand_end = person.kernel_args(step)
+            self._hand, self._hand_end = person.record(step)
         return self._hand
 
     def read(self, step: int) -> None:
@@ -240,7 +242,7 @@ class SlaveSide(_Side):
     def __init__(self, actors: Actors, settings: LinkSettings) -> None:
         super().__init__(actors, settings)
         self.controller = actors.make_controller()
-        self._controller_args = self.controller.kernel_args()
+        self._controller = (self.controller.state, self.controller.compensator.state)
         self.theta_ref = np.zeros((self.n, 3))
         self.theta_ref_prev = closedform.ik(self.params, np.broadcast_to(actors.start,
                                                                           (self.n, 3)))
@@ -287,7 +289,7 @@ class SlaveSide(_Side):
         tau = k.slave_servo_kernel(step, self.h, self.l1, self.l2, self.c2, self.c3,
                                    self.alpha, c.reference_rate, x_ref, self.theta_ref,
                                    self.theta_ref_prev, self.dtheta_ref,
-                                   self._controller_args, ch.theta, ch.dtheta, ch.tau_env,
+                                   *self._controller, ch.theta, ch.dtheta, ch.tau_env,
                                    self.jac, self._scratch, self._rest, f)
         f2 = c.slave_force(f, self.v_sensed, self.inbox)
         # The torques, and the link's force booked at the slave's port and sent (the
