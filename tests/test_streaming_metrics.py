@@ -148,5 +148,5 @@ def test_a_fresh_install_lists_the_loop_as_left_to_compile(tmp_path: Path) -> No
     env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(tmp_path / "aot")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split()
-    assert fresh == ["telehaptic_mj.engine.drive.drive_steps",
+    assert fresh == ["telehaptic_mj.engine.drive._drive",
                      "telehaptic_mj.devices.closedform._ik_kernel"]
