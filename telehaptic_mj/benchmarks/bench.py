@@ -52,8 +52,7 @@ TARGET_REALTIME_RECORDING = 10.0
 TARGET_LOOP_OVER_BARE = 1.5
 """Most the loop may cost, as a multiple of the bare stepping."""
 TARGET_STARTUP_S = 0.5
-"""[s] Most the command ``telehaptic run --case 3`` may take to its first physics step
-(warm install)."""
+"""[s] Most ``telehaptic run --case 3`` may take to its first physics step (warm install)."""
 TARGET_BATCH_FRACTION = 0.8
 """Least share of the bare batched stepping rate a batch of the loop must reach."""
 REPEATS = 3
