@@ -27,6 +27,7 @@ import numpy as np
 
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import ROW, SHARED
+from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
@@ -274,19 +275,16 @@ def _render_kernel(
     l1: float, l2: float, theta: np.ndarray, dtheta: np.ndarray, tip: np.ndarray,
     vel: np.ndarray,
 ) -> None:
-    """Tip position (3.10) and velocity J dtheta from (n, 3) angles and rates."""
+    """Tip position (3.10) and velocity J dtheta from (n, 3) angles and rates
+    (:func:`telehaptic_mj.devices.closedform.tip_point`, ``jac_entries``)."""
     for a in range(theta.shape[0]):
         t1, t2, t3 = theta[a, 0], theta[a, 1], theta[a, 2]
-        s1, c1, s2, c2 = math.sin(t1), math.cos(t1), math.sin(t2), math.cos(t2)
-        s3, c3 = math.sin(t3), math.cos(t3)
-        rho = l1 * c2 + l2 * s3
-        tip[a, 0] = s1 * rho
-        tip[a, 1] = l2 - l2 * c3 + l1 * s2
-        tip[a, 2] = -l1 + c1 * rho
+        tip[a, 0], tip[a, 1], tip[a, 2] = closedform.tip_point(l1, l2, t1, t2, t3)
+        j = closedform.jac_entries(l1, l2, t1, t2, t3)
         w1, w2, w3 = dtheta[a, 0], dtheta[a, 1], dtheta[a, 2]
-        vel[a, 0] = c1 * rho * w1 - l1 * s1 * s2 * w2 + l2 * s1 * c3 * w3
-        vel[a, 1] = l1 * c2 * w2 + l2 * s3 * w3
-        vel[a, 2] = -s1 * rho * w1 - l1 * c1 * s2 * w2 + l2 * c1 * c3 * w3
+        vel[a, 0] = j[0] * w1 + j[1] * w2 + j[2] * w3
+        vel[a, 1] = j[4] * w2 + j[5] * w3  # j[3] = 0: y does not move with theta1
+        vel[a, 2] = j[6] * w1 + j[7] * w2 + j[8] * w3
 
 
 @njit(cache=True)
@@ -297,14 +295,11 @@ def _add_torque_kernel(
     """tau <- dac(sat(tau + J^T F)): the field's torque added to the slave's command and
     the sum saturated at ``limit`` and rounded to ``quantum`` (0: exact), (n, 3)."""
     for a in range(theta.shape[0]):
-        t1, t2, t3 = theta[a, 0], theta[a, 1], theta[a, 2]
-        s1, c1, s2, c2 = math.sin(t1), math.cos(t1), math.sin(t2), math.cos(t2)
-        s3, c3 = math.sin(t3), math.cos(t3)
-        rho = l1 * c2 + l2 * s3
+        j = closedform.jac_entries(l1, l2, theta[a, 0], theta[a, 1], theta[a, 2])
         fx, fy, fz = force[a, 0], force[a, 1], force[a, 2]
-        add = (c1 * rho * fx - s1 * rho * fz,
-               -l1 * s1 * s2 * fx + l1 * c2 * fy - l1 * c1 * s2 * fz,
-               l2 * s1 * c3 * fx + l2 * s3 * fy + l2 * c1 * c3 * fz)
+        add = (j[0] * fx + j[6] * fz,  # J^T F; j[3] = 0
+               j[1] * fx + j[4] * fy + j[7] * fz,
+               j[2] * fx + j[5] * fy + j[8] * fz)
         for j in range(3):
             t = tau[a, j] + add[j]
             t = min(max(t, -limit[j]), limit[j])
