@@ -157,18 +157,24 @@ def installed_version(name: str) -> str:
     return version(name)
 
 
-def source_key(root: Any, read: Callable[[str], bytes] = _read_source) -> str:
-    """The key a build of kernel ``root`` is filed under: a hash of the source (``read``)
-    of every module :func:`compiled_functions` finds, of the constants those functions read
-    (:func:`_constants`), and of the Python, numpy and numba versions and the machine
-    (numba's without importing it: :func:`installed_version`)."""
-    functions = compiled_functions(root)
+def _sources_hash(functions: dict[str, FunctionType], read: Callable[[str], bytes]) -> Any:
+    """A sha256 of the sources (``read``) of the modules of ``functions`` and of the
+    constants each function reads (:func:`_constants`)."""
     h = hashlib.sha256()
     for module in sorted({f.__module__ for f in functions.values()}):
         h.update(module.encode())
         h.update(read(module))
     for name, f in sorted(functions.items()):
         h.update(f"{name}:{_constants(f)}".encode())
+    return h
+
+
+def source_key(root: Any, read: Callable[[str], bytes] = _read_source) -> str:
+    """The key a build of kernel ``root`` is filed under: a hash of the source (``read``)
+    of every module :func:`compiled_functions` finds, of the constants those functions read
+    (:func:`_constants`), and of the Python, numpy and numba versions and the machine
+    (numba's without importing it: :func:`installed_version`)."""
+    h = _sources_hash(compiled_functions(root), read)
     numba = installed_version("numba")
     h.update(f"{sys.version} {np.__version__} {numba} {platform.machine()}".encode())
     return h.hexdigest()[:16]
@@ -196,13 +202,7 @@ def records_key(args: Sequence[Any], read: Callable[[str], bytes] = _read_source
         for value in vars(cls).values():
             if _kernel(value) is not None:
                 functions.update(compiled_functions(value))
-    h = hashlib.sha256()
-    for module in sorted({f.__module__ for f in functions.values()}):
-        h.update(module.encode())
-        h.update(read(module))
-    for name, f in sorted(functions.items()):
-        h.update(f"{name}:{_constants(f)}".encode())
-    return h.hexdigest()[:16]
+    return _sources_hash(functions, read).hexdigest()[:16]
 
 
 def key(args: Sequence[Any]) -> str:
