@@ -33,7 +33,7 @@ run_applied = hook("applied")
 (``type(record).applied``)."""
 
 
-@njit(cache=True)
+@njit  # generic over record classes: not cached (telehaptic_mj.control.coupling.controller_step)
 def nothing_applied_kernel(comp: NamedTuple, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
     """The ``applied`` step of a compensator that keeps no history: nothing."""
 
