@@ -95,11 +95,18 @@ def test_a_build_for_other_sources_is_not_used(built: Path, tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     # The build's name holds its sources' key: a changed source finds nothing.
     assert aot.ready(drive_steps)
-    monkeypatch.setattr(aot, "source_key", lambda root: "0000000000000000")
+    asked: list = []
+
+    def other_sources(root: object) -> str:
+        asked.append(root)
+        return "0000000000000000"
+
+    monkeypatch.setattr(aot, "source_key", other_sources)
     aot._loaded.clear()
     try:
         assert not aot.ready(drive_steps)
         assert aot.find(drive_steps, (1, 2)) is None
+        assert drive_steps in asked  # the build was looked up under the patched key
     finally:
         aot._loaded.clear()
 
