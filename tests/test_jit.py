@@ -55,3 +55,35 @@ def test_the_packages_deferred_kernels_stay_in_place_once_numba_is_there() -> No
     closedform.IKKernel(p, 1)(pos, out)
     assert closedform._ik_kernel is kernel
     assert np.allclose(out, closedform.ik(p, pos))
+
+
+_RECORD = "from typing import NamedTuple\n\n\nclass {name}(NamedTuple):\n    x: float\n"
+_USER = (
+    "from telehaptic_mj.backend.jit import njit\n"
+    "import records\n\n\n"
+    "@njit(cache=True)\n"
+    "def value(r):\n"
+    "    return r.x + 1.0\n\n\n"
+    "print(value(records.{name}(2.0)))\n"
+)
+
+
+def test_a_cache_index_naming_a_record_class_that_is_gone_is_rebuilt(tmp_path) -> None:  # noqa: ANN001
+    """numba's cache index of a function pickles its compilations' argument types: once the
+    record class of one is renamed (a package upgrade over a stale ``__pycache__``), numba
+    cannot unpickle the index and raises. The deferred ``njit`` removes such an index and
+    compiles afresh; the first run writes the index this relies on."""
+    import subprocess
+    import sys
+
+    def run(name: str) -> subprocess.CompletedProcess:
+        (tmp_path / "records.py").write_text(_RECORD.format(name=name))
+        (tmp_path / "user.py").write_text(_USER.format(name=name))
+        return subprocess.run([sys.executable, "user.py"], cwd=tmp_path, capture_output=True,
+                              text=True, timeout=300)
+
+    first = run("Old")
+    assert first.returncode == 0 and first.stdout.strip() == "3.0", first.stderr
+    assert list((tmp_path / "__pycache__").glob("user.value-*.nbi"))  # an index to go stale
+    second = run("New")
+    assert second.returncode == 0 and second.stdout.strip() == "3.0", second.stderr[-2000:]

@@ -20,6 +20,7 @@ package's namespaces is rewritten.
 from __future__ import annotations
 
 from collections.abc import Callable
+from pathlib import Path
 from typing import Any
 
 _DONE = False
@@ -48,6 +49,8 @@ class Lazy:
 
             if self.kind == "njit":
                 self.real = numba.njit(**self.options)(self.func)
+                if self.options.get("cache"):
+                    drop_unreadable_cache_index(self.real)
             elif self.kind == "overload":
                 numba.extending.overload(self.options["target"])(self.func)
                 self.real = self.func
@@ -65,6 +68,27 @@ class Lazy:
         if name in ("kind", "func", "options", "real"):
             raise AttributeError(name)
         return getattr(materialize(self), name)
+
+
+def drop_unreadable_cache_index(dispatcher: Any) -> bool:
+    """Remove ``dispatcher``'s numba cache index if it cannot be read; whether it did.
+
+    numba unpickles a function's whole cache index (the argument types of every cached
+    compilation) before it checks that the index is fresh, and raises if that fails, instead
+    of compiling afresh. An index written by an earlier version of the package whose record
+    classes have since been renamed or removed cannot be unpickled (its types name them): a
+    stale ``__pycache__`` after an upgrade would stop every run. Removed, the index is
+    rebuilt on the next compilation. numba has no public way to this check: it reads the
+    dispatcher's ``_cache._cache_file`` (tests/test_jit.py checks the assumption)."""
+    index = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
+    if index is None or not hasattr(index, "_load_index"):
+        return False
+    try:
+        index._load_index()
+    except Exception:  # noqa: BLE001 - any failure to unpickle means unreadable
+        Path(index._index_path).unlink(missing_ok=True)
+        return True
+    return False
 
 
 def _deferred(kind: str, func: Callable | None, options: dict[str, Any]) -> Any:

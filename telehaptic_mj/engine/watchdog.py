@@ -2,8 +2,9 @@
 
 * :class:`Watchdog` — judges each simulation's state (finite, joint speed, penetration);
 * :func:`watch_kernel` — the compiled loop's cheap pre-check, a superset of the watchdog's
-  failures, so the watchdog judges only the steps it flags; its record :class:`Watch`, the
-  curve's shape for it :class:`CurveGeometry` (:func:`watch_geometry`).
+  failures, so the watchdog judges only the steps it flags; its record :class:`Watch`, and
+  what a tip can penetrate (:func:`watch_geometry`): :class:`NoObjects`, :class:`Spheres`
+  or :class:`Tori`, each a record whose kernel gives a tip's deepest penetration.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from typing import NamedTuple
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.backend.records import NESTED, ROW, SHARED
+from telehaptic_mj.backend.records import NESTED, ROW, SHARED, run
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.errors import SimulationUnstable
 from telehaptic_mj.world.curves import torus_distance
@@ -30,35 +31,97 @@ MAX_PENETRATION = 0.010
 """[m] A tip 10 mm inside a surface (5x the 2 mm design bound) has tunnelled through it."""
 
 
-class CurveGeometry(NamedTuple):
-    """The curve's shape for :func:`watch_kernel`'s penetration check, SI units."""
+@njit(cache=True)
+def no_objects_depth(objects: NoObjects, x0: float, x1: float, x2: float) -> float:
+    """No object: nothing to penetrate (-inf)."""
+    return -math.inf
 
-    kind: int
-    """0 no curve, 1 spheres, 2 tori (:func:`telehaptic_mj.world.curves.torus_sdf`)."""
+
+class NoObjects(NamedTuple):
+    """A run without a curve: :func:`watch_kernel` checks no penetration."""
+
+    tip_radius: float
+    """The tip sphere's radius [m]."""
+
+    axes = {"tip_radius": SHARED}
+    kernel = no_objects_depth
+
+
+@njit(cache=True)
+def spheres_depth(objects: Spheres, x0: float, x1: float, x2: float) -> float:
+    """The deepest penetration [m] of a tip sphere centred at (x0, x1, x2) [m] into the
+    curve's spheres: the largest of radius + tip radius - |x - centre| (negative when it
+    touches none)."""
+    deepest = -math.inf
+    c = objects.centres
+    for k in range(c.shape[0]):
+        r0, r1, r2 = x0 - c[k, 0], x1 - c[k, 1], x2 - c[k, 2]
+        depth = objects.radius + objects.tip_radius - math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
+        if depth > deepest:
+            deepest = depth
+    return deepest
+
+
+class Spheres(NamedTuple):
+    """The curve's spheres, for :func:`watch_kernel`'s penetration check."""
+
+    centres: np.ndarray
+    """(k, 3) [m]."""
+    radius: float
+    """[m]."""
+    tip_radius: float
+    """The tip sphere's radius [m]."""
+
+    axes = {"centres": SHARED, "radius": SHARED, "tip_radius": SHARED}
+    kernel = spheres_depth
+
+
+@njit(cache=True)
+def tori_depth(objects: Tori, x0: float, x1: float, x2: float) -> float:
+    """The deepest penetration [m] of a tip sphere centred at (x0, x1, x2) [m] into the
+    curve's tori: the largest of tip radius - the torus distance
+    (:func:`telehaptic_mj.world.curves.torus_distance`)."""
+    deepest = -math.inf
+    c, t = objects.centres, objects.tangents
+    for k in range(c.shape[0]):
+        depth = objects.tip_radius - torus_distance(
+            x0 - c[k, 0], x1 - c[k, 1], x2 - c[k, 2], t[k, 0], t[k, 1], t[k, 2],
+            objects.major, objects.minor)
+        if depth > deepest:
+            deepest = depth
+    return deepest
+
+
+class Tori(NamedTuple):
+    """The curve's tori, for :func:`watch_kernel`'s penetration check."""
+
     centres: np.ndarray
     """(k, 3) [m]."""
     tangents: np.ndarray
-    """The tori's axes (k, 3), or (0, 3)."""
-    radius: float
+    """Their axes (k, 3), unit."""
     major: float
+    """[m]."""
     minor: float
+    """[m]."""
     tip_radius: float
+    """The tip sphere's radius [m]."""
 
-    axes = {"kind": SHARED, "centres": SHARED, "tangents": SHARED, "radius": SHARED,
-            "major": SHARED, "minor": SHARED, "tip_radius": SHARED}
+    axes = {"centres": SHARED, "tangents": SHARED, "major": SHARED, "minor": SHARED,
+            "tip_radius": SHARED}
+    kernel = tori_depth
 
 
 @njit(cache=True)
 def watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
-                  skip: np.ndarray, geometry: CurveGeometry) -> bool:
+                  skip: np.ndarray, objects: NamedTuple) -> bool:
     """Whether any simulation not in ``skip`` may fail :meth:`Watchdog.check_rows`: a
     non-finite state, a joint speed or a tip penetration within a hair (1e-9 relative, 1 nm)
     of its bound. A superset: the watchdog then judges those steps exactly.
 
-    ``geometry``: the curve's spheres of ``radius`` or tori (:class:`CurveGeometry`; a
-    torus's distance is :func:`telehaptic_mj.world.curves.torus_distance`).
+    ``objects``: what a tip can penetrate, a record whose kernel gives a tip's deepest
+    penetration (:class:`NoObjects`, :class:`Spheres`, :class:`Tori`; chosen when this is
+    compiled).
     """
-    kind, centres, tangents, radius, major, minor, tip_r = geometry
     for a in range(qvel.shape[0]):
         if skip[a]:
             continue
@@ -71,29 +134,21 @@ def watch_kernel(qvel: np.ndarray, site_xpos: np.ndarray, tips: np.ndarray,
                           site_xpos[a, tips[d], 2])
             if not (math.isfinite(x0) and math.isfinite(x1) and math.isfinite(x2)):
                 return True
-            for c in range(centres.shape[0]):
-                r0, r1, r2 = x0 - centres[c, 0], x1 - centres[c, 1], x2 - centres[c, 2]
-                if kind == 1:
-                    depth = radius + tip_r - math.sqrt(r0 * r0 + r1 * r1 + r2 * r2)
-                else:
-                    depth = tip_r - torus_distance(r0, r1, r2, tangents[c, 0], tangents[c, 1],
-                                                   tangents[c, 2], major, minor)
-                if depth > MAX_PENETRATION - 1e-9:
-                    return True
+            if run(objects, x0, x1, x2) > MAX_PENETRATION - 1e-9:
+                return True
     return False
 
 
-
-def watch_geometry(curve: object | None) -> CurveGeometry:
-    """:func:`watch_kernel`'s ``geometry`` for ``curve`` (None: no curve)."""
-    z = np.zeros((0, 3))
+def watch_geometry(curve: object | None) -> NoObjects | Spheres | Tori:
+    """:func:`watch_kernel`'s ``objects`` for ``curve`` (None: no curve)."""
+    tip_r = float(TIP_RADIUS)
     if curve is None:
-        return CurveGeometry(0, z, z, 0.0, 0.0, 0.0, 0.0)
-    kind = 1 if curve.primitive == "sphere" else 2
-    tangents = np.ascontiguousarray(curve.tangents, dtype=float) if kind == 2 else z
-    return CurveGeometry(kind, np.ascontiguousarray(curve.centres, dtype=float), tangents,
-                         float(curve.radius or 0.0), float(curve.major_radius or 0.0),
-                         float(curve.minor_radius or 0.0), float(TIP_RADIUS))
+        return NoObjects(tip_r)
+    centres = np.ascontiguousarray(curve.centres, dtype=float)
+    if curve.primitive == "sphere":
+        return Spheres(centres, float(curve.radius), tip_r)
+    return Tori(centres, np.ascontiguousarray(curve.tangents, dtype=float),
+                float(curve.major_radius), float(curve.minor_radius), tip_r)
 
 
 class Watch(NamedTuple):
@@ -103,7 +158,8 @@ class Watch(NamedTuple):
     """Steps between checks (:data:`WATCH_EVERY`)."""
     skip: np.ndarray
     """The simulations that have stopped (n_sim,) bool."""
-    geometry: CurveGeometry
+    geometry: NamedTuple
+    """What a tip can penetrate (:func:`watch_geometry`)."""
 
     axes = {"every": SHARED, "skip": ROW, "geometry": NESTED}
 
