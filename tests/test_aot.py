@@ -129,8 +129,7 @@ def test_a_read_only_install_builds_in_the_users_cache(tmp_path: Path,
 
 COMPILED = {"telehaptic_mj.engine.drive", "telehaptic_mj.engine.components",
             "telehaptic_mj.backend.cbatch", "telehaptic_mj.devices.closedform",
-            "telehaptic_mj.control.coupling", "telehaptic_mj.engine.watchdog",
-            "telehaptic_mj.world.curves"}
+            "telehaptic_mj.control.coupling", "telehaptic_mj.engine.watchdog"}
 """Modules the loop's step calls kernels of by name, as drive.py's code reads (the records'
 kernels are in :func:`aot.records_key`)."""
 
@@ -172,6 +171,13 @@ def test_editing_a_compiled_module_changes_its_key() -> None:
     key = aot.source_key(drive_steps)
     for module in COMPILED:
         assert aot.source_key(drive_steps, _edited(module, b"\n# edited\n")) != key, module
+    # The tori's depth (the torus distance of world/curves.py) is reached through the
+    # watchdog's record of them: an edit there changes the key of a build that takes one.
+    from telehaptic_mj.engine.watchdog import Tori
+
+    tori = (Tori(np.zeros((1, 3)), np.zeros((1, 3)), 0.01, 0.003, 0.001),)
+    assert (aot.records_key(tori, _edited("telehaptic_mj.world.curves", b"\n# edited\n"))
+            != aot.records_key(tori))
     ik_key = aot.source_key(closedform._ik_kernel)
     assert aot.source_key(closedform._ik_kernel,
                           _edited("telehaptic_mj.engine.drive", b"\n# edited\n")) == ik_key

@@ -8,10 +8,11 @@ from telehaptic_mj.backend import aot
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.engine.drive import drive_steps
 from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.world.trainee import wander_kernel
 
-KERNELS = (drive_steps, closedform._ik_kernel)
-"""What the build holds: the loop's step and the slave's IK (the one kernel the loop calls
-from Python, once before its first step)."""
+KERNELS = (drive_steps, closedform._ik_kernel, wander_kernel)
+"""What the build holds: the loop's step, and the kernels the loop calls from Python before
+its first step: the slave's IK and the trainee's wander (a chunk at a time)."""
 
 
 def kernels_to_compile() -> list[str]:
@@ -32,15 +33,22 @@ def ik_examples(n_sim: int = 1) -> list[tuple]:
     return [(0.1, 0.1, tips[:, 0], out), (0.1, 0.1, np.zeros((n_sim, 3)), out)]
 
 
+def wander_examples() -> list[tuple]:
+    """:func:`telehaptic_mj.world.trainee.wander_kernel`'s argument types: the recursion's
+    coefficient, its state (n_sim, 3) [m] and a chunk of innovations (n, n_sim, 3) [m]."""
+    return [(0.99, np.zeros((1, 3)), np.zeros((4, 1, 3)))]
+
+
 def compile_ahead() -> None:
-    """Build the loop's step and the slave's IK ahead of time
+    """Build the loop's step, the slave's IK and the trainee's wander ahead of time
     (:func:`telehaptic_mj.backend.aot.build`) for the arguments of runs of one simulation:
     short runs of cases 3, 2, 3ff and 3field (the compensators, the field) with numba's
     kernels give the step's (``simulate``'s ``drive_examples``), :func:`ik_examples` the
-    IK's."""
+    IK's, :func:`wander_examples` the wander's."""
     from telehaptic_mj.experiments.cases import case_config
 
     drive: list[tuple] = []
     for key in ("3", "2", "3ff", "3field"):
         simulate(case_config(key, duration=0.02), drive_examples=drive)
-    aot.build({drive_steps: drive, closedform._ik_kernel: ik_examples()})
+    aot.build({drive_steps: drive, closedform._ik_kernel: ik_examples(),
+               wander_kernel: wander_examples()})

@@ -243,18 +243,18 @@ class Curve:
 
         ``t`` and ``i`` of the same shape (...); returns (..., 3).
         """
-        c = self._coef[:, i]  # (4, ..., 3)
-        dt = (t - self._knots[i])[..., None]
-        if deriv == 0:
-            return ((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3]
-        return (3.0 * c[0] * dt + 2.0 * c[1]) * dt + c[2]
+        return _cubic(self._coef[:, i], t - self._knots[i], deriv)
 
-    def _length_between(self, a: np.ndarray, b: np.ndarray, i: np.ndarray) -> np.ndarray:
-        """Arc length [m] from parameter ``a`` to ``b`` (both (k,), inside interval ``i``)."""
+    def _length_between(self, a: np.ndarray, b: np.ndarray, i: np.ndarray,
+                        piece: tuple[np.ndarray, np.ndarray] | None = None) -> np.ndarray:
+        """Arc length [m] from parameter ``a`` to ``b`` (both (k,), inside interval ``i``),
+        by Gauss-Legendre quadrature of the speed; ``piece``: interval ``i``'s coefficients
+        (4, k, 3) and knots (k,), when the caller has them already."""
+        c, knot = piece if piece is not None else (self._coef[:, i], self._knots[i])
         half = 0.5 * (b - a)
         nodes = (0.5 * (a + b))[:, None] + half[:, None] * _GL_NODES[None, :]
-        ii = np.broadcast_to(i[:, None], nodes.shape)
-        speed = np.linalg.norm(self._eval(nodes, ii, 1), axis=-1)
+        # Each interval's coefficients broadcast over its nodes, not gathered once per node.
+        speed = np.linalg.norm(_cubic(c[:, :, None, :], nodes - knot[:, None], 1), axis=-1)
         return half * (speed @ _GL_WEIGHTS)
 
     def _t_of_s(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
@@ -265,11 +265,22 @@ class Curve:
         t0, t1 = self._t_table[j], self._t_table[j + 1]
         s0, s1 = self._s_table[j], self._s_table[j + 1]
         t = t0 + (s - s0) / (s1 - s0) * (t1 - t0)
+        piece = (self._coef[:, i], self._knots[i])  # the Newton steps stay in interval i
         for _ in range(_NEWTON_STEPS):
             # The floor keeps a (pathological) stationary point of the spline finite.
-            speed = np.maximum(np.linalg.norm(self._eval(t, i, 1), axis=-1), 1e-300)
-            t = np.clip(t - (s0 + self._length_between(t0, t, i) - s) / speed, t0, t1)
+            speed = np.maximum(np.linalg.norm(_cubic(piece[0], t - piece[1], 1), axis=-1),
+                               1e-300)
+            t = np.clip(t - (s0 + self._length_between(t0, t, i, piece) - s) / speed, t0, t1)
         return t, i
+
+
+def _cubic(c: np.ndarray, dt: np.ndarray, deriv: int) -> np.ndarray:
+    """A cubic piece (deriv 0) or its derivative (1), by Horner's rule: coefficients ``c``
+    (4, ..., 3), highest power first, at offsets ``dt`` (...) from their knots; (..., 3)."""
+    dt = dt[..., None]
+    if deriv == 0:
+        return ((c[0] * dt + c[1]) * dt + c[2]) * dt + c[3]
+    return (3.0 * c[0] * dt + 2.0 * c[1]) * dt + c[2]
 
 
 def quat_z_to(directions: npt.ArrayLike) -> np.ndarray:

@@ -21,6 +21,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from telehaptic_mj.backend import aot
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import COLUMN, ROW, SHARED
 from telehaptic_mj.errors import OptionError
@@ -126,6 +127,19 @@ class TraineeBehaviour:
             raise OptionError("trainee wander_time, push_time and press_time must be > 0")
 
 
+@njit(cache=True)
+def wander_kernel(a: float, w: np.ndarray, noise: np.ndarray) -> None:
+    """The wander's recursion over one chunk, in place: for each step i,
+    w <- a w + noise[i], then noise[i] <- w; ``noise`` (n, n_sim, 3) [m] the scaled
+    innovations, ``w`` (n_sim, 3) [m] the state carried from chunk to chunk."""
+    for i in range(noise.shape[0]):
+        for s in range(w.shape[0]):
+            for k in range(w.shape[1]):
+                v = a * w[s, k] + noise[i, s, k]
+                w[s, k] = v
+                noise[i, s, k] = v
+
+
 class TraineeDraw:
     """One generator's share of the trainee: the wander and pushes of ``n_sim``
     simulations, made chunk by chunk in the order a whole-run draw takes its numbers.
@@ -179,6 +193,7 @@ class TraineeDraw:
                 amps[j] = sign * (behaviour.push_force * rng.uniform(0.75, 1.0))
             self.starts.append(starts)
             self.amps.append(amps)
+        self._wander_fn: Callable | None = None  # the kernel, chosen at the first chunk
         self.reset()
 
     def reset(self) -> None:
@@ -188,16 +203,15 @@ class TraineeDraw:
         self.next = 0  # the first step of the next chunk
 
     def _wander(self, n: int) -> np.ndarray:
-        """The next ``n`` steps of wander (n, n_sim, 3) [m]."""
+        """The next ``n`` steps of wander (n, n_sim, 3) [m] (:func:`wander_kernel`)."""
         noise = self._rng.standard_normal((n, self.n_sim, 3))
         noise *= self.scale  # in place: no second copy of the chunk
-        wander = noise  # each row overwritten after its noise is used
-        w = self._w
-        for i in range(n):  # once per chunk, not per control step
-            w = self.a * w + noise[i]
-            wander[i] = w
+        w = self._w.copy()  # the state carried on (``_w0`` stays the run's start)
+        if self._wander_fn is None:
+            self._wander_fn = aot.find(wander_kernel, (self.a, w, noise)) or wander_kernel
+        self._wander_fn(self.a, w, noise)  # each row overwritten after its noise is used
         self._w = w
-        return wander
+        return noise
 
     def _push(self, c0: int, c1: int) -> np.ndarray:
         """The pushes of steps [c0, c1) (k, n_sim, 3) [N]."""
