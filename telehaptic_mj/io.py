@@ -1,4 +1,5 @@
-"""Writing output files atomically: a reader sees the old file or the complete new one."""
+"""Files: written atomically (a reader sees the old file or the complete new one), and the
+user's cache folder (:func:`cache_folder`)."""
 
 from __future__ import annotations
 
@@ -65,3 +66,14 @@ def json_text(data: Any) -> str:
 def atomic_write_json(path: str | os.PathLike[str], data: Any) -> Path:
     """Write ``data`` as indented JSON (NaN and inf become null), atomically."""
     return atomic_write_bytes(path, json_text(data).encode())
+
+
+def cache_folder() -> Path:
+    """``$TELEHAPTIC_CACHE_DIR``, else ``$XDG_CACHE_HOME/telehaptic-mj``, else
+    ``~/.cache/telehaptic-mj``: where the probe's results (``probe``) and the composed
+    scenes (``scene``) are kept."""
+    env = os.environ.get("TELEHAPTIC_CACHE_DIR")
+    if env:
+        return Path(env)
+    xdg = os.environ.get("XDG_CACHE_HOME")
+    return (Path(xdg) if xdg else Path.home() / ".cache") / "telehaptic-mj"

@@ -36,6 +36,7 @@ from telehaptic_mj.backend.aot import installed_version
 from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.errors import TelehapticError
 from telehaptic_mj.experiments import probe
+from telehaptic_mj.io import cache_folder
 
 PACKAGE = Path(__file__).resolve().parent.parent
 PROBE_FOLDERS = ("backend", "devices", "world", "control", "engine", "experiments",
@@ -47,16 +48,6 @@ VERSIONS = ("numpy", "scipy", "numba", "mujoco")
 
 class Unkeyable(TelehapticError):
     """A value :func:`fingerprint` cannot write down (the probe is then not cached)."""
-
-
-def cache_folder() -> Path:
-    """``$TELEHAPTIC_CACHE_DIR``, else ``$XDG_CACHE_HOME/telehaptic-mj``, else
-    ``~/.cache/telehaptic-mj``; the probe's results go to its ``probe`` folder."""
-    env = os.environ.get("TELEHAPTIC_CACHE_DIR")
-    if env:
-        return Path(env)
-    xdg = os.environ.get("XDG_CACHE_HOME")
-    return (Path(xdg) if xdg else Path.home() / ".cache") / "telehaptic-mj"
 
 
 def fingerprint(value: Any) -> Any:

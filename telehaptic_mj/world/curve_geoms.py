@@ -36,6 +36,12 @@ def torus_capsules(curve: Curve, segments: int = TORUS_SEGMENTS) -> tuple[np.nda
     return world, cap_radius
 
 
+def curve_geom_count(curve: Curve, segments: int = TORUS_SEGMENTS) -> int:
+    """How many geoms :func:`add_curve_geoms` adds for ``curve``: one per sphere, ``segments``
+    capsules per torus."""
+    return curve.count if curve.primitive == "sphere" else curve.count * segments
+
+
 def add_curve_geoms(
     parent: Any, curve: Curve, name_prefix: str = "curve", segments: int = TORUS_SEGMENTS
 ) -> int:
@@ -61,7 +67,7 @@ def add_curve_geoms(
                 rgba=SPHERE_RGBA,
                 **CURVE_CONTACT,
             )
-        return curve.count
+        return curve_geom_count(curve)
     ends, cap_radius = torus_capsules(curve, segments)
     seg_width = max(2, len(str(segments - 1)))
     for i in range(curve.count):
@@ -75,4 +81,4 @@ def add_curve_geoms(
                 rgba=TORUS_RGBA,
                 **CURVE_CONTACT,
             )
-    return curve.count * segments
+    return curve_geom_count(curve, segments)

@@ -2,10 +2,15 @@
 
 Composed with ``dm_control.mjcf``: each device file is attached at the world origin under a
 prefix (``master/``, ``slave/``), so both zero-pose tips sit at the origin, as the device
-files' convention says. Only the tips collide, and only with the curve's geoms
-(contype/conaffinity 2; the devices' links have 0). The hands that hold the styluses are
-point masses welded at the tips (``<role>/hand``); their weight is carried by the arms they
-belong to (``gravcomp``), so neither servo has to hold it up.
+files' convention says. The composed MJCF text is kept in the user's cache
+(:func:`telehaptic_mj.io.cache_folder`, ``scene``) under a hash of everything it follows
+from (:func:`scene_key`), so a run whose scene was composed before compiles that text and
+never imports dm_control, a tenth of a second or more of its start-up.
+
+Only the tips collide, and only with the curve's geoms (contype/conaffinity 2; the devices'
+links have 0). The hands that hold the styluses are point masses welded at the tips
+(``<role>/hand``); their weight is carried by the arms they belong to (``gravcomp``), so
+neither servo has to hold it up.
 
 Everything the 1 kHz loop needs (addresses, ids) is resolved here once, in
 :class:`DeviceIndex`.
@@ -13,19 +18,24 @@ Everything the 1 kHz loop needs (addresses, ids) is resolved here once, in
 
 from __future__ import annotations
 
+import dataclasses
+import hashlib
 import os
 from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
 
 os.environ.setdefault("MUJOCO_GL", "disable")  # as the package does (telehaptic_mj/__init__)
 
 import mujoco  # noqa: E402
 import numpy as np  # noqa: E402
-from dm_control import mjcf  # noqa: E402
 
+from telehaptic_mj.backend.aot import installed_version  # noqa: E402
 from telehaptic_mj.devices.mjcf import ACTUATED, JOINTS, hinge_angles  # noqa: E402
 from telehaptic_mj.devices.params import PHANTOM_15, PHANTOM_DESKTOP, DeviceParams  # noqa: E402
+from telehaptic_mj.io import atomic_write_bytes, cache_folder  # noqa: E402
 from telehaptic_mj.world.contact import ContactParams, configure_tip_contacts  # noqa: E402
-from telehaptic_mj.world.curve_geoms import add_curve_geoms  # noqa: E402
+from telehaptic_mj.world.curve_geoms import add_curve_geoms, curve_geom_count  # noqa: E402
 
 ROLES = ("master", "slave")
 
@@ -92,7 +102,6 @@ class Scene:
     """A compiled scene and its indices."""
 
     model: mujoco.MjModel
-    root: mjcf.RootElement
     master: DeviceIndex | None
     """None in a one-device scene of the slave (``build_scene(roles=...)``)."""
     slave: DeviceIndex | None
@@ -114,9 +123,9 @@ class Scene:
                 self.model.dof_frictionloss[idx.theta_dof] = torques
 
 
-def _attach_device(
-    root: mjcf.RootElement, role: str, params: DeviceParams, hand: HandMass | None
-) -> None:
+def _attach_device(root: Any, role: str, params: DeviceParams, hand: HandMass | None) -> None:
+    from dm_control import mjcf
+
     dev = mjcf.from_path(str(params.mjcf_path()))
     dev.model = role
     if hand is not None:
@@ -141,6 +150,80 @@ def _index(model: mujoco.MjModel, role: str, params: DeviceParams) -> DeviceInde
     )
 
 
+def compose_scene(curve: object | None, params: dict[str, DeviceParams],
+                  hands: dict[str, HandMass | None], roles: tuple[str, ...]) -> str:
+    """The scene's MJCF text, composed with ``dm_control.mjcf`` (:func:`build_scene`'s
+    arguments: ``params`` and ``hands`` by role)."""
+    from dm_control import mjcf
+
+    mujoco.set_mju_user_warning(_record_mujoco_warning)  # dm_control's import installs its own
+    root = mjcf.RootElement(model="telehaptic")
+    root.compiler.angle = "radian"
+    root.option.timestep = 0.001
+    root.option.gravity = [0.0, -params["master"].gravity, 0.0]
+    root.option.integrator = "implicitfast"
+    # Every collidable pair is a tip (one geom in its body) against the curve's geoms (all in
+    # the world body): without the midphase MuJoCo tests those geoms' bounding spheres
+    # against the tip's directly, which costs less than descending the world body's bounding
+    # volume tree with oriented-box tests, and makes the same contacts in the same order.
+    root.option.flag.midphase = "disable"
+    root.visual.headlight.ambient = [0.4, 0.4, 0.4]
+    for role in ROLES:
+        if role in roles:
+            _attach_device(root, role, params[role], hands[role])
+    if curve is not None:
+        add_curve_geoms(root.worldbody, curve)
+    for role in roles:
+        # The net contact force on each tip [N] in the world frame, from the contacts alone
+        # (qfrc_constraint also holds the joints' friction and limits).
+        root.sensor.add("contact", name=f"{role}_contact_force", data="force", reduce="netforce",
+                        num=1, geom1=root.find("geom", f"{role}/tip_geom"))
+    if root.get_assets():
+        raise RuntimeError("the scene has asset files: its cached MJCF text would lack them")
+    return root.to_xml_string()
+
+
+_SCENE_SOURCES = ("world", "devices")
+"""The package's folders whose modules :func:`compose_scene` can run."""
+
+
+def _fingerprint(value: Any) -> Any:
+    """``value`` written down for :func:`scene_key`: a dataclass by its type and fields, an
+    array by dtype, shape and bytes, a float by its hex form, anything else by repr."""
+    if dataclasses.is_dataclass(value) and not isinstance(value, type):
+        return (type(value).__qualname__,
+                tuple((f.name, _fingerprint(getattr(value, f.name)))
+                      for f in dataclasses.fields(value)))
+    if isinstance(value, np.ndarray):
+        data = np.ascontiguousarray(value)
+        return (value.dtype.str, value.shape, hashlib.sha256(data.tobytes()).hexdigest())
+    if isinstance(value, (float, np.floating)):
+        return float(value).hex()
+    if isinstance(value, (tuple, list)):
+        return tuple(_fingerprint(v) for v in value)
+    if isinstance(value, dict):
+        return tuple((k, _fingerprint(v)) for k, v in value.items())
+    return repr(value)
+
+
+def scene_key(curve: object | None, params: dict[str, DeviceParams],
+              hands: dict[str, HandMass | None], roles: tuple[str, ...]) -> str:
+    """The key of :func:`compose_scene`'s text for these arguments: a hash of them (every
+    field of the curve, the devices and the hands, arrays bit for bit), of the sources of
+    the modules that compose it (:data:`_SCENE_SOURCES`), of the device files and of the
+    MuJoCo and dm_control versions."""
+    h = hashlib.sha256(repr(_fingerprint((curve, params, hands, roles))).encode())
+    package = Path(__file__).resolve().parent.parent
+    files = [package / folder / name for folder in _SCENE_SOURCES
+             for name in sorted(os.listdir(package / folder)) if name.endswith(".py")]
+    files += sorted({Path(p.mjcf_path()) for p in params.values()})
+    for f in files:
+        h.update(f.name.encode())
+        h.update(f.read_bytes())
+    h.update(f"{installed_version('mujoco')} {installed_version('dm_control')}".encode())
+    return h.hexdigest()[:32]
+
+
 def build_scene(
     curve: object | None = None,
     *,
@@ -160,31 +243,23 @@ def build_scene(
     """
     if not roles or any(r not in ROLES for r in roles) or len(set(roles)) != len(roles):
         raise ValueError(f"roles must be a non-empty subset of {ROLES}, got {roles!r}")
-    root = mjcf.RootElement(model="telehaptic")
-    root.compiler.angle = "radian"
-    root.option.timestep = 0.001
-    root.option.gravity = [0.0, -master.gravity, 0.0]
-    root.option.integrator = "implicitfast"
-    # Every collidable pair is a tip (one geom in its body) against the curve's geoms (all in
-    # the world body): without the midphase MuJoCo tests those geoms' bounding spheres
-    # against the tip's directly, which costs less than descending the world body's bounding
-    # volume tree with oriented-box tests, and makes the same contacts in the same order.
-    root.option.flag.midphase = "disable"
-    root.visual.headlight.ambient = [0.4, 0.4, 0.4]
-    params = {"master": master, "slave": slave}
     hands = {"master": trainer_hand, "slave": trainee_hand}
-    for role in ROLES:
-        if role in roles:
-            _attach_device(root, role, params[role], hands[role])
-    n_curve = 0
-    if curve is not None:
-        n_curve = add_curve_geoms(root.worldbody, curve)
-    for role in roles:
-        # The net contact force on each tip [N] in the world frame, from the contacts alone
-        # (qfrc_constraint also holds the joints' friction and limits).
-        root.sensor.add("contact", name=f"{role}_contact_force", data="force", reduce="netforce",
-                        num=1, geom1=root.find("geom", f"{role}/tip_geom"))
-    model = mujoco.MjModel.from_xml_string(root.to_xml_string(), root.get_assets())
+    params = {"master": master, "slave": slave}
+    key = scene_key(curve, params, hands, roles)
+    path = cache_folder() / "scene" / f"{key}.xml"
+    model = None
+    try:
+        model = mujoco.MjModel.from_xml_string(path.read_text())
+    except (OSError, UnicodeDecodeError, ValueError):
+        pass  # not composed yet (or a damaged file): compose it
+    if model is None:
+        xml = compose_scene(curve, params, hands, roles)
+        model = mujoco.MjModel.from_xml_string(xml)
+        try:
+            atomic_write_bytes(path, xml.encode())
+        except OSError:
+            pass  # a read-only cache: composed again next time
+    n_curve = 0 if curve is None else curve_geom_count(curve)
     m_idx = _index(model, "master", master) if "master" in roles else None
     s_idx = _index(model, "slave", slave) if "slave" in roles else None
     present = [i for i in (m_idx, s_idx) if i is not None]
@@ -192,12 +267,10 @@ def build_scene(
     world = model.geom_bodyid == 0
     curve_geoms = np.flatnonzero(world & (model.geom_conaffinity & 2 > 0))
     if curve_geoms.size != n_curve:
-        # add_curve_geoms reports how many geoms it wrote; a mismatch means a world geom
+        # add_curve_geoms writes curve_geom_count geoms; a mismatch means a world geom
         # with the curve's collision bits came from elsewhere.
         raise RuntimeError(f"expected {n_curve} curve geoms, found {curve_geoms.size}")
-    return Scene(
-        model=model, root=root, master=m_idx, slave=s_idx, curve=curve, curve_geoms=curve_geoms
-    )
+    return Scene(model=model, master=m_idx, slave=s_idx, curve=curve, curve_geoms=curve_geoms)
 
 
 def set_pose(
