@@ -1,10 +1,12 @@
 """The loop's components as records with one kernel each: a Python method and the compiled
-path compute the same bits, every record says its rows' axes, and a compensator defined
-here, outside the package, plugs into a compiled batch through a registry entry alone."""
+path compute the same bits, every record says its rows' axes, and a compensator, a coupling
+and a trainee's hand law defined here, outside the package, plug into a compiled batch
+through a registry entry alone."""
 
 from __future__ import annotations
 
 import copy
+import dataclasses
 import importlib
 import pkgutil
 from collections.abc import Iterator
@@ -23,14 +25,28 @@ from telehaptic_mj.control.compensators import (
     register,
     run_applied,
 )
-from telehaptic_mj.control.coupling import run_finish, run_servo
+from telehaptic_mj.control.coupling import (
+    COUPLINGS,
+    CouplingState,
+    SlaveController,
+    register_coupling,
+    run_finish,
+    run_servo,
+)
 from telehaptic_mj.control.sensing import Sensing, torque_quantum
+from telehaptic_mj.devices import closedform
 from telehaptic_mj.engine import drive as drive_module
 from telehaptic_mj.engine.actors import Actors, build_actors
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.experiments.cases import case_config
 from telehaptic_mj.experiments.probe import ProbeHand
 from telehaptic_mj.world.field import FieldParams, FieldRenderer
+from telehaptic_mj.world.trainee import (
+    TRAINEE_HANDS,
+    TraineeHand,
+    TraineeHandState,
+    register_trainee_hand,
+)
 
 STEPS = 6
 SEEDS = (0, 1)
@@ -289,4 +305,80 @@ def test_a_compensator_defined_outside_the_package_runs_compiled_in_a_batch(
     err = np.sqrt(np.mean(e**2))
     err_plain = np.sqrt(np.mean((plain.trace.theta_ref - plain.trace.theta_slave_sensed) ** 2))
     assert err < err_plain
+    assert not np.array_equal(tr.tau_slave, plain.trace.tau_slave)
+
+
+# A coupling and a trainee's hand law of the test's own, each a subclass whose record class
+# names its kernel, and a registry entry: a P coupling (no damping, tau_servo = Kp e) and a
+# purely viscous hand (F = -B v: no wander, pushes or press).
+@njit
+def p_only_servo(ctl: POnlyState, theta_ref: np.ndarray, dtheta_ref: np.ndarray,
+                 theta: np.ndarray, dtheta: np.ndarray) -> None:
+    for a in range(theta.shape[0]):
+        for j in range(3):
+            e = theta_ref[a, j] - theta[a, j]
+            ctl.error[a, j] = e
+            ctl.tau_servo[a, j] = ctl.kp[a, j] * e
+
+
+class POnlyState(CouplingState):
+    servo = p_only_servo
+
+
+class POnly(SlaveController):
+    state_class = POnlyState
+
+
+@njit
+def viscous_hand_kernel(hand: ViscousHandState, step: int, x: np.ndarray, v: np.ndarray,
+                        f_env: np.ndarray, out: np.ndarray) -> None:
+    for a in range(v.shape[0]):
+        for c in range(3):
+            out[a, c] = -hand.b[a] * v[a, c]
+
+
+class ViscousHandState(TraineeHandState):
+    kernel = viscous_hand_kernel
+
+
+class ViscousHand(TraineeHand):
+    state_class = ViscousHandState
+
+
+@pytest.fixture
+def own_laws() -> Iterator[None]:
+    assert register_coupling("p_only", POnly) is POnly
+    assert register_trainee_hand("viscous", ViscousHand) is ViscousHand
+    try:
+        yield
+    finally:
+        del COUPLINGS["p_only"], TRAINEE_HANDS["viscous"]
+
+
+def test_a_coupling_and_a_hand_law_defined_outside_the_package_run_compiled_in_a_batch(
+    own_laws: None,
+) -> None:
+    config = case_config("2", duration=0.3, seeds=SEEDS, sensing=Sensing(profile="ideal"),
+                         coupling="p_only", trainee_hand="viscous", nthread=1)
+    result = simulate(config)
+    assert result.failure is None
+    compiled = [str(sig) for sig in drive_module._drive_uncached.signatures]
+    assert any("POnlyState" in s and "ViscousHandState" in s for s in compiled)
+    tr, slave = result.trace, result.scene.slave.params
+    # The coupling's law: the command before saturation is Kp e plus the gravity torque at
+    # the sensed angles (no correction: compensation none). numpy's cos and sin against
+    # the kernel's, hence a relative tolerance of rounding's order.
+    th = tr.theta_slave_sensed
+    c2, c3 = closedform.gravity_coefficients(slave)
+    gravity = np.stack([np.zeros_like(th[..., 0]), c2 * np.cos(th[..., 1]),
+                        c3 * np.sin(th[..., 2])], axis=-1)
+    kp = np.asarray(config.gains.kp)
+    np.testing.assert_allclose(tr.tau_slave_cmd, kp * (tr.theta_ref - th) + gravity,
+                               rtol=1e-12, atol=1e-12)
+    # The hand's law: F = -B v with v the backward difference of the slave's tip (0 at
+    # step 0), the loop's own arithmetic.
+    tip = tr.tip_slave
+    v = np.concatenate([np.zeros_like(tip[:1]), (tip[1:] - tip[:-1]) / 0.001])
+    np.testing.assert_array_equal(tr.force_trainee, -config.trainee.damping * v)
+    plain = simulate(dataclasses.replace(config, coupling="pd", trainee_hand="impedance"))
     assert not np.array_equal(tr.tau_slave, plain.trace.tau_slave)

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -44,7 +44,13 @@ class CouplingGains:
 
 
 class SlaveController:
-    """Computes the slave's joint torques for a batch of simulations (allocation-free)."""
+    """Computes the slave's joint torques for a batch of simulations (allocation-free).
+
+    Its record's class (:attr:`state_class`) names the kernels the compiled loop steps; a
+    coupling of another law is a subclass with a record class of its own (the same fields,
+    other ``servo`` and ``finish`` kernels) and an entry in :data:`COUPLINGS`."""
+
+    state_class: ClassVar[type]  # CouplingState, set below its definition
 
     def __init__(
         self,
@@ -76,7 +82,7 @@ class SlaveController:
         """The command before saturation and the DAC's rounding [N m]."""
         self.quantum = np.zeros(3) if torque_quantum is None else np.asarray(torque_quantum)
 
-        self.state = CouplingState(
+        self.state = self.state_class(
             self.kp, self.kd, self.error, self.tau_servo, float(self.c2), float(self.c3),
             np.ascontiguousarray(self.limit, dtype=float),
             np.ascontiguousarray(self.quantum, dtype=float), self.tau, self.tau_c, self.tau_cmd)
@@ -95,9 +101,9 @@ class SlaveController:
         (:func:`servo_kernel`, :func:`finish_kernel`) around the compensator's, as the
         compiled loop takes them."""
         st = self.state
-        servo_kernel(st, theta_ref, dtheta_ref, theta, dtheta)
+        run_servo(st, theta_ref, dtheta_ref, theta, dtheta)
         tau_c = self.compensator.update(st.error, tau_env, st.tau_servo)
-        finish_kernel(st, theta, tau_c)
+        run_finish(st, theta, tau_c)
         self.compensator.applied(st.tau_c, st.tau_servo)
         return st.tau
 
@@ -181,6 +187,20 @@ class CouplingState(NamedTuple):
             "limit": SHARED, "quantum": SHARED, "tau": ROW, "tau_c": ROW, "tau_cmd": ROW}
     servo = servo_kernel
     finish = finish_kernel
+
+
+SlaveController.state_class = CouplingState
+
+COUPLINGS: dict[str, type[SlaveController]] = {"pd": SlaveController}
+"""The slave's couplings by ``RunConfig.coupling``: adding one is a module with its
+controller class (a :class:`SlaveController` with its own record class and kernels) and an
+entry here (:func:`register_coupling`)."""
+
+
+def register_coupling(name: str, cls: type[SlaveController]) -> type[SlaveController]:
+    """Add ``cls`` to :data:`COUPLINGS` under ``name``; returns ``cls``."""
+    COUPLINGS[name] = cls
+    return cls
 
 
 @njit(cache=True)

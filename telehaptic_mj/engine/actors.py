@@ -21,7 +21,7 @@ import mujoco
 import numpy as np
 
 from telehaptic_mj.control.compensators import COMPENSATORS, RLSCompensation, joint_arx_prior
-from telehaptic_mj.control.coupling import SlaveController
+from telehaptic_mj.control.coupling import COUPLINGS, SlaveController
 from telehaptic_mj.control.sensing import (
     SensorChain,
     SensorProfile,
@@ -36,7 +36,7 @@ from telehaptic_mj.engine.config import ROW_FIELDS, RunConfig, shared_part
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.hands import TrainerHand
 from telehaptic_mj.world.scene import HandMass, Scene, build_scene, set_pose
-from telehaptic_mj.world.trainee import TraineeDraw, TraineeHand
+from telehaptic_mj.world.trainee import TRAINEE_HANDS, TraineeDraw
 
 
 class MasterHand(Protocol):
@@ -129,8 +129,8 @@ class Actors:
             )
         else:
             comp = comp_cls(self.n_sim)
-        return SlaveController(slave, [r.gains for r in self.rows], comp, self.n_sim,
-                               torque_quantum(slave, self.profiles[1]))
+        return COUPLINGS[c.coupling](slave, [r.gains for r in self.rows], comp, self.n_sim,
+                                     torque_quantum(slave, self.profiles[1]))
 
     def sensor_chains(
         self, theta_master: np.ndarray | None = None, theta_slave: np.ndarray | None = None
@@ -223,8 +223,8 @@ def build_actors(
     # curve).
     draws = [TraineeDraw(np.random.default_rng(r.seeds[0]), n_steps, 1, h, r.behaviour, across)
              for r in rows]
-    trainee = TraineeHand.streamed(draws, [r.trainee for r in rows], c.behaviour, h,
-                                   passive=c.curve is None)
+    trainee = TRAINEE_HANDS[c.trainee_hand].streamed(
+        draws, [r.trainee for r in rows], c.behaviour, h, passive=c.curve is None)
     return Actors(
         config=c, scene=scene, profiles=profiles, h=h, n_steps=n_steps, n_sim=len(rows),
         start=path_curve.start_point(TIP_RADIUS), trainer=trainer, trainee=trainee, rows=rows,

@@ -8,13 +8,13 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from telehaptic_mj.control.compensators import COMPENSATORS, RLSSettings
-from telehaptic_mj.control.coupling import CouplingGains
+from telehaptic_mj.control.coupling import COUPLINGS, CouplingGains
 from telehaptic_mj.control.sensing import Sensing
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.contact import ContactParams
 from telehaptic_mj.world.field import FieldParams
 from telehaptic_mj.world.hands import HandImpedance, TrainerPlan
-from telehaptic_mj.world.trainee import TraineeBehaviour
+from telehaptic_mj.world.trainee import TRAINEE_HANDS, TraineeBehaviour
 
 DEFAULT_HOLD = 0.5
 """[s] The trainer's rest before the first pass (the thesis's 12 s run: 0.5 s, 11 s, 0.5 s)."""
@@ -29,6 +29,12 @@ class RunConfig:
     path_curve: object | None = None
     """In free space (``curve`` None), the curve whose path the trainer traces in the air."""
     compensation: str = "none"
+    """The slave's compensator, by name
+    (:data:`telehaptic_mj.control.compensators.COMPENSATORS`)."""
+    coupling: str = "pd"
+    """The slave's coupling, by name (:data:`telehaptic_mj.control.coupling.COUPLINGS`)."""
+    trainee_hand: str = "impedance"
+    """The trainee's hand law, by name (:data:`telehaptic_mj.world.trainee.TRAINEE_HANDS`)."""
     duration: float = 12.0
     """How long the run lasts [s] (simulated time)."""
     speed: float = 1.0
@@ -65,10 +71,11 @@ class RunConfig:
             if not (np.isfinite(v) and v >= 0):
                 raise OptionError(f"{name} must be finite and >= 0 s, got {v!r}")
         self.plan()  # checks the speed
-        if self.compensation not in COMPENSATORS:
-            raise OptionError(
-                f"unknown compensation {self.compensation!r}; choose one of {sorted(COMPENSATORS)}"
-            )
+        for name, table in (("compensation", COMPENSATORS), ("coupling", COUPLINGS),
+                            ("trainee_hand", TRAINEE_HANDS)):
+            if getattr(self, name) not in table:
+                raise OptionError(f"unknown {name} {getattr(self, name)!r}; choose one of "
+                                  f"{sorted(table)}")
         if not self.seeds:
             raise OptionError("at least one seed is needed")
         if not np.isfinite(self.press_depth) or not (0 <= self.press_depth < 0.01):

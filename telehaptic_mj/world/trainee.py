@@ -17,13 +17,13 @@ from __future__ import annotations
 import copy
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from telehaptic_mj.backend import aot
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.backend.records import COLUMN, ROW, SHARED
+from telehaptic_mj.backend.records import COLUMN, ROW, SHARED, run
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.hands import PLAN_CHUNK, HandImpedance
 
@@ -258,6 +258,11 @@ class TraineeHand:
     scene's).
     """
 
+    state_class: ClassVar[type] = TraineeHandState
+    """Its record's class, which names the law the compiled loop steps: a hand of another
+    law is a subclass with a record class of its own (the same fields, another ``kernel``)
+    and an entry in :data:`TRAINEE_HANDS`."""
+
     def __init__(
         self,
         wander: np.ndarray,
@@ -371,7 +376,7 @@ class TraineeHand:
         if not self._c0 <= step < self._c1:
             self.chunk(step)
         f = np.float64
-        return TraineeHandState(
+        return self.state_class(
             np.ascontiguousarray(self.k, dtype=f), np.ascontiguousarray(self.b, dtype=f),
             np.ascontiguousarray(self._wander, dtype=f), np.ascontiguousarray(self._push, dtype=f),
             int(self._c0), float(self.press_force), float(self.press_alpha),
@@ -391,5 +396,17 @@ class TraineeHand:
         ``x_tip``, ``v_tip``: (n_sim, 3) tip position [m] and velocity [m/s]; ``f_env``
         (n_sim, 3): the environment's force on the tip [N], what the hand feels of the
         surfaces."""
-        trainee_hand_kernel(self.record(step)[0], step, x_tip, v_tip, f_env, out)
+        run(self.record(step)[0], step, x_tip, v_tip, f_env, out)
         return out
+
+
+TRAINEE_HANDS: dict[str, type[TraineeHand]] = {"impedance": TraineeHand}
+"""The trainee's hands by ``RunConfig.trainee_hand``: adding one is a module with its class
+(a :class:`TraineeHand` whose ``state_class`` names its kernel) and an entry here
+(:func:`register_trainee_hand`)."""
+
+
+def register_trainee_hand(name: str, cls: type[TraineeHand]) -> type[TraineeHand]:
+    """Add ``cls`` to :data:`TRAINEE_HANDS` under ``name``; returns ``cls``."""
+    TRAINEE_HANDS[name] = cls
+    return cls
