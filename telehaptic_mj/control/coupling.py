@@ -10,7 +10,8 @@
   to the DAC's step and tau_c a :class:`telehaptic_mj.control.compensators.Compensator`'s
   correction; its record :class:`CouplingState`, stepped by :func:`servo_kernel` and
   :func:`finish_kernel` around the compensator's step;
-* :func:`saturate_quantise` — one torque through the limits and the DAC.
+* :func:`saturate_quantise` — one torque through the limits and the DAC
+  (:mod:`telehaptic_mj.devices.dac`).
 """
 
 from __future__ import annotations
@@ -25,6 +26,7 @@ from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import ROW, SHARED, hook, run
 from telehaptic_mj.control.compensators import Compensator, run_applied
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.dac import saturate_quantise
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
 
@@ -248,17 +250,3 @@ def _finish_kernel(
             t = saturate_quantise(t, limit[j], quantum[j])
             tau[a, j] = t
             tau_c_applied[a, j] = t - tau_servo[a, j] - g
-
-
-@njit(cache=True)
-def saturate_quantise(t: float, limit: float, quantum: float) -> float:
-    """A torque [N m] clipped to +-``limit`` and rounded to the DAC's ``quantum`` (0: exact);
-    the rounding never leaves the limits."""
-    if t > limit:
-        t = limit
-    elif t < -limit:
-        t = -limit
-    if quantum > 0.0:
-        r = np.floor(t / quantum + 0.5) * quantum
-        t = r if abs(r) <= limit else t
-    return t

@@ -21,8 +21,8 @@ import numpy as np
 
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import ROW, SHARED
-from telehaptic_mj.control.coupling import saturate_quantise
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.dac import saturate_quantise
 
 
 class BatchArrays(NamedTuple):

@@ -12,8 +12,8 @@ from __future__ import annotations
 import numpy as np
 
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.control.coupling import saturate_quantise
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.dac import saturate_quantise
 
 
 @njit(cache=True)

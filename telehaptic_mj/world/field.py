@@ -28,6 +28,7 @@ import numpy as np
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import ROW, SHARED
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.dac import saturate_quantise
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
@@ -290,23 +291,16 @@ def _render_kernel(
 @njit(cache=True)
 def _add_torque_kernel(
     l1: float, l2: float, theta: np.ndarray, force: np.ndarray, limit: np.ndarray,
-    quantum: np.ndarray, tau: np.ndarray,
+    quantum: np.ndarray, jtf: np.ndarray, tau: np.ndarray,
 ) -> None:
-    """tau <- dac(sat(tau + J^T F)): the field's torque added to the slave's command and
-    the sum saturated at ``limit`` and rounded to ``quantum`` (0: exact), (n, 3)."""
+    """tau <- dac(sat(tau + J^T F)): the field's torque ``jtf`` = J^T F
+    (:func:`telehaptic_mj.devices.closedform.tip_torque_kernel`) added to the slave's command
+    and the sum saturated at ``limit`` and rounded to ``quantum`` (0: exact)
+    (:func:`telehaptic_mj.devices.dac.saturate_quantise`), (n, 3)."""
+    closedform.tip_torque_kernel(l1, l2, theta, force, jtf)
     for a in range(theta.shape[0]):
-        j = closedform.jac_entries(l1, l2, theta[a, 0], theta[a, 1], theta[a, 2])
-        fx, fy, fz = force[a, 0], force[a, 1], force[a, 2]
-        add = (j[0] * fx + j[6] * fz,  # J^T F; j[3] = 0
-               j[1] * fx + j[4] * fy + j[7] * fz,
-               j[2] * fx + j[5] * fy + j[8] * fz)
         for j in range(3):
-            t = tau[a, j] + add[j]
-            t = min(max(t, -limit[j]), limit[j])
-            if quantum[j] > 0.0:
-                r = math.floor(t / quantum[j] + 0.5) * quantum[j]
-                t = r if abs(r) <= limit[j] else t
-            tau[a, j] = t
+            tau[a, j] = saturate_quantise(tau[a, j] + jtf[a, j], limit[j], quantum[j])
 
 
 @njit(cache=True)
@@ -320,7 +314,8 @@ def field_kernel(field: FieldState, theta: np.ndarray, dtheta: np.ndarray, tau: 
                     field.t, field.hint, field.window, field.capture, field.u)
     _force_kernel(field.stiffness, field.capture, field.damping, field.max_damping_force,
                   field.w, field.d, field.t, field.vel, field.force)
-    _add_torque_kernel(field.l1, field.l2, theta, field.force, field.limit, field.quantum, tau)
+    _add_torque_kernel(field.l1, field.l2, theta, field.force, field.limit, field.quantum,
+                       field.jtf, tau)
 
 
 class FieldState(NamedTuple):
@@ -366,12 +361,14 @@ class FieldState(NamedTuple):
     """The slave's torque limits (3,) [N m]."""
     quantum: np.ndarray
     """Its DAC's step (3,) [N m] (0: exact)."""
+    jtf: np.ndarray
+    """The field's joint torques J^T F (n_sim, 3) [N m] (scratch)."""
 
     axes = {"l1": SHARED, "l2": SHARED, "tip": ROW, "vel": ROW, "points": SHARED,
             "normal": SHARED, "depth": SHARED, "w": ROW, "d": ROW, "t": ROW, "hint": ROW,
             "window": SHARED, "capture": SHARED, "u": ROW, "stiffness": SHARED,
             "damping": SHARED, "max_damping_force": SHARED, "force": ROW, "limit": SHARED,
-            "quantum": SHARED}
+            "quantum": SHARED, "jtf": ROW}
     kernel = field_kernel
 
 
@@ -419,7 +416,7 @@ class FieldRenderer:
             self.l1, self.l2, self.tip, self.vel, ln.points, ln.normal, float(ln.depth),
             self.w, self.d, self.t, self.hint, SEARCH_WINDOW, float(params.capture), self.u,
             float(params.stiffness), float(params.damping), float(params.max_damping_force),
-            self.force, self.limit, self.quantum)
+            self.force, self.limit, self.quantum, np.zeros((n_sim, 3)))
         """The renderer's record (the same arrays), which the compiled loop steps."""
 
     def add_torque(self, theta: np.ndarray, dtheta: np.ndarray, tau: np.ndarray) -> None:
