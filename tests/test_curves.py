@@ -375,7 +375,7 @@ def test_curve_from_dict_accepts_a_hand_written_minimal_file() -> None:
         {
             "name": "line",
             "primitive": "sphere",
-            "count": 10,
+            "count": 11,  # 6 mm apart: the 6 mm spheres touch (no gap)
             "size": {"radius": 0.003},
             "path": [
                 [-0.03, 0.0, -0.007],

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import math
 import re
+import sys
 from pathlib import Path
 
 from telehaptic_mj.cli import options
@@ -22,15 +23,23 @@ Writes a curve file (the format of assets/curves/README.md) that `telehaptic run
 takes: the graph as a line of spheres the tip rides on (default) or a tube of tori the
 tip runs through, in a vertical plane facing the user (the tip rides on z = 0).
 
-From a function, in metres:   --expr "0.02*sin(2*pi*x/0.12)" --x -0.06:0.06
-  The formula may use x, pi, e, tau, numbers, + - * / % ** and the functions
+From a function:   --expr "x^2" --x -3:3          (or "y = x^2", "x**2")
+  The graph is in its own units and fitted into a 120 x 60 mm box on the origin
+  (--fit, the default; x and y scaled separately, as a plot's axes are); --scale M
+  takes it as M metres per unit instead (--scale 1: the formula is in metres).
+  The formula may use x, pi, e, tau, numbers, + - * / % ^ ** and the functions
   sin cos tan arcsin arccos arctan sinh cosh tanh exp log log10 log2 sqrt abs sign
   floor ceil minimum maximum hypot arctan2. Nothing else is accepted (it is never
-  passed to Python's eval).
-From data:                    --csv points.csv (--fit | --scale M)
-  Two columns x, y (a header row is skipped), x increasing, in any unit: --fit maps
-  them into a 120 x 60 mm box on the origin (x and y scaled separately), --scale M
-  multiplies them by M metres per unit (0.001 for data in mm).
+  passed to Python's eval). The line is resampled at equal arc length, so steep parts
+  keep their shape; a graph whose strokes come closer than its bumps (a fast wave) is
+  refused with where and why, and a nearly flat or sharply bent one is warned about.
+From data:         --csv points.csv (--fit | --scale M)
+  Two columns x, y (a header row is skipped), x increasing, in any unit: --fit (the
+  default) maps them into the same box, --scale M multiplies them by M metres per unit
+  (0.001 for data in mm).
+
+--preview PNG draws what the trainee will meet, to scale: the spheres or rings, the
+axes with --axes, the pen tip at the start, and the region both devices reach.
 
 --axes also writes the tactile x and y axes, each as its own curve file next to --out
 (NAME_xaxis.json, NAME_yaxis.json): lines of 3 mm bumps 3 mm lower than the graph,
@@ -66,15 +75,18 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     # in any case).
     p._negative_number_matcher = re.compile(r"^-\d+$|^-\d*\.\d+$|^-\d*\.?\d+(e-?\d+)?:")
     src = p.add_mutually_exclusive_group(required=True)
-    src.add_argument("--expr", metavar="F", help="the graph y = F(x), x and y in metres")
+    src.add_argument("--expr", metavar="F",
+                     help="the graph y = F(x) (x^2 and a leading 'y =' are fine), fitted "
+                          "into the workspace unless --scale is given")
     src.add_argument("--csv", type=options.path, metavar="PATH", help="x, y data, two columns")
     p.add_argument("--x", type=_range, metavar="A:B", default=(-0.06, 0.06),
-                   help="x range of --expr [m] (default -0.06:0.06)")
+                   help="x range of --expr, in the graph's units (default -0.06:0.06)")
     fit = p.add_mutually_exclusive_group()
     fit.add_argument("--fit", action="store_true",
-                     help="--csv: map the data into a 120 x 60 mm box on the origin (default)")
+                     help="map the graph into a 120 x 60 mm box on the origin (default)")
     fit.add_argument("--scale", type=options.positive("scale"), metavar="M",
-                     help="--csv: metres per data unit (data placed as is, not centred)")
+                     help="metres per graph unit instead (placed as is, not centred; "
+                          "--scale 1 for a formula in metres, 0.001 for data in mm)")
     p.add_argument("--primitive", choices=("sphere", "torus"), default="sphere",
                    help="spheres to ride on (default) or a tube of tori to run through")
     p.add_argument("--radius", type=options.positive("radius"), default=4.0, metavar="MM",
@@ -89,10 +101,12 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--axes", action="store_true",
                    help="also write the tactile axes as NAME_xaxis.json, NAME_yaxis.json")
     p.add_argument("--ticks", type=_range_pair, metavar="DX:DY",
-                   help="with --axes: one bump per tick, every DX and DY (graph units: metres "
-                        "for --expr, data units for --csv)")
+                   help="with --axes: one bump per tick, every DX and DY (in the graph's "
+                        "units)")
     p.add_argument("--out", type=options.path, metavar="FILE", required=True,
                    help="the curve file to write (.json)")
+    p.add_argument("--preview", type=options.path, metavar="PNG",
+                   help="also draw the curve (and its axes) to scale in the workspace")
     p.set_defaults(func=run)
 
 
@@ -115,10 +129,13 @@ def run(args: argparse.Namespace) -> int:
 
     out: Path = args.out
     check_suffix("--out", out, ".json", "a curve file is JSON")
+    if args.preview is not None:
+        check_suffix("--preview", args.preview, ".png", "the preview is a PNG picture")
     name = args.name or out.stem
     axis_paths = {k: out.with_name(f"{out.stem}_{k}.json") for k in ("xaxis", "yaxis")}
     outputs = {"--out": out, **({f"--axes ({k})": v for k, v in axis_paths.items()}
-                                if args.axes else {})}
+                                if args.axes else {}),
+               **({"--preview": args.preview} if args.preview is not None else {})}
     for option, path in outputs.items():
         check_output_path(option, path)
     check_distinct(outputs, {"--csv": args.csv})
@@ -127,36 +144,33 @@ def run(args: argparse.Namespace) -> int:
         raise OptionError("--ticks: needs --axes")
 
     if args.expr is not None:
-        if args.fit or args.scale is not None:
-            raise OptionError("--fit and --scale are for --csv; --expr is in metres")
-        graph = authoring.sample_function(args.expr, args.x)
-        description = f"y = {args.expr}, x in [{args.x[0]:g}, {args.x[1]:g}] m"
-        to_m = None
-        ticks_m = args.ticks
-        source_points = graph
+        data = authoring.sample_function(args.expr, args.x)
+        description = f"y = {args.expr}, x in [{args.x[0]:g}, {args.x[1]:g}]"
     else:
         data = authoring.read_csv_points(args.csv)
-        with np.errstate(over="ignore"):
-            span = np.ptp(data, axis=0)
-        if not (np.isfinite(data).all() and np.isfinite(span).all()):
-            # Refused before --fit divides by the span (an overflow there writes nonsense).
-            raise OptionError(f"--csv {args.csv}: the data's range is too large for a "
-                              "number (beyond 1e308)")
-        if args.scale is not None:
-            graph = authoring.scale_points(data, args.scale)
-            k = args.scale
-
-            def to_m(q: np.ndarray) -> np.ndarray:
-                return np.asarray(q, dtype=float) * k
-        else:
-            graph, to_m = authoring.fit_points(data)
         description = f"data of {args.csv.name} ({len(data)} points)"
-        source_points = data
-        ticks_m = None
-        if args.ticks is not None:
-            scale_xy = to_m(np.array([[1.0, 1.0]])) - to_m(np.array([[0.0, 0.0]]))
-            ticks_m = (abs(float(scale_xy[0, 0])) * args.ticks[0],
-                       abs(float(scale_xy[0, 1])) * args.ticks[1])
+    with np.errstate(over="ignore"):
+        span = np.ptp(data, axis=0)
+    if not (np.isfinite(data).all() and np.isfinite(span).all()):
+        # Refused before --fit divides by the span (an overflow there writes nonsense).
+        what = f"--csv {args.csv}: the data's" if args.csv else f"--expr {args.expr!r}: its"
+        raise OptionError(f"{what} range is too large for a number (beyond 1e308)")
+    if args.scale is not None:
+        graph = authoring.scale_points(data, args.scale)
+        k = args.scale
+
+        def to_m(q: np.ndarray) -> np.ndarray:
+            return np.asarray(q, dtype=float) * k
+        description += f", {args.scale:g} m per unit"
+    else:
+        graph, to_m = authoring.fit_points(data)
+        description += ", fitted into 120 x 60 mm"
+    source_points = data
+    ticks_m = None
+    if args.ticks is not None:
+        scale_xy = to_m(np.array([[1.0, 1.0]])) - to_m(np.array([[0.0, 0.0]]))
+        ticks_m = (abs(float(scale_xy[0, 0])) * args.ticks[0],
+                   abs(float(scale_xy[0, 1])) * args.ticks[1])
 
     # A graph beyond any desk's reach is refused before the primitives are laid: lengths
     # of ~1e300 m overflow the arc length (the curve check refuses it later in any case).
@@ -164,6 +178,10 @@ def run(args: argparse.Namespace) -> int:
     if not reach <= MAX_REACH:
         raise OptionError(f"the graph reaches {reach:g} m from the origin; a curve lies "
                           f"within {MAX_REACH:g} m of it (metres: 0.06 is 60 mm)")
+    if args.expr is not None:
+        # The function's fine samples become control points at equal arc length (a data
+        # file's points are the data and stay as they are).
+        graph = authoring.resample_by_arc_length(graph, source=str(out))
     prim = authoring.Primitives(
         primitive=args.primitive, radius=1e-3 * args.radius, major_radius=1e-3 * args.ring,
         minor_radius=1e-3 * args.wall,
@@ -175,14 +193,21 @@ def run(args: argparse.Namespace) -> int:
     if args.axes:
         # The origin where the data has one, else the data's nearest corner (as plots do).
         origin_data = np.clip(0.0, source_points.min(axis=0), source_points.max(axis=0))
-        origin = tuple(origin_data if to_m is None else to_m(origin_data[None, :])[0])
+        origin = tuple(to_m(origin_data[None, :])[0])
         x_span = (min(graph[:, 0].min(), origin[0]), max(graph[:, 0].max(), origin[0]))
         y_span = (min(graph[:, 1].min(), origin[1]), max(graph[:, 1].max(), origin[1]))
         axes = authoring.axis_curves(x_span, y_span, origin, name, ticks_m, source=str(out))
         written += [(axis_paths[k], d, c) for k, (d, c) in axes.items()]
+    for warning in authoring.graph_warnings(curve):
+        print(f"warning: {out}: {warning}", file=sys.stderr)
     for path, d, c in written:
         atomic_write_json(path, d)
         kind = "spheres" if c.primitive == "sphere" else "tori"
         print(f"wrote {path}: {c.count} {kind}, path {1e3 * c.length:.1f} mm, "
               f"spacing {1e3 * c.spacing:.2f} mm")
+    if args.preview is not None:
+        from telehaptic_mj.outputs.curve_preview import write_preview
+
+        write_preview(args.preview, [c for _, _, c in written])
+        print(f"wrote {args.preview}: the curve to scale in the workspace")
     return 0

@@ -1,8 +1,11 @@
 """Making curve files for a lesson: a line graph from a function or from data.
 
-* :func:`compile_expression` — a safe evaluator of ``y = f(x)`` text: a whitelisted walk
-  over Python's syntax tree (numbers, ``x``, ``pi``/``e``/``tau``, + - * / % **, and a
-  list of numpy functions); anything else is refused with one line;
+* :func:`compile_expression` — a safe evaluator of ``y = f(x)`` text as people write it
+  (``x^2`` is a power, a leading ``y =`` is optional): a whitelisted walk over Python's
+  syntax tree (numbers, ``x``, ``pi``/``e``/``tau``, + - * / % ** ^, and a list of numpy
+  functions); anything else is refused with one line;
+* :func:`sample_function`, :func:`resample_by_arc_length` — a formula sampled finely, then
+  its line resampled at equal arc length, so a steep or fast graph keeps its shape;
 * :func:`read_csv_points` — x, y columns from a CSV file, every problem one line naming
   the file and the line;
 * :func:`fit_points`, :func:`scale_points` — data units to metres in the workspace;
@@ -10,6 +13,9 @@
   tube whose tip ride line is the graph), checked by
   :func:`telehaptic_mj.world.curve_files.curve_from_dict` exactly as ``load_curve`` checks
   a file, plus the primitives' spacing;
+* :func:`check_followable`, :func:`graph_warnings` — a line whose strokes come closer than
+  its bumps' width is refused, and a nearly flat or too finely bent line is warned about, in
+  the teacher's words;
 * :func:`axis_curves` — the tactile x and y axes (optionally dotted at the tick marks)
   as separate, lower sphere curves, one file each.
 
@@ -22,6 +28,7 @@ from __future__ import annotations
 import ast
 import csv
 import math
+import re
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,8 +60,14 @@ MAX_EXPONENT = 64.0
 """|constant exponent| above this is refused: x**1000 is a typo, and an integer power
 tower (9**9**9) would make Python compute a number of millions of digits."""
 CONTROL_STEP = 0.0025
-"""[m] Spacing in x of the control points sampled from a function: the cubic spline then
-stays within ~1e-7 m of a smooth graph of the workspace's size (the round-trip test)."""
+"""[m] Arc length between the control points resampled from a function: the cubic spline
+then stays within ~1e-7 m of a smooth graph of the workspace's size (the round-trip test)."""
+FINE_SAMPLES = 20001
+"""Samples of a formula over its x range before the arc-length resampling (6 um apart on
+a 120 mm range): fine enough to follow any graph whose bumps could be felt apart."""
+FLAT_HEIGHT = 0.010
+"""[m] A graph whose height (max - min of y) is below this feels nearly flat: about one
+8 mm bump plus the pen tip's 4 mm radius of play."""
 SPHERE_RADIUS = 0.004
 """[m] Default sphere radius (the built-in curves' 8 mm bumps)."""
 SPHERE_SPACING = 0.0041
@@ -108,9 +121,21 @@ class ExpressionError(InputError):
         super().__init__(f"expression {shown!r}: {problem}")
 
 
+_LEFT_SIDE = re.compile(r"^\s*(?:y|f\s*\(\s*x\s*\))\s*=(?!=)")
+
+
+def normalise_formula(text: str) -> str:
+    """The formula as Python's parser reads it: a leading ``y =`` or ``f(x) =`` removed and
+    ``^`` read as the power ``**`` (as calculators and textbooks write it; ``^`` is no other
+    operation here). Replacing the text, not the parsed node, keeps the power's precedence:
+    ``x^2+1`` is (x**2)+1, ``-x^2`` is -(x**2)."""
+    return _LEFT_SIDE.sub("", text, count=1).replace("^", "**").strip()
+
+
 def compile_expression(text: str) -> Callable[[np.ndarray], np.ndarray]:
     """Check ``text`` (a formula in ``x``) and return ``f(x)`` over float arrays.
 
+    The text is first :func:`normalise_formula`-ed (``y =`` optional, ``^`` a power).
     Only these are accepted: int/float literals, the name ``x``, :data:`CONSTANTS`, the
     operators + - * / % ** and unary + -, and calls of :data:`FUNCTIONS` with positional
     arguments. A constant exponent beyond :data:`MAX_EXPONENT` is refused. Nothing is
@@ -122,8 +147,11 @@ def compile_expression(text: str) -> Callable[[np.ndarray], np.ndarray]:
         raise ExpressionError(str(text), "is empty")
     if len(text) > MAX_EXPRESSION_LENGTH:
         raise ExpressionError(text, f"longer than {MAX_EXPRESSION_LENGTH} characters")
+    formula = normalise_formula(text)
+    if not formula:
+        raise ExpressionError(text, "has no right-hand side (write y = a formula in x)")
     try:
-        tree = ast.parse(text.strip(), mode="eval")
+        tree = ast.parse(formula, mode="eval")
     except SyntaxError as exc:
         raise ExpressionError(text, f"not a formula ({exc.msg})") from None
     except (RecursionError, MemoryError, ValueError):
@@ -230,9 +258,11 @@ def _eval(node: ast.AST, x: np.ndarray) -> Any:
 
 
 def sample_function(
-    text: str, x_range: tuple[float, float], step: float = CONTROL_STEP
+    text: str, x_range: tuple[float, float], n: int = FINE_SAMPLES
 ) -> np.ndarray:
-    """Graph points (n, 2) [m] of ``y = text`` at ``x`` every ~``step`` [m] over ``x_range``.
+    """Graph points (n, 2) of ``y = text`` at ``n`` equally spaced ``x`` over ``x_range``,
+    in the graph's own units (the caller fits or scales them; then
+    :func:`resample_by_arc_length` makes the control points).
 
     Raises :class:`ExpressionError` if the range is empty or the function is not finite
     (or not real) somewhere on it.
@@ -241,13 +271,39 @@ def sample_function(
     a, b = (float(v) for v in x_range)
     if not (math.isfinite(a) and math.isfinite(b) and b > a):
         raise ExpressionError(text, f"x range {a:g}:{b:g} must have its start below its end")
-    n = min(max(MIN_CONTROL_POINTS, int(math.ceil((b - a) / step)) + 1), MAX_CONTROL_POINTS)
-    x = np.linspace(a, b, n)
+    x = np.linspace(a, b, max(int(n), MIN_CONTROL_POINTS))
     y = f(x)
     bad = np.flatnonzero(~np.isfinite(y))
     if bad.size:
-        raise ExpressionError(text, f"is not finite at x = {x[bad[0]]:g} m")
+        raise ExpressionError(text, f"is not finite at x = {x[bad[0]]:g}")
     return np.stack([x, y], axis=1)
+
+
+def resample_by_arc_length(points: np.ndarray, step: float = CONTROL_STEP,
+                           source: str = "<authoring>") -> np.ndarray:
+    """Control points (m, 2) [m] every ~``step`` [m] of arc length along the polyline
+    ``points`` (n, 2) [m], its first and last points kept.
+
+    Equal arc length, not equal x: a graph that rises steeply or swings fast gets as many
+    control points on its strokes as on its gentle parts, so the spline through them
+    follows the line instead of cutting across its swings (a 10 mm wave sampled every
+    2.5 mm of x is a zig-zag). Raises :class:`CurveFileError` if the line is so long that
+    more than ``MAX_CONTROL_POINTS`` would be needed.
+    """
+    p = np.asarray(points, dtype=float)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    length = float(s[-1])
+    m = max(MIN_CONTROL_POINTS, int(math.ceil(length / step)) + 1)
+    if m > MAX_CONTROL_POINTS:
+        raise CurveFileError(
+            source, "path",
+            f"the graph's line is {1e3 * length:.0f} mm long: it swings up and down far too "
+            "often to be felt; make it gentler (fewer waves, a wider --x range or a lower graph)",
+        )
+    keep = np.concatenate([[True], np.diff(s) > 0])  # drop repeated points (flat x steps)
+    p, s = p[keep], s[keep]
+    t = np.linspace(0.0, length, m)
+    return np.column_stack([np.interp(t, s, p[:, 0]), np.interp(t, s, p[:, 1])])
 
 
 # --- data files ---------------------------------------------------------------------------
@@ -367,8 +423,10 @@ def graph_curve(
     +z) so the tip riding on their tops traces the graph; a tube's path is the graph
     itself. The count places primitives every ``spacing`` or closer (equal arc length).
     Checked exactly as ``load_curve`` checks a file (same one-line
-    :class:`CurveFileError`, named after ``source``), and the spacing must leave no gap:
-    at most a sphere's diameter, or a torus's wall thickness 2 r.
+    :class:`CurveFileError`, named after ``source``), the spacing must leave no gap (at
+    most a sphere's diameter, or a torus's wall thickness 2 r), and the line must pass
+    :func:`check_followable` first, so a graph too fast for its bumps gets that reason
+    rather than a consequence of it (a tube's pinched start).
     """
     g = np.asarray(graph, dtype=float)
     spacing = prim.default_spacing() if prim.spacing is None else float(prim.spacing)
@@ -390,6 +448,7 @@ def graph_curve(
             f"spacing {1e3 * spacing:.3g} mm exceeds {what} {1e3 * gap_limit:.3g} mm: the line "
             "would have gaps",
         )
+    check_followable(g, bump_radius(prim), prim.primitive, source)
     points3 = np.column_stack([g[:, 0], g[:, 1], np.full(len(g), plane_z - depth)])
     count = int(math.ceil(_path_length(points3) / spacing)) + 1
     data: dict[str, Any] = {
@@ -407,6 +466,91 @@ def graph_curve(
             source, "count", f"spacing {1e3 * curve.spacing:.3g} mm exceeds {what}"
         )
     return data, curve
+
+
+def bump_radius(prim: Primitives) -> float:
+    """[m] How far a primitive reaches from the line: a sphere's radius, a torus's outer
+    radius R + r (the tube's half width)."""
+    if prim.primitive == "torus":
+        return prim.major_radius + prim.minor_radius
+    return prim.radius
+
+
+FOLLOW_SAMPLES = 2000
+"""At most this many points of the line are compared pairwise (a 32 MB distance matrix)."""
+
+
+def check_followable(graph: np.ndarray, reach: float, primitive: str = "sphere",
+                     source: str = "<authoring>") -> None:
+    """Refuse a line (n, 2) [m] whose strokes come closer than its primitives' width.
+
+    Two points of the line more than pi * ``reach`` apart along it (more than half a turn
+    round a bump) and less than 2 * ``reach`` apart in space carry bumps (or rings) that
+    touch: the trainee cannot feel the two strokes apart, and a tube's rings would cut into
+    each other. A line bent no tighter than ``reach`` never triggers it (a half circle of
+    radius ``reach`` has its ends exactly 2 * ``reach`` apart). Raises
+    :class:`CurveFileError` (field ``path``) in the teacher's words, naming where.
+    """
+    g = np.asarray(graph, dtype=float)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g, axis=0), axis=1))])
+    length = float(s[-1])
+    if length <= 0.0:
+        return
+    n = int(min(FOLLOW_SAMPLES, max(MIN_CONTROL_POINTS, math.ceil(length / 5e-4) + 1)))
+    t = np.linspace(0.0, length, n)
+    p = np.column_stack([np.interp(t, s, g[:, 0]), np.interp(t, s, g[:, 1])])
+    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+    apart = np.abs(t[:, None] - t[None, :]) > math.pi * reach
+    close = apart & (d < 2.0 * reach)
+    if not close.any():
+        return
+    i = int(np.flatnonzero(close.any(axis=1))[0])  # the first place from the start
+    j = int(np.argmin(np.where(close[i], d[i], np.inf)))
+    what = ("bumps" if primitive == "sphere" else "rings")
+    width = ("bumps" if primitive == "sphere" else "tube")
+    consequence = ("a trainee would feel the bumps of two strokes as one" if primitive == "sphere"
+                   else "the rings of two strokes would cut into each other")
+    raise CurveFileError(
+        source, "path",
+        f"the line comes back within {1e3 * d[i, j]:.1f} mm of itself near x = "
+        f"{round(1e3 * p[i, 0])} mm: its strokes are closer than its {1e3 * 2 * reach:.0f} mm "
+        f"{width}, so {consequence}; make the graph gentler (fewer waves, a wider x range "
+        f"or a lower graph){'' if what == 'bumps' else ' or use bumps'}",
+    )
+
+
+def graph_warnings(curve: Curve, tip_radius: float = TIP_RADIUS) -> list[str]:
+    """What a teacher should know about a graph that is made but may not read well, one
+    line each: nearly flat (its height, the spread of the ride line across the plane's
+    vertical y, below :data:`FLAT_HEIGHT`), or, for spheres, bent tighter than a bump's
+    radius somewhere (a corner is felt there, not the bend's shape). The bend radius is
+    the ride line's: arc length over turning angle between points 0.5 mm apart."""
+    out: list[str] = []
+    s = np.linspace(0.0, curve.length, max(8, int(math.ceil(curve.length / 5e-4)) + 1))
+    ride = curve.ride_point_at(s, tip_radius)
+    height = float(np.ptp(ride[:, 1]))
+    width = float(np.ptp(ride[:, 0]))
+    if height < FLAT_HEIGHT:
+        out.append(
+            f"the graph is only {1e3 * height:.1f} mm high over its {1e3 * width:.0f} mm: a "
+            f"trainee feels it as nearly flat (fit it into the workspace with --fit, or give "
+            f"a larger --scale)"
+        )
+    if curve.primitive == "sphere":
+        seg = np.diff(ride, axis=0)
+        h = np.linalg.norm(seg, axis=1)
+        u = seg / h[:, None]
+        turn = np.arccos(np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0))
+        with np.errstate(divide="ignore"):
+            bend = np.where(turn > 0, 0.5 * (h[:-1] + h[1:]) / turn, np.inf)
+        k = int(np.argmin(bend))
+        if bend[k] < curve.radius:
+            out.append(
+                f"the line bends tighter than its {1e3 * curve.radius:.0f} mm bumps near x = "
+                f"{round(1e3 * ride[k + 1, 0])} mm (bend radius {1e3 * bend[k]:.1f} mm): a trainee "
+                "feels a corner there, not the bend's shape"
+            )
+    return out
 
 
 def axis_curves(
@@ -458,6 +602,7 @@ def axis_curves(
             "size": {"radius": AXIS_RADIUS},
             "touch_normal": [0.0, 0.0, 1.0],
             "path": [[round(float(v), 9) for v in p] for p in pts],
+            **({"dotted": True} if ticks is not None else {}),
         }
         out[key] = (data, curve_from_dict(data, source=f"{source} ({key})"))
     return out

@@ -24,7 +24,7 @@ from telehaptic_mj.errors import CurveFileError
 from telehaptic_mj.world.curves import PRIMITIVES, SIZE_FIELDS, Curve
 
 REQUIRED_FIELDS = ("name", "primitive", "count", "size", "path")
-OPTIONAL_FIELDS = ("description", "touch_normal")
+OPTIONAL_FIELDS = ("description", "touch_normal", "dotted")
 MAX_COUNT = 2000
 """More primitives than this is a typo, not a curve."""
 MIN_CONTROL_POINTS = 4
@@ -253,6 +253,10 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
             source, "touch_normal", f"must be a finite direction, got {_show(data['touch_normal'])}"
         )
 
+    dotted = data.get("dotted", False)
+    if not isinstance(dotted, bool):
+        raise CurveFileError(source, "dotted", f"must be true or false, got {_show(dotted)}")
+
     try:
         curve = Curve(
             name=name,
@@ -269,7 +273,7 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
     except (ValueError, FloatingPointError, ZeroDivisionError) as exc:
         # Defensive: the checks above should leave nothing the spline cannot take.
         raise CurveFileError(source, "path", f"cannot be interpolated ({exc})") from None
-    validate_curve(curve)
+    validate_curve(curve, dotted=dotted)
     return curve
 
 
@@ -315,6 +319,27 @@ def _check_points(source: str, points: np.ndarray) -> None:
         )
 
 
+def _check_gaps(curve: Curve) -> None:
+    """Refuse primitives spaced wider than they are thick along the path: a sphere's
+    diameter 2 r, a torus's wall 2 r (beyond it the tip meets a gap between bumps or walls;
+    a single primitive on a path longer than that leaves the rest of the path bare)."""
+    if curve.primitive == "sphere":
+        limit, what = 2.0 * curve.radius, "the spheres' diameter"
+    else:
+        limit, what = 2.0 * curve.minor_radius, "the tori's wall thickness 2 r"
+    gap = curve.spacing if curve.count > 1 else curve.length
+    if gap > limit * (1.0 + 1e-9):
+        need = int(math.ceil(curve.length / limit)) + 1
+        raise CurveFileError(
+            curve.source, "count",
+            f"{curve.count} {curve.primitive}{'s' if curve.count > 1 else ''} on a "
+            f"{1e3 * curve.length:.1f} mm path leave{'' if curve.count > 1 else 's'} gaps: "
+            + (f"they are {1e3 * gap:.2f} mm apart, more than {what} {1e3 * limit:.2f} mm"
+               if curve.count > 1 else f"one covers {1e3 * limit:.2f} mm of it")
+            + f" (a count of at least {need} closes them; \"dotted\": true if meant)",
+        )
+
+
 def _mm(p: np.ndarray) -> str:
     return "(" + ", ".join(f"{1e3 * v:.1f}" for v in p) + ") mm"
 
@@ -323,6 +348,7 @@ def validate_curve(
     curve: Curve,
     devices: tuple[DeviceParams, ...] = (PHANTOM_15, PHANTOM_DESKTOP),
     tip_radius: float = TIP_RADIUS,
+    dotted: bool = False,
 ) -> Curve:
     """Check a curve beyond its fields; raises :class:`CurveFileError`, returns the curve.
 
@@ -332,6 +358,9 @@ def validate_curve(
     * every ride point (path points every 0.5 mm and the primitives' centres, offset by
       :meth:`Curve.ride_offset` along the touch normal) reachable by every device inside
       its joint limits (closed-form IK, FK round trip within 1e-6 m);
+    * no gaps unless ``dotted`` (a line of separate dots, the file's ``"dotted": true``):
+      neighbouring primitives at most a sphere's diameter (or a torus's wall thickness
+      2 r) apart along the path, so the line is felt unbroken;
     * a tip sphere at :meth:`Curve.start_point` penetrates no primitive by more than 0.1 mm.
     """
     src = curve.source
@@ -360,6 +389,8 @@ def validate_curve(
     _check_points(src, np.asarray(curve.control_points))
     if not np.all(np.isfinite(curve.touch_normal)):
         raise CurveFileError(src, "touch_normal", "must be finite and non-zero")
+    if not dotted:
+        _check_gaps(curve)
 
     n = max(curve.count, min(int(math.ceil(curve.length / REACH_SPACING)) + 1, MAX_REACH_SAMPLES))
     s = np.linspace(0.0, curve.length, n)
