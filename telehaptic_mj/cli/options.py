@@ -17,6 +17,7 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
+from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sweeps.ranges import DURATION, LAMBDA, SPEED, Range
 from telehaptic_mj.sweeps.ranges import MAX_SIMULATED as MAX_SIMULATED
 
@@ -140,6 +141,26 @@ def case_key(text: str) -> str:
             f"invalid choice: {text!r} (choose from {', '.join(cases)})"
         )
     return text
+
+
+def case_keys(text: str) -> tuple[str, ...]:
+    """``K`` or ``K1,K2,...`` -> the case keys in that order (each checked by :func:`case_key`)."""
+    keys = tuple(k.strip() for k in text.split(","))
+    if not all(keys):
+        raise argparse.ArgumentTypeError(f"an empty case in {text!r} (write e.g. 2,3)")
+    return tuple(case_key(k) for k in keys)
+
+
+def flat_cases(groups: list[tuple[str, ...]] | None) -> tuple[str, ...] | None:
+    """Repeated ``--case`` values (each a tuple from :func:`case_keys`) as one tuple, in the
+    order given; a case named twice is an :class:`OptionError` (it would run twice)."""
+    if groups is None:
+        return None
+    keys = tuple(k for group in groups for k in group)
+    twice = next((k for i, k in enumerate(keys) if k in keys[:i]), None)
+    if twice is not None:
+        raise OptionError(f"--case: case {twice} is named twice; each case runs once")
+    return keys
 
 
 def all_cases() -> tuple[str, ...]:

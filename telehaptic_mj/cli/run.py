@@ -62,6 +62,7 @@ EPILOG = """\
 examples:
   telehaptic run --all --json out/cases.json
   telehaptic run --case 3 --curve assets/curves/sine_spheres.json --seed 2
+  telehaptic run --case 2,3 --seed 0 --seed 1   # cases 2 and 3, in that order
   telehaptic run --case 3 --duration 120 --speed 1   # ten passes, back and forth
   telehaptic run --case 3 --duration 60 --speed 0.1  # half of one slow pass
   telehaptic run --all --rrd out/cases.rrd    # then: telehaptic view out/cases.rrd
@@ -78,8 +79,9 @@ def register(sub: argparse._SubParsersAction) -> None:
         formatter_class=argparse.RawDescriptionHelpFormatter,
     )
     which = p.add_mutually_exclusive_group(required=True)
-    which.add_argument("--case", type=options.case_key, metavar="K",
-                       help="one case (the list above)")
+    which.add_argument("--case", type=options.case_keys, action="append", metavar="K",
+                       help="a case (the list above); several as 2,3 or --case 2 --case 3, "
+                            "run in the order named")
     which.add_argument("--all", action="store_true",
                        help="every case: 1-4, the four baselines and 3field (the magnetic "
                             "field); on a --curve that allows only some (a tube that would "
@@ -164,13 +166,17 @@ def main_link(args: argparse.Namespace) -> int:
             raise OptionError(f"{flag} is not taken with --link udp (the link runs the "
                               "case's curve, contact and sensing as they are; see `telehaptic "
                               "link run --help`)")
-    if args.case is None:
+    cases = options.flat_cases(args.case)
+    if cases is None:
         raise OptionError("--link udp runs one case: give --case K")
+    if len(cases) > 1:
+        raise OptionError(f"--link udp runs one case, got --case {','.join(cases)}")
     seeds = args.seed or [0]
     if len(seeds) > 1:
         raise OptionError(f"--link udp runs one seed, got --seed {seeds}")
     link = argparse.Namespace(**vars(args))
     link.seed, link.compensation, link.delay = seeds[0], "case", args.link_delay
+    link.case = cases[0]
     return main_run(link)
 
 
@@ -257,7 +263,7 @@ def main(args: argparse.Namespace) -> int:
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
     from telehaptic_mj.world.curve_files import load_curve
 
-    keys = options.all_cases() if args.all else (args.case,)
+    keys = options.all_cases() if args.all else options.flat_cases(args.case)
     # Every check before the first step: a bad option must not cost a simulation.
     check_suffix("--rrd", args.rrd, ".rrd", "a Rerun recording")
     if args.rrd is not None:
