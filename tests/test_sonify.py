@@ -165,3 +165,54 @@ def test_a_case_not_in_the_trace_is_one_line(tmp_path: Path, curve, capsys) -> N
     assert main(["sonify", str(trace), "--case", "4", "--out", str(tmp_path / "o.wav")]) == 2
     err = capsys.readouterr().err.strip()
     assert err == "telehaptic sonify: --case 4: not in the trace (it holds 3)"
+
+
+def _write_recorded_trace(path: Path, tips: np.ndarray, curve_name: str) -> None:
+    """A trace as ``run --trace`` writes it since it records the curve."""
+    from telehaptic_mj.outputs.tracefile import CURVE_KEYS, curve_record
+
+    _write_trace(path, tips)
+    with np.load(path) as data:
+        arrays = {k: data[k] for k in data.files}
+    record = curve_record(builtin_curve(curve_name))
+    arrays.update({k: np.array([v]) for k, v in zip(CURVE_KEYS, record, strict=True)})
+    np.savez(path, **arrays)
+
+
+def test_sonify_uses_the_curve_the_trace_records(tmp_path: Path, capsys) -> None:
+    sine = builtin_curve("sine_spheres")
+    s = np.linspace(0.0, sine.length, 6000)
+    tips = sine.ride_point_at(s)  # the tip rides the whole sine at 6 s
+    trace = tmp_path / "t.npz"
+    _write_recorded_trace(trace, tips, "sine_spheres")
+    assert main(["sonify", str(trace), "--out", str(tmp_path / "o.wav")]) == 0
+    out, err = capsys.readouterr()
+    # Every sphere is passed once riding the line from start to end; the cubic (the old
+    # default) would have counted its own centres against this path.
+    assert f"{len(sonify.crossings(sine, tips))} clicks" in out and err == ""
+    assert len(sonify.crossings(sine, tips)) >= sine.count - 2
+
+
+def test_sonify_refuses_a_curve_other_than_the_recorded_one_in_one_line(
+        tmp_path: Path, capsys) -> None:
+    sine = builtin_curve("sine_spheres")
+    trace = tmp_path / "t.npz"
+    _write_recorded_trace(trace, sine.ride_point_at(np.linspace(0, sine.length, 500)),
+                          "sine_spheres")
+    other = Path(builtin_curve("cubic_spheres").source)
+    code = main(["sonify", str(trace), "--curve", str(other), "--out", str(tmp_path / "o.wav")])
+    err = capsys.readouterr().err.strip()
+    assert code == 2 and len(err.splitlines()) == 1
+    assert f"--curve {other}: not the curve case 3 ran" in err and "sine_spheres.json" in err
+    same = Path(sine.source)
+    assert main(["sonify", str(trace), "--curve", str(same), "--out",
+                 str(tmp_path / "o.wav")]) == 0
+
+
+def test_a_trace_without_a_curve_record_says_which_curve_it_assumes(
+        tmp_path: Path, curve, capsys) -> None:
+    trace = tmp_path / "t.npz"
+    _write_trace(trace, np.tile(curve.start_point(), (100, 1)))
+    assert main(["sonify", str(trace), "--out", str(tmp_path / "o.wav")]) == 0
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "records no curve" in err and "cubic_spheres" in err

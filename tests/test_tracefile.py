@@ -112,3 +112,20 @@ def test_a_run_that_stopped_early_is_padded_with_nan(tmp_path: Path) -> None:
         assert np.isnan(data[key][0, done:]).all() and np.isfinite(data[key][0, :done]).all()
     for key in CONTACTS:
         assert not data[key][0, done:].any()
+
+
+def test_the_trace_records_the_curve_the_case_ran(trace: dict[str, np.ndarray]) -> None:
+    import hashlib
+    import json
+
+    from telehaptic_mj.outputs.tracefile import recorded_curve
+    from telehaptic_mj.world.curve_files import builtin_curve
+
+    cubic = builtin_curve("cubic_spheres")  # case 3's default curve
+    assert str(trace["curve_path"][0]) == cubic.source
+    assert str(trace["curve_sha256"][0]) == hashlib.sha256(
+        Path(cubic.source).read_bytes()).hexdigest()
+    data = json.loads(str(trace["curve_json"][0]))
+    assert data["count"] == cubic.count and data["primitive"] == "sphere"
+    rebuilt = recorded_curve(trace, 0, "trace")
+    np.testing.assert_array_equal(rebuilt.centres, cubic.centres)  # the same spline, bit for bit

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_distinct, check_input_file, check_output_path
@@ -19,8 +20,10 @@ one case and seed, as long as the run:
   * a click (a 3 ms, 5 kHz burst) each time the tip passes a sphere (or ring) of the
     curve while on it (within 3 mm of the line the tip rides on).
 
-The trace does not store the curve: give the one the run used with --curve (default:
-the thesis's, cubic_spheres, or cubic_tori for a tube case).
+The trace records the curve each case ran (its file, SHA-256 and the curve itself), and
+that is the curve used. --curve is a check: a file that is not the recorded curve is
+refused. A trace written before the curve was recorded needs --curve (without it, the
+thesis's cubic_spheres, or cubic_tori for a tube case, with a warning).
 
   telehaptic run --case 3 --trace out/case3.npz
   telehaptic sonify out/case3.npz --out out/case3.wav"""
@@ -45,7 +48,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     p.add_argument("--case", metavar="K", help="which case of the trace (default: the first)")
     p.add_argument("--seed", type=options.seed, metavar="N",
                    help="which seed of the trace (default: the first)")
-    p.add_argument("--curve", type=options.path, metavar="PATH", help="the curve file the run used")
+    p.add_argument("--curve", type=options.path, metavar="PATH",
+                   help="the curve file the run used (checked against the trace's record)")
     p.add_argument("--rate", type=_rate, default=22050, metavar="HZ",
                    help=f"audio sample rate [Hz] (default 22050, 8000 to {MAX_RATE})")
     p.set_defaults(func=run)
@@ -56,8 +60,8 @@ def run(args: argparse.Namespace) -> int:
 
     from telehaptic_mj.experiments.cases import DEFAULT_CURVES
     from telehaptic_mj.outputs import sonify
-    from telehaptic_mj.outputs.tracefile import load_trace
-    from telehaptic_mj.world.curve_files import builtin_curve, load_curve
+    from telehaptic_mj.outputs.tracefile import load_trace, recorded_curve, sha256_of
+    from telehaptic_mj.world.curve_files import builtin_curve, curve_text, load_curve
 
     if args.out.suffix.lower() != ".wav":
         raise OptionError(f"--out {args.out}: the sound file's name must end in .wav")
@@ -76,11 +80,25 @@ def run(args: argparse.Namespace) -> int:
     if seed not in seeds:
         raise OptionError(f"--seed {seed}: not in the trace (it holds {seeds})")
     a = seeds.index(seed)
-    if args.curve is not None:
+    recorded = recorded_curve(tr, c, f"{args.trace} (the curve of case {case})")
+    if recorded is not None:
+        curve = recorded
+        if args.curve is not None:
+            given = load_curve(args.curve)
+            if (sha256_of(args.curve) != str(tr["curve_sha256"][c])
+                    and curve_text(given) != curve_text(recorded)):
+                raise OptionError(
+                    f"--curve {args.curve}: not the curve case {case} ran (the trace records "
+                    f"{tr['curve_path'][c]}, SHA-256 {str(tr['curve_sha256'][c])[:12]}...); "
+                    "leave --curve out to use the recorded one"
+                )
+    elif args.curve is not None:
         curve = load_curve(args.curve)
     else:
         surface = str(tr["surface"][c]) if "surface" in tr else "spheres"
         curve = builtin_curve(DEFAULT_CURVES[1] if surface == "tube" else DEFAULT_CURVES[0])
+        print(f"warning: {args.trace} records no curve (an older trace); using {curve.name}: "
+              "give --curve the run used if it was another", file=sys.stderr)
     done = int(tr["steps_done"][c]) if "steps_done" in tr else len(tr["time"])
     tips = tr["tip_slave"][c, :done, a]
     if done < 2 or not np.isfinite(tips).all():

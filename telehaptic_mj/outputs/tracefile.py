@@ -4,6 +4,10 @@
   ...), cases in run order (they share the clock and the seeds); a case that went
   unstable fills its first ``steps_done[c]`` rows, the rest NaN (False for the contact
   flags); SI units;
+* the curve each case ran, so the trace knows its input: ``curve_path`` (the file it was
+  read from, or how it was built), ``curve_sha256`` (SHA-256 of that file's bytes, or of
+  the canonical JSON of a built curve) and ``curve_json`` (the curve itself, as a curve
+  file's JSON: :func:`recorded_curve` rebuilds it), each (n_cases,) strings;
 * :func:`load_trace` — the arrays back as a dict (fixed-width strings: no pickle);
 * :func:`check_suffix` — the ``.npz`` name check, before any run.
 
@@ -14,6 +18,8 @@ flags of row i are those of the step that ended at t (:class:`telehaptic_mj.engi
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import zipfile
 from collections.abc import Sequence
@@ -27,6 +33,8 @@ from telehaptic_mj.errors import InputError, OptionError
 from telehaptic_mj.experiments.cases import CASES
 from telehaptic_mj.experiments.experiment import CaseOutcome
 from telehaptic_mj.io import atomic_write_with
+from telehaptic_mj.world.curve_files import curve_from_dict, curve_text
+from telehaptic_mj.world.curves import Curve
 
 SUFFIX = ".npz"
 SERIES = (
@@ -66,6 +74,34 @@ def surface_of(key: str, result: RunResult) -> str:
     return "tube" if curve.primitive == "torus" else "spheres"
 
 
+CURVE_KEYS = ("curve_path", "curve_sha256", "curve_json")
+"""The curve's record (module docstring); a trace written before it has none of them."""
+
+
+def sha256_of(path: str | os.PathLike[str]) -> str:
+    """SHA-256 of a file's bytes, hex."""
+    return hashlib.sha256(Path(path).read_bytes()).hexdigest()
+
+
+def curve_record(curve: Curve | None) -> tuple[str, str, str]:
+    """(path, SHA-256, JSON) of ``curve``; empty strings for None."""
+    if curve is None:
+        return "", "", ""
+    text = curve_text(curve)
+    source = Path(curve.source)
+    if source.is_file():
+        return str(source), sha256_of(source), text
+    return curve.source, hashlib.sha256(text.encode()).hexdigest(), text
+
+
+def recorded_curve(trace: dict[str, np.ndarray], case: int, source: str) -> Curve | None:
+    """The curve case index ``case`` of a loaded trace ran, rebuilt and checked from its
+    ``curve_json`` (named ``source`` in messages); None if the trace records none."""
+    if "curve_json" not in trace or not str(trace["curve_json"][case]):
+        return None
+    return curve_from_dict(json.loads(str(trace["curve_json"][case])), source=source)
+
+
 def trace_arrays(outcomes: Sequence[CaseOutcome]) -> dict[str, np.ndarray]:
     """The file's arrays (module docstring) for the cases of one run."""
     if not outcomes:
@@ -90,6 +126,11 @@ def trace_arrays(outcomes: Sequence[CaseOutcome]) -> dict[str, np.ndarray]:
         "time": np.arange(n_steps) * h,
         "tau_slave_limit": np.array(first.scene.slave.params.torque_limit_array, dtype=float),
     }
+    # Case 1 touches nothing; the curve whose path its trainer traces in the air is its curve.
+    records = [curve_record(o.result.config.curve or o.result.config.path_curve)
+               for o in outcomes]
+    for k, key in enumerate(CURVE_KEYS):
+        out[key] = np.array([r[k] for r in records], dtype=str)
     for key in SERIES:
         out[key] = np.full((n_cases, n_steps, n_sim, 3), np.nan)
     for key in CONTACTS:

@@ -277,6 +277,26 @@ def curve_from_dict(data: Any, source: str = "<dict>") -> Curve:
     return curve
 
 
+def curve_to_dict(curve: Curve) -> dict[str, Any]:
+    """The curve-file data of ``curve`` (the fields of ``assets/curves/README.md``):
+    :func:`curve_from_dict` of it builds the same path and primitives."""
+    return {
+        "name": curve.name,
+        "description": curve.description,
+        "primitive": curve.primitive,
+        "count": int(curve.count),
+        "size": curve.size,
+        "touch_normal": [float(v) for v in curve.touch_normal],
+        "path": [[float(v) for v in p] for p in curve.control_points],
+    }
+
+
+def curve_text(curve: Curve) -> str:
+    """:func:`curve_to_dict` as canonical JSON (sorted keys, no spaces): equal curves give
+    equal text, so its SHA-256 names the curve whether or not it came from a file."""
+    return json.dumps(curve_to_dict(curve), sort_keys=True, separators=(",", ":"))
+
+
 def _size_example(primitive: Any) -> str:
     if primitive == "torus":
         return '{"major_radius": 0.009, "minor_radius": 0.002}'
