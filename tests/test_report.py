@@ -298,3 +298,106 @@ def test_without_the_study_the_report_has_no_study_section(made):
     md = report.render_markdown(data, specs)
     assert "Figure 5.15" not in md and not any(sp.section == "study" for sp in specs)
     assert report_tables.study_rows(data) == []
+
+
+def test_every_figure_is_a_png_of_200_dpi_and_a_pdf(made):
+    pngs = sorted(made["out"].glob("*.png"))
+    assert pngs
+    for png in pngs:
+        data = png.read_bytes()
+        i = data.find(b"pHYs")  # pixels per metre, x and y, then the unit (1: metre)
+        assert i > 0, f"{png.name} states no resolution"
+        ppm_x, ppm_y, unit = struct.unpack(">IIB", data[i + 4:i + 13])
+        assert unit == 1 and min(ppm_x, ppm_y) * 0.0254 >= 199.5, png.name
+        pdf = png.with_suffix(".pdf")
+        assert pdf.read_bytes()[:5] == b"%PDF-", f"{png.name} has no PDF beside it"
+        assert f"]({pdf.name})" in made["md"]
+
+
+def _tick_label_boxes(fig) -> list[tuple[str, object]]:
+    """The drawn window boxes of every visible, non-empty tick label in the figure's view."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    if not isinstance(fig.canvas, FigureCanvasAgg):
+        FigureCanvasAgg(fig)
+    fig.canvas.draw()
+    renderer = fig.canvas.get_renderer()
+    boxes = []
+    for ax in fig.axes:
+        for axis, lim, k in ((ax.xaxis, ax.get_xlim(), 0), (ax.yaxis, ax.get_ylim(), 1)):
+            lo, hi = min(lim), max(lim)
+            span = hi - lo
+            for label in axis.get_ticklabels():
+                where = label.get_position()[k]
+                inside = lo - 1e-9 * span <= where <= hi + 1e-9 * span
+                if label.get_visible() and label.get_text().strip() and inside:
+                    boxes.append((label.get_text(), label.get_window_extent(renderer)))
+    return boxes
+
+
+def test_no_figure_has_tick_labels_whose_boxes_intersect(made):
+    with figures.styled():
+        for spec in report.figure_specs(made["data"]):
+            boxes = _tick_label_boxes(spec.draw())
+            for i, (text_a, a) in enumerate(boxes):
+                for text_b, b in boxes[i + 1:]:
+                    # Touching edges are not an overlap; half a pixel of shared area is.
+                    overlap = (min(a.x1, b.x1) - max(a.x0, b.x0) > 0.5
+                               and min(a.y1, b.y1) - max(a.y0, b.y0) > 0.5)
+                    assert not overlap, f"{spec.filename}: {text_a!r} overlaps {text_b!r}"
+
+
+def test_the_tick_label_check_finds_an_overlap():
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=(1.0, 1.0))
+    FigureCanvasAgg(fig)
+    ax = fig.add_subplot(1, 1, 1)
+    ax.set_xticks(np.linspace(0, 1, 30))  # 30 labels in one inch
+    boxes = [b for _, b in _tick_label_boxes(fig)]
+    assert any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
+
+
+def test_a_report_replaces_the_previous_one_whole(made, tmp_path, monkeypatch):
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "report.md").write_text("old report\n")
+    (out / "fig_stale.png").write_bytes(b"old")
+    monkeypatch.setattr(runs, "compute", lambda settings=None, progress=None: made["data"])
+    assert main(["report", "--out", str(out), "--quiet"]) == made["rc"]
+    assert not (out / "fig_stale.png").exists()  # no figure of the previous report remains
+    assert (out / "report.md").read_text() != "old report\n"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # no temporary folder left
+
+
+def test_an_interrupted_report_leaves_the_previous_one_untouched(made, tmp_path, monkeypatch,
+                                                                capsys):
+    out = tmp_path / "rep"
+    out.mkdir()
+    (out / "report.md").write_text("old report\n")
+    (out / "fig5_2.png").write_bytes(b"old figure")
+    calls = []
+
+    def interrupted(*args, **kwargs):
+        calls.append(args)
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runs, "compute", lambda settings=None, progress=None: made["data"])
+    monkeypatch.setattr(report, "figure_rls", interrupted)  # after the first figures
+    assert main(["report", "--out", str(out), "--quiet"]) == 130
+    assert calls  # the interruption came while drawing
+    assert sorted(p.name for p in out.iterdir()) == ["fig5_2.png", "report.md"]
+    assert (out / "fig5_2.png").read_bytes() == b"old figure"
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]
+    assert "interrupted" in capsys.readouterr().err
+
+
+def test_a_folder_with_other_files_is_not_replaced(tmp_path, capsys):
+    out = tmp_path / "mine"
+    out.mkdir()
+    (out / "notes.txt").write_text("keep me")
+    assert main(["report", "--out", str(out), "--quiet"]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "notes.txt is not a report's file" in err
+    assert (out / "notes.txt").read_text() == "keep me"

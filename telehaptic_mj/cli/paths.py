@@ -10,10 +10,13 @@ another of its outputs.
 
 from __future__ import annotations
 
+import contextlib
 import errno
 import os
+import shutil
 import sys
 import tempfile
+from collections.abc import Iterator
 from pathlib import Path
 from typing import Any, TextIO
 
@@ -170,3 +173,54 @@ def check_output_dir(option: str, folder: Path) -> None:
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
         raise OptionError(f"{option} {folder}: cannot be used ({why})") from None
+
+
+REPORT_SUFFIXES = frozenset({".png", ".pdf", ".svg", ".md", ".json"})
+"""What a report folder holds; a folder with anything else is not replaced."""
+
+
+def check_replaceable_folder(option: str, folder: Path) -> None:
+    """Fail (exit 2) unless ``folder`` is missing, empty, or a previous report (it holds
+    report.md or report.json and nothing but files of :data:`REPORT_SUFFIXES`): the new
+    report replaces the whole folder, which must not delete a user's other files."""
+    check_output_dir(option, folder)
+    try:
+        entries = list(folder.iterdir()) if folder.is_dir() else []
+    except OSError as exc:
+        raise OptionError(f"{option} {folder}: cannot be read ({exc.strerror})") from None
+    if not entries:
+        return
+    names = {p.name for p in entries}
+    other = next((p for p in sorted(entries) if not p.is_file() or p.is_symlink()
+                  or p.suffix.lower() not in REPORT_SUFFIXES), None)
+    if other is not None or not names & {"report.md", "report.json"}:
+        what = f"{other.name} is not a report's file" if other is not None else \
+            "it holds no report.md"
+        raise OptionError(f"{option} {folder}: not empty and not a previous report ({what}); "
+                          "the report replaces the whole folder: give a new or empty one")
+
+
+@contextlib.contextmanager
+def built_beside(folder: Path) -> Iterator[Path]:
+    """A temporary folder beside ``folder`` to build into, swapped in for ``folder`` when
+    the block ends normally; removed, with ``folder`` untouched, if it raises (an error or
+    an interrupt). After the swap no file of the previous folder remains."""
+    folder.parent.mkdir(parents=True, exist_ok=True)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".partial",
+                                dir=folder.parent))
+    mask = os.umask(0)
+    os.umask(mask)
+    os.chmod(tmp, 0o777 & ~mask)  # mkdtemp's 0700 would hide a report others may read
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if folder.exists():
+        old = Path(tempfile.mkdtemp(prefix=f".{folder.name}.", suffix=".old", dir=folder.parent))
+        os.rmdir(old)
+        folder.rename(old)
+        tmp.rename(folder)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        tmp.rename(folder)

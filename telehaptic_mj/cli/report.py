@@ -8,8 +8,8 @@ import time
 from pathlib import Path
 
 from telehaptic_mj.cli import options
-from telehaptic_mj.cli.paths import check_output_dir
-from telehaptic_mj.cli.progress import Progress
+from telehaptic_mj.cli.paths import built_beside, check_replaceable_folder
+from telehaptic_mj.cli.progress import Progress, compile_first
 from telehaptic_mj.errors import OptionError, TelehapticError
 
 HELP = "run what the thesis's figures need and write them as PNGs with report.md"
@@ -31,7 +31,10 @@ then writes into DIR:
   report.json                    the numbers
   report.md                      the figures with captions and the tables thesis vs ours
 
-report.md is written last, once every figure it links exists. At the defaults (12 s
+Every figure is a PNG (200 dpi) and a PDF. The report is built in a temporary folder
+beside DIR and swapped in when it is whole: interrupted, the previous report stays as it
+was; finished, no file of the previous one remains. DIR must be new, empty or a previous
+report (a folder holding other files is refused). At the defaults (12 s
 cases) the report takes about half a minute, and the study (2 users per group, censored
 at 30 s) adds up to a minute; --study-users 0 leaves it out. Its numbers are from that
 small population: `telehaptic study` runs the full one.
@@ -107,22 +110,27 @@ def main(args: argparse.Namespace) -> int:
                               open_loop_duration=args.open_loop_duration,
                               study_users=args.study_users,
                               study_time_limit=args.study_time_limit)
-    check_output_dir("--out", args.out)
+    check_replaceable_folder("--out", args.out)
     link = _link_sweep(args.link_sweep) if getattr(args, "link_sweep", None) else None
+    compile_first("report")
     start = time.perf_counter()
     bar = Progress(enabled=not args.quiet)
     try:
         data = runs.compute(settings, progress=bar.update)
-        paths = write_report(args.out, data, progress=bar.update)
+        # Built whole beside --out and swapped in: an interrupted or failed report leaves
+        # the previous one as it was, and a finished one leaves none of its files behind.
+        with built_beside(args.out) as tmp:
+            paths = write_report(tmp, data, progress=bar.update)
+            if link is not None:
+                from telehaptic_mj.outputs.link_figure import write_link_figure
+
+                paths += write_link_figure(tmp, link)
     except OSError as exc:
         why = exc.strerror or type(exc).__name__
         raise TelehapticError(f"--out {args.out}: cannot write ({why})") from None
     finally:
         bar.close()
-    if link is not None:
-        from telehaptic_mj.outputs.link_figure import write_link_figure
-
-        paths += write_link_figure(args.out, link)
+    paths = [args.out / p.name for p in paths]
     n_png = sum(1 for p in paths if p.suffix == ".png")
     print(f"wrote {args.out / 'report.md'} with {n_png} figures "
           f"({time.perf_counter() - start:.1f} s)")

@@ -17,7 +17,7 @@ from telehaptic_mj.cli.paths import (
     human,
     write_json,
 )
-from telehaptic_mj.cli.progress import Progress
+from telehaptic_mj.cli.progress import Progress, compile_first, warn_if_large
 from telehaptic_mj.errors import OptionError, TelehapticError
 from telehaptic_mj.outputs.text import number
 from telehaptic_mj.sweeps import ranges
@@ -253,11 +253,28 @@ def format_table(report: dict[str, Any]) -> str:
     return "\n".join(lines)
 
 
+def _estimate(args: argparse.Namespace, keys: tuple[str, ...], n_seeds: int,
+              trace_path: Any) -> None:
+    """Say before it starts if the run is large (:func:`telehaptic_mj.cli.progress.warn_if_large`):
+    with --trace or --rrd every step of every case is held until the end."""
+    from telehaptic_mj.devices.mjcf import JOINTS
+    from telehaptic_mj.engine.trace import bytes_per_step
+    from telehaptic_mj.outputs.tracefile import SERIES
+
+    steps = args.duration / 1e-3  # the loop's 1 kHz
+    held = 0.0
+    if trace_path is not None or args.rrd is not None:
+        per_step = bytes_per_step(2 * len(JOINTS))
+        if trace_path is not None:
+            per_step += 8 * 3 * len(SERIES) + 2  # the file's stacked copy
+        held = per_step * steps * n_seeds * len(keys)
+    warn_if_large("run", args.duration, n_seeds * len(keys), held)
+
+
 def main(args: argparse.Namespace) -> int:
     if getattr(args, "link", None) is not None:
         return main_link(args)
     # The simulation stack is imported on use (telehaptic_mj.cli's docstring).
-    from telehaptic_mj.experiments.ahead import compile_ahead, kernels_to_compile
     from telehaptic_mj.experiments.cases import curves_for
     from telehaptic_mj.experiments.experiment import report_dict, run_cases
     from telehaptic_mj.outputs.tracefile import SUFFIX, write_trace
@@ -291,17 +308,10 @@ def main(args: argparse.Namespace) -> int:
         raise OptionError(f"--case {key} on --curve {args.curve}: {why}")
     keys = tuple(k for k in keys if k not in skipped)
     overrides = _overrides(args)
-    todo = kernels_to_compile()
-    if todo:
-        # A fresh install compiles the loop on its first run, ahead of time for the runs
-        # after it (which then start without numba): say so, not hang.
-        print("telehaptic run: compiling the 1 kHz loop (once after an install, an update or "
-              "an edit of its sources; a minute or more)", file=sys.stderr, flush=True)
-        try:
-            compile_ahead()
-        except Exception as exc:  # noqa: BLE001 - numba's just-in-time kernels still run
-            print(f"telehaptic run: the ahead-of-time build failed ({type(exc).__name__}: "
-                  f"{exc}); running with numba's kernels", file=sys.stderr, flush=True)
+    _estimate(args, keys, n_seeds, trace_path)
+    # A fresh install compiles the loop on its first run, ahead of time for the runs after
+    # it (which then start without numba): say so, not hang.
+    compile_first("run")
     bar = Progress(enabled=not args.quiet)
     try:
         # Without --trace or --rrd nothing needs every step: the metrics are accumulated as

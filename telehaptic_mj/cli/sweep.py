@@ -8,7 +8,7 @@ import sys
 
 from telehaptic_mj.cli import options
 from telehaptic_mj.cli.paths import check_distinct, check_input_file, check_output_path
-from telehaptic_mj.cli.progress import Progress
+from telehaptic_mj.cli.progress import Progress, compile_first
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.sweeps.grid import PARAMS, parse_param, write_csv
 
@@ -197,6 +197,9 @@ def main(args: argparse.Namespace) -> int:
             write_csv(rows, args.out)
             last[0] = time.monotonic()
 
+    if n > len(finished):
+        # Compiled before the clock starts: the rate below is the sweep's, not the build's.
+        compile_first("sweep")
     t0 = time.perf_counter()
     try:
         rows = run_sweep(

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, fields
 
 import numpy as np
 
@@ -67,6 +67,19 @@ class Trace:
         }
         kw.setdefault("rls_coefficients", None)
         return Trace(**kw, steps_done=n, every=self.every)
+
+
+_NOT_SERIES = frozenset({"time", "rls_coefficients", "qpos", "steps_done", "every"})
+RLS_COEFFICIENTS = 12
+"""Numbers per step in ``rls_coefficients``: 3 filters x [a1, a2, b1, b2]."""
+
+
+def bytes_per_step(nq: int, rls: bool = True) -> int:
+    """[B] What one step of one simulation takes in a :class:`Trace` (float64): every
+    (n_steps, n_sim, 3) series, the RLS coefficients when the case has filters, and
+    ``qpos`` (``nq``); the time, shared by the simulations, adds 8 B a step."""
+    n3 = sum(1 for f in fields(Trace) if f.name not in _NOT_SERIES)
+    return 8 * (3 * n3 + (RLS_COEFFICIENTS if rls else 0) + nq)
 
 
 @dataclass

@@ -5,7 +5,7 @@ pyplot, no global backend switch).
 * :func:`figure_open_loop` (Figures 3.10, 3.11), :func:`figure_rls` (4.18, 5.6-5.8),
   :func:`figure_joints` (5.2-5.4, 5.9-5.13), :func:`figure_model_joint` (4.19-4.24),
   :func:`figure_relative_errors` (5.14), :func:`figure_tip_errors` (the cases side by side);
-* :func:`png_bytes` — a figure as PNG.
+* :func:`png_bytes`, :func:`pdf_bytes` — a figure as PNG (200 dpi) and as PDF (vector).
 """
 
 from __future__ import annotations
@@ -30,7 +30,10 @@ from telehaptic_mj.studies.plants import ReplayTrace
 THESIS_REDUCTIONS = {"3_vs_2": 0.60, "4_vs_3": 0.20}
 """Section 5.3: case 3 cuts the relative tracking error by "almost 60 %" against case 2,
 case 4 by "20 % more" against case 3. The thesis prints no absolute values."""
-DPI = 110
+DPI = 200
+"""[dpi] The PNGs' resolution, print quality (an 8 in wide figure is 1600 px)."""
+SCREEN_DPI = 110
+"""[dpi] The figures' scale while they are laid out (fonts keep their size in points)."""
 STYLE: dict[str, Any] = {
     "font.size": 9.0,
     "axes.titlesize": 9.5,
@@ -45,7 +48,7 @@ STYLE: dict[str, Any] = {
     "lines.linewidth": 1.2,
     "axes.spines.top": False,
     "axes.spines.right": False,
-    "figure.dpi": DPI,
+    "figure.dpi": SCREEN_DPI,
     "savefig.dpi": DPI,
     "axes.formatter.useoffset": False,
     "axes.formatter.limits": (-4, 5),
@@ -106,6 +109,13 @@ def png_bytes(fig: Figure) -> bytes:
     return buf.getvalue()
 
 
+def pdf_bytes(fig: Figure) -> bytes:
+    """The figure as PDF (vector; no creation date, so the same figure gives the same bytes)."""
+    buf = io.BytesIO()
+    fig.savefig(buf, format="pdf", metadata={"CreationDate": None})
+    return buf.getvalue()
+
+
 def theta_label(j: int) -> str:
     return rf"$\theta_{j + 1}$"
 
@@ -163,30 +173,42 @@ def figure_open_loop(res: openloop.OpenLoopResult, title: str) -> Figure:
 
 
 def figure_rls(t: np.ndarray, coefficients: np.ndarray, title: str) -> Figure:
-    """The filters' coefficients [a1, a2, b1, b2] against time, ``coefficients`` (n, 3, 4).
+    """The filters' coefficients [a1, a2, b1, b2] against time, ``coefficients`` (n, 3, 4),
+    drawn as their deviation from the prior (the start values, stated in each row's
+    label), each panel on its own scale: the coefficients move by parts in 1e3 or less of
+    their size, which drawn as values are flat lines.
 
-    One row per filter (joint); a1 and a2 (~-2 and ~1, dimensionless) on their own axes,
-    b1 and b2 (~1e-5 rad/(N m)) together in µrad/(N m).
+    One row per filter (joint); a1 and a2 (dimensionless) on their own axes, b1 and b2
+    together in µrad/(N m). A filter that does not move at all says so in its panels.
     """
     fig = new_figure(11.0, 7.5)
     axes = fig.subplots(3, 3, sharex=True, squeeze=False)
     for j in range(3):
         c = coefficients[:, j]
-        axes[j, 0].plot(t, c[:, 0], color=JOINT_COLORS[j])
-        axes[j, 0].set_ylabel(f"filter {j + 1} ({theta_label(j)})\n$a_1$ [1]")
-        axes[j, 1].plot(t, c[:, 1], color=JOINT_COLORS[j])
-        axes[j, 1].set_ylabel("$a_2$ [1]")
-        axes[j, 2].plot(t, 1e6 * c[:, 2], color=COEFFICIENT_COLORS["b1"], label="$b_1$")
-        axes[j, 2].plot(t, 1e6 * c[:, 3], color=COEFFICIENT_COLORS["b2"], linestyle="--",
-                        label="$b_2$")
-        axes[j, 2].set_ylabel("$b_1$, $b_2$ [\u00b5rad/(N m)]")
-        axes[j, 2].legend(loc="best")
+        d = c - c[0]
+        a1, a2, b1, b2 = c[0]
+        axes[j, 0].plot(t, d[:, 0], color=JOINT_COLORS[j])
+        axes[j, 0].set_ylabel(f"filter {j + 1} ({theta_label(j)})\n"
+                              f"$a_1 - ({a1:.4g})$ [1]")
+        axes[j, 1].plot(t, d[:, 1], color=JOINT_COLORS[j])
+        axes[j, 1].set_ylabel(f"$a_2 - ({a2:.4g})$ [1]")
+        axes[j, 2].plot(t, 1e6 * d[:, 2], color=COEFFICIENT_COLORS["b1"],
+                        label=f"$b_1 - ({1e6 * b1:.3g})$")
+        axes[j, 2].plot(t, 1e6 * d[:, 3], color=COEFFICIENT_COLORS["b2"], linestyle="--",
+                        label=f"$b_2 - ({1e6 * b2:.3g})$")
+        axes[j, 2].set_ylabel("[\u00b5rad/(N m)]")
+        axes[j, 2].legend(loc="upper left", bbox_to_anchor=(1.0, 1.0), frameon=False)
+        if not np.any(d):
+            for ax in axes[j]:
+                ax.text(0.5, 0.5, "no change from the prior", transform=ax.transAxes,
+                        ha="center", va="center", color="0.35")
         for ax in axes[j, :2]:
             fmt = ScalarFormatter(useOffset=False)
+            fmt.set_powerlimits((-3, 3))
             ax.yaxis.set_major_formatter(fmt)
-    axes[0, 0].set_title("$a_1$ (denominator)")
-    axes[0, 1].set_title("$a_2$ (denominator)")
-    axes[0, 2].set_title("$b_1$, $b_2$ (numerator)")
+    axes[0, 0].set_title("$a_1$ (denominator) − prior")
+    axes[0, 1].set_title("$a_2$ (denominator) − prior")
+    axes[0, 2].set_title("$b_1$, $b_2$ (numerator) − prior")
     for ax in axes[-1]:
         ax.set_xlabel("time [s]")
     axes[0, 0].set_xlim(float(t[0]), float(t[-1]))

@@ -42,6 +42,7 @@ from telehaptic_mj.outputs.figures import (
     figure_relative_errors,
     figure_rls,
     first_sim,
+    pdf_bytes,
     png_bytes,
     styled,
     theta_label,
@@ -167,7 +168,8 @@ def texture_caption(x: ErrorTexture) -> str:
 
 def coefficient_change(coefficients: np.ndarray) -> str:
     """The filters' start values and how far each coefficient moves over the run, in
-    words, from ``coefficients`` (n, 3, 4) [a1, a2, b1, b2] per filter."""
+    words, from ``coefficients`` (n, 3, 4) [a1, a2, b1, b2] per filter; a run in which
+    none moves at all says why (the dead zone of :mod:`telehaptic_mj.control.rls`)."""
     start = coefficients[0]
     moved = np.abs(coefficients - start).max(axis=0)  # (3, 4)
     # Each move against its kind's size: a1, a2 against their own start, b1, b2 against
@@ -180,9 +182,15 @@ def coefficient_change(coefficients: np.ndarray) -> str:
         a1, a2, b1, b2 = start[j]
         rows.append(f"filter {j + 1} starts at [{a1:.4g}, {a2:.4g}, {1e6 * b1:.3g}, "
                     f"{1e6 * b2:.3g}]")
-    if rel.max() < 1e-3:
+    if not moved.any():
+        verdict = ("and no coefficient changes at all over the run (the figure's lines are "
+                   "flat at zero): every update is blocked by the filters' dead zone, the "
+                   "a-priori error staying within it (Peterson and Narendra's bounded-error "
+                   "update), so the correction acts on the prior model alone")
+    elif rel.max() < 1e-3:
         verdict = ("and no coefficient moves by more than 0.1 % of its start value over the "
-                   "run: the filters hold their prior")
+                   f"run (at most {100 * rel.max():.2g} %): the filters hold their prior; the "
+                   "figure shows the moves on their own scale")
     else:
         verdict = ("and the largest move of a coefficient over the run is "
                    f"{100 * rel.max():.3g} % of its start value")
@@ -510,7 +518,9 @@ def render_markdown(data: ReportData, specs: Sequence[FigureSpec]) -> str:
             continue
         out += [f"## {heading}", ""]
         for spec in (sp for sp in specs if sp.section == key):
-            out += [f"![{spec.label}]({spec.filename})", "", f"*{spec.label}.* {spec.caption}",
+            out += [f"![{spec.label}]({spec.filename})", "", f"*{spec.label}.* {spec.caption} "
+                    f"(Vector: [{Path(spec.filename).with_suffix('.pdf').name}]"
+                    f"({Path(spec.filename).with_suffix('.pdf').name}).)",
                     ""]
         for title, table in tables.get(key, []):
             out += [f"### {title}", "", table, ""]
@@ -556,6 +566,8 @@ def write_report(out_dir: str | Path, data: ReportData, progress: Progress | Non
             tick(padded("figures"), i, len(specs))
             fig = spec.draw()
             paths.append(atomic_write_bytes(out / spec.filename, png_bytes(fig)))
+            paths.append(atomic_write_bytes((out / spec.filename).with_suffix(".pdf"),
+                                            pdf_bytes(fig)))
     tick(padded("figures"), len(specs), len(specs))
     data.timings["figures"] = time.perf_counter() - start
     paths.append(atomic_write_json(out / "report.json", _json_data(data)))

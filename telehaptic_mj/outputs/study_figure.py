@@ -45,17 +45,19 @@ def figure_study(summary: dict, reductions: dict, thesis: tuple[float, float]) -
         labels, values, colours = [], [], []
         for g in groups:
             for cond, value in reductions[g].items():
-                labels.append(f"{g}\n{cond}")
+                labels.append(f"{g}, {cond}")
                 values.append(value)
                 colours.append("C1" if cond == "tube" else "C2")
         for i, t in enumerate(thesis):
-            labels.append(f"thesis\ngroup {i + 1}, tube")
+            labels.append(f"thesis, group {i + 1}, tube")
             values.append(t)
             colours.append("0.5")
-        bx.bar(np.arange(len(values)), values, color=colours)
-        bx.axhline(0.0, color="k", lw=0.8)
-        bx.set_xticks(np.arange(len(values)), labels, fontsize=7)
-        bx.set_ylabel("time shorter than on the spheres [%]")
+        # Horizontal bars: each label has a row of its own, so long labels cannot overlap.
+        rows = np.arange(len(values))[::-1]
+        bx.barh(rows, values, color=colours)
+        bx.axvline(0.0, color="k", lw=0.8)
+        bx.set_yticks(rows, labels)
+        bx.set_xlabel("time shorter than on the spheres [%]")
         bx.set_title("Figure 5.15: ours beside the thesis's")
         fig.tight_layout()
         return fig
