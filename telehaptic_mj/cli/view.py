@@ -29,10 +29,12 @@ the command says what to do instead and exits with code 2. --web serves the web 
 instead, which needs no display: the page on --port (default 9090), the recording from a
 gRPC server on --grpc-port (default 9876), both listening on 127.0.0.1 only. Open the
 address it prints in a browser on this machine, or forward both ports from another one
-(ssh -L 9090:localhost:9090 -L 9876:localhost:9876). Ctrl-C stops the servers.
+(ssh -L 9090:localhost:9090 -L 9876:localhost:9876). Ctrl-C, SIGINT or SIGTERM stops the
+viewer and its servers and frees both ports. Rerun's own INFO lines are off unless
+--verbose.
 
 exit codes: 0 viewer closed, 2 no such file / a directory / not a recording / no display /
-a port in use.
+a port in use, 130 interrupted (SIGINT), 143 terminated (SIGTERM).
 """
 EPILOG = """\
 examples:
@@ -88,6 +90,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         metavar="N",
         help=f"with --web: the port that streams the recording to the page (default {GRPC_PORT})",
     )
+    p.add_argument("--verbose", action="store_true",
+                   help="show Rerun's own log lines (off by default: its warnings only)")
     p.set_defaults(func=main)
 
 
@@ -132,7 +136,7 @@ def main(args: argparse.Namespace) -> int:
         if not display_available():
             print(no_display_message(path), file=sys.stderr)
             return 2
-        return open_viewer(path)
+        return open_viewer(path, verbose=args.verbose)
     if args.port == args.grpc_port:
         raise InputError(f"--port and --grpc-port must differ, both are {args.port}")
     check_port_free(args.port, "--port")
@@ -142,4 +146,5 @@ def main(args: argparse.Namespace) -> int:
         "(Ctrl-C stops)",
         flush=True,
     )
-    return open_viewer(path, web=True, port=args.port, grpc_port=args.grpc_port)
+    return open_viewer(path, web=True, port=args.port, grpc_port=args.grpc_port,
+                       verbose=args.verbose)
