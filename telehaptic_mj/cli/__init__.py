@@ -77,6 +77,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         if arg.startswith("--") and sep and value == "--":
             print(f"telehaptic: error: argument {name}: '--' is not a value", file=sys.stderr)
             return 2
+    # --debug is the top-level parser's, so argparse takes it only before the command;
+    # people put it anywhere. Moved to the front (up to a "--", after which it is a value).
+    end = argv.index("--") if "--" in argv else len(argv)
+    if "--debug" in argv[:end]:
+        argv = ["--debug", *(a for i, a in enumerate(argv) if a != "--debug" or i >= end)]
     try:
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, a bad option: argparse's exit code

@@ -61,7 +61,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     )
     p.add_argument("--no-startup", action="store_true",
                    help="skip timing the start-up (three fresh processes, a few seconds)")
-    p.add_argument("--batch", type=options.count, action="append", default=[], metavar="N",
+    p.add_argument("--batch", type=options.integer("batch size", 1), action="append", default=[],
+                   metavar="N",
                    help="also time N seeds in one batch on 2 threads against bare batched "
                         "stepping (repeat for several N)")
     p.add_argument(

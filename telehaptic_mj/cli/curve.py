@@ -147,7 +147,10 @@ def run(args: argparse.Namespace) -> int:
         data = authoring.sample_function(args.expr, args.x)
         description = f"y = {args.expr}, x in [{args.x[0]:g}, {args.x[1]:g}]"
     else:
-        data = authoring.read_csv_points(args.csv)
+        csv_warnings: list[str] = []
+        data = authoring.read_csv_points(args.csv, csv_warnings)
+        for warning in csv_warnings:
+            print(f"warning: {warning}", file=sys.stderr)
         description = f"data of {args.csv.name} ({len(data)} points)"
     with np.errstate(over="ignore"):
         span = np.ptp(data, axis=0)

@@ -99,6 +99,11 @@ def _check_output_path(option: str, path: Path) -> None:
     if path.is_dir():
         raise OptionError(f"{option} {path}: is a folder; give a file name")
     target = path.resolve()
+    if path.is_symlink() and not target.parent.is_dir():
+        # A dangling link into a missing folder: writing through it would create folders
+        # the link names, somewhere the user did not ask for.
+        raise OptionError(f"{option} {path}: is a link to {target}, whose folder does not "
+                          "exist; remove the link or give another name")
     if target.exists() and not target.is_file():
         raise OptionError(
             f"{option} {path}: is not a regular file (a device, FIFO or socket); "

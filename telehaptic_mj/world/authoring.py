@@ -309,12 +309,14 @@ def resample_by_arc_length(points: np.ndarray, step: float = CONTROL_STEP,
 # --- data files ---------------------------------------------------------------------------
 
 
-def read_csv_points(path: str | Path) -> np.ndarray:
+def read_csv_points(path: str | Path, warnings: list[str] | None = None) -> np.ndarray:
     """x, y rows (n, 2) in data units from a CSV file.
 
     The first two columns are read; a first row that is not numbers is a header; blank
     lines are skipped; x must increase strictly (a line graph is a function of x). Raises
-    :class:`InputError` naming the file and the line.
+    :class:`InputError` naming the file and the line; a file whose one column holds ';'
+    or tabs gets the hint that its columns are not separated by commas. Columns beyond
+    the second are named in a line appended to ``warnings``.
     """
     path = Path(path)
     try:
@@ -332,12 +334,23 @@ def read_csv_points(path: str | Path) -> np.ndarray:
         lines = list(csv.reader(text.splitlines()))
     except csv.Error as exc:
         raise InputError(f"{path}: not CSV ({exc})") from None
+    extra_noted = False
     for lineno, cells in enumerate(lines, start=1):
         cells = [c.strip() for c in cells]
         if not any(cells):
             continue
         if len(cells) < 2:
-            raise InputError(f"{path}: line {lineno}: needs two columns x, y, got {len(cells)}")
+            sep = next((name for ch, name in ((";", "';'"), ("\t", "tabs")) if ch in cells[0]),
+                       None)
+            hint = (f" (the columns look separated by {sep}: separate them with commas, e.g. "
+                    "save as 'CSV (comma delimited)')" if sep else "")
+            raise InputError(
+                f"{path}: line {lineno}: needs two columns x, y, got {len(cells)}{hint}")
+        if len(cells) > 2 and warnings is not None and not extra_noted:
+            extra_noted = True
+            names = ", ".join(repr(c) for c in cells[2:5]) + (", ..." if len(cells) > 5 else "")
+            warnings.append(f"{path}: only the first two columns (x, y) are read; "
+                            f"{len(cells) - 2} more ignored, from line {lineno}: {names}")
         try:
             x, y = float(cells[0]), float(cells[1])
         except ValueError:

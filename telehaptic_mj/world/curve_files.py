@@ -66,7 +66,8 @@ def load_curve(path: str | Path) -> Curve:
     """Read, check and build a curve file; raises :class:`CurveFileError` on any problem."""
     path = Path(path)
     try:
-        text = path.read_text(encoding="utf-8")
+        # utf-8-sig: a byte-order mark (as some Windows editors write) is not part of the JSON.
+        text = path.read_text(encoding="utf-8-sig")
     except FileNotFoundError:
         raise CurveFileError(path, "(file)", "no such file") from None
     except IsADirectoryError:

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import os
 import tempfile
+import warnings
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -157,7 +158,12 @@ def read_series(path: str | os.PathLike[str], entity: str) -> np.ndarray:
 def check_recording(path: str | os.PathLike[str]) -> None:
     """Raise :class:`InputError` unless ``path`` is a readable Rerun recording."""
     try:
-        if not RrdReader(path).recordings():
+        # Rerun warns about a file without its footer ("legacy format") before failing to
+        # read it: the one line this raises says what is wrong instead.
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")
+            found = RrdReader(path).recordings()
+        if not found:
             raise InputError(f"{path}: no recording in this file")
     except InputError:
         raise
