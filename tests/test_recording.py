@@ -83,7 +83,7 @@ def test_recording_has_the_documented_entities_a_footer_and_a_blueprint(case3) -
         f"{scene}/tips",
         f"{scene}/paths",
         f"{scene}/trail",
-        f"{scene}/contact_force_10mm_per_N",
+        f"{scene}/contact_force_50mm_per_N",
         "/case3/errors/tip_mm",
         "/case3/joints/master_rad",
         "/case3/joints/master_sensed_rad",
@@ -331,9 +331,9 @@ def test_body_transforms_put_link_capsules_and_tips_where_mujoco_does(case3) -> 
 def test_contact_arrows_push_the_slave_tip_out_of_the_spheres(case3) -> None:
     result, _, path = case3
     tr, curve = result.trace, result.scene.curve
-    steps, vectors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:vectors")
-    _, colors = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:colors")
-    _, origins = _component(path, "/case3/scene/contact_force_10mm_per_N", "Arrows3D:origins")
+    steps, vectors = _component(path, "/case3/scene/contact_force_50mm_per_N", "Arrows3D:vectors")
+    _, colors = _component(path, "/case3/scene/contact_force_50mm_per_N", "Arrows3D:colors")
+    _, origins = _component(path, "/case3/scene/contact_force_50mm_per_N", "Arrows3D:origins")
     slave_rgba = int.from_bytes(bytes(geometry.with_alpha(frames.ROLE_RGB["slave"])), "big")
     cosines, arrows_seen = [], 0
     for step, vec, col, org in zip(steps, vectors, colors, origins, strict=True):
@@ -399,7 +399,7 @@ def test_cases_share_one_file_with_a_prefix_each_and_free_space_has_no_arrows(tm
             if column.endswith("display_name"):
                 names |= {n for row in batch.column(column).to_pylist() for n in (row or [])}
     assert {"compare", "case 1", "case 3", "tip error, all cases [mm]"} <= names
-    _, vectors = _component(path, "/case1/scene/contact_force_10mm_per_N", "Arrows3D:vectors")
+    _, vectors = _component(path, "/case1/scene/contact_force_50mm_per_N", "Arrows3D:vectors")
     assert vectors and all(len(v) == 0 for v in vectors)
     for o in outcomes:
         tip = recording.read_series(path, f"/case{o.key}/errors/tip_mm")[:, 0]

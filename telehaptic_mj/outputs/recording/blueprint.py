@@ -78,9 +78,10 @@ def _plot(name: str, *paths: str) -> rrb.TimeSeriesView:
 def _case_tab(key: str, has_rls: bool, eye: Eye | None = None) -> rrb.Horizontal:
     b = case_prefix(key)
     groups = [
-        # Each angle above its differences: the reference and the slave lie within micro- to
-        # milliradians of each other, which only a panel of their difference can show.
-        rrb.Vertical(
+        # Each angle beside its differences: the reference and the slave lie within micro- to
+        # milliradians of each other, which only a panel of their difference can show. Two
+        # columns of three rows, not six stacked: each plot is then a third of the view high.
+        rrb.Grid(
             *[
                 v
                 for j in (1, 2, 3)
@@ -98,6 +99,7 @@ def _case_tab(key: str, has_rls: bool, eye: Eye | None = None) -> rrb.Horizontal
                     ),
                 )
             ],
+            grid_columns=2,
             name="angles",
         ),
         rrb.Vertical(

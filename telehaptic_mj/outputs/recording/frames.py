@@ -9,8 +9,12 @@ import numpy as np
 APPLICATION_ID = "telehaptic-mj"
 DISPLAY_RATE = 60.0
 """3D frames per simulated second [Hz]."""
-FORCE_ARROW_SCALE = 0.01
-"""Length of a contact-force arrow per newton [m/N] (10 mm per N)."""
+FORCE_ARROW_SCALE = 0.05
+"""Length of a contact-force arrow per newton [m/N] (50 mm per N: the trainee's ~0.3 N
+press is a 15 mm arrow, about two of the curve's 8 mm bumps, seen at the scene's scale).
+The entity's name states it (``contact_force_50mm_per_N``)."""
+FORCE_ENTITY = f"contact_force_{round(1e3 * FORCE_ARROW_SCALE)}mm_per_N"
+"""The scene's arrow entity, named with its scale."""
 
 ROLE_RGB = {"master": (70, 130, 220), "slave": (240, 140, 40)}
 """Each device's colour in the 3D scene and its plots: master blue, slave orange."""

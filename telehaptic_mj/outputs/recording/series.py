@@ -19,6 +19,7 @@ from telehaptic_mj.experiments.cases import CASES
 from telehaptic_mj.outputs.recording.frames import (
     CURVE_RGB,
     FORCE_ARROW_SCALE,
+    FORCE_ENTITY,
     JOINT_RGB,
     REFERENCE_BAND_RGB,
     REFERENCE_WIDTH,
@@ -267,7 +268,7 @@ def log_case(
             [tips[:, 0], tips[:, 1]],
             colors=[with_alpha(ROLE_RGB["master"], 0.35), with_alpha(ROLE_RGB["slave"], 0.35)],
             radii=0.0003,
-            labels=["master tip path", "slave tip path"],
+            # No labels: both tips start at the same point, where labels pile into a blob.
         ),
         static=True,
     )
@@ -298,7 +299,8 @@ def log_case(
         ).partition(np.full(n_f, 2)),
     )
     # Contact forces on touching tips, from the contact point (the tip surface toward the
-    # obstacle, opposite the force), 10 mm per newton.
+    # obstacle, opposite the force), FORCE_ARROW_SCALE long per newton. No labels: the two
+    # tips' arrows start millimetres apart; the magnitudes are the environment force plots.
     force = np.stack(
         [
             closedform.tip_force(
@@ -318,13 +320,13 @@ def log_case(
     unit = np.divide(force, mag, out=np.zeros_like(force), where=mag > 0)
     origin = tips[frames] - TIP_RADIUS * unit
     rec.send_columns(
-        f"{scene}/contact_force_10mm_per_N",
+        f"{scene}/{FORCE_ENTITY}",
         indexes=frame_index,
         columns=rr.Arrows3D.columns(
             origins=origin[touch],
             vectors=FORCE_ARROW_SCALE * force[touch],
             colors=np.array(roles_rgba)[np.nonzero(touch)[1]],
-            labels=[f"{m:.2f} N" for m in mag[..., 0][touch]],
+            radii=np.full(int(touch.sum()), 0.0006),
         ).partition(touch.sum(axis=1)),
     )
     # Trail: each frame carries the path since the previous frame (sharing its first point
