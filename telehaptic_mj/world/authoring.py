@@ -1,8 +1,9 @@
 """Making curve files for a lesson: a line graph from a function or from data.
 
-* :func:`compile_expression` — a safe evaluator of ``y = f(x)`` text: a whitelisted walk
-  over Python's syntax tree (numbers, ``x``, ``pi``/``e``/``tau``, + - * / % **, and a
-  list of numpy functions); anything else is refused with one line;
+* :func:`compile_expression` (:mod:`telehaptic_mj.world.formula`, re-exported) — a safe
+  evaluator of ``y = f(x)`` text as people write it (``x^2`` is a power, ``y =`` optional);
+* :func:`sample_function`, :func:`resample_by_arc_length` — a formula sampled finely, then
+  its line resampled at equal arc length, so a steep or fast graph keeps its shape;
 * :func:`read_csv_points` — x, y columns from a CSV file, every problem one line naming
   the file and the line;
 * :func:`fit_points`, :func:`scale_points` — data units to metres in the workspace;
@@ -10,6 +11,9 @@
   tube whose tip ride line is the graph), checked by
   :func:`telehaptic_mj.world.curve_files.curve_from_dict` exactly as ``load_curve`` checks
   a file, plus the primitives' spacing;
+* :func:`check_followable`, :func:`graph_warnings` — a line whose strokes come closer than
+  its bumps' width is refused, and a nearly flat or too finely bent line is warned about, in
+  the teacher's words;
 * :func:`axis_curves` — the tactile x and y axes (optionally dotted at the tick marks)
   as separate, lower sphere curves, one file each.
 
@@ -19,7 +23,6 @@ rides on the plane z = ``plane_z``; spheres sit behind it so their tops carry th
 
 from __future__ import annotations
 
-import ast
 import csv
 import math
 from collections.abc import Callable
@@ -34,27 +37,21 @@ from telehaptic_mj.errors import CurveFileError, InputError
 from telehaptic_mj.world.curve_files import MAX_CONTROL_POINTS, MIN_CONTROL_POINTS, curve_from_dict
 from telehaptic_mj.world.curves import Curve
 
-FUNCTIONS: dict[str, Callable[..., np.ndarray]] = {
-    "sin": np.sin, "cos": np.cos, "tan": np.tan,
-    "arcsin": np.arcsin, "arccos": np.arccos, "arctan": np.arctan,
-    "asin": np.arcsin, "acos": np.arccos, "atan": np.arctan,
-    "sinh": np.sinh, "cosh": np.cosh, "tanh": np.tanh,
-    "exp": np.exp, "log": np.log, "log10": np.log10, "log2": np.log2,
-    "sqrt": np.sqrt, "abs": np.abs, "sign": np.sign, "floor": np.floor, "ceil": np.ceil,
-    "minimum": np.minimum, "maximum": np.maximum, "hypot": np.hypot, "arctan2": np.arctan2,
-}
-"""The functions an expression may call (numpy ufuncs, elementwise)."""
-CONSTANTS = {"pi": math.pi, "e": math.e, "tau": math.tau}
-VARIABLE = "x"
-MAX_EXPRESSION_LENGTH = 500
-MAX_NODES = 300
-"""An expression of more syntax nodes than this is not a formula a teacher types."""
-MAX_EXPONENT = 64.0
-"""|constant exponent| above this is refused: x**1000 is a typo, and an integer power
-tower (9**9**9) would make Python compute a number of millions of digits."""
+# Re-exported: the evaluator is part of making a lesson's curve.
+from telehaptic_mj.world.formula import FUNCTIONS as FUNCTIONS
+from telehaptic_mj.world.formula import ExpressionError as ExpressionError
+from telehaptic_mj.world.formula import compile_expression as compile_expression
+from telehaptic_mj.world.formula import normalise_formula as normalise_formula
+
 CONTROL_STEP = 0.0025
-"""[m] Spacing in x of the control points sampled from a function: the cubic spline then
-stays within ~1e-7 m of a smooth graph of the workspace's size (the round-trip test)."""
+"""[m] Arc length between the control points resampled from a function: the cubic spline
+then stays within ~1e-7 m of a smooth graph of the workspace's size (the round-trip test)."""
+FINE_SAMPLES = 20001
+"""Samples of a formula over its x range before the arc-length resampling (6 um apart on
+a 120 mm range): fine enough to follow any graph whose bumps could be felt apart."""
+FLAT_HEIGHT = 0.010
+"""[m] A graph whose height (max - min of y) is below this feels nearly flat: about one
+8 mm bump plus the pen tip's 4 mm radius of play."""
 SPHERE_RADIUS = 0.004
 """[m] Default sphere radius (the built-in curves' 8 mm bumps)."""
 SPHERE_SPACING = 0.0041
@@ -77,162 +74,12 @@ AXIS_SPACING = 0.0028
 """[m] Spacing of a continuous axis's spheres (< their 3 mm diameter: no gap)."""
 
 
-# --- the expression evaluator -------------------------------------------------------------
-
-_BINARY = {
-    ast.Add: np.add, ast.Sub: np.subtract, ast.Mult: np.multiply,
-    ast.Div: np.divide, ast.Mod: np.mod, ast.Pow: np.power,
-}
-_UNARY = {ast.UAdd: np.positive, ast.USub: np.negative}
-_REFUSED = {
-    ast.Attribute: "attribute access ('.') is not allowed",
-    ast.Lambda: "lambda is not allowed",
-    ast.ListComp: "comprehensions are not allowed",
-    ast.SetComp: "comprehensions are not allowed",
-    ast.DictComp: "comprehensions are not allowed",
-    ast.GeneratorExp: "comprehensions are not allowed",
-    ast.Subscript: "indexing ('[]') is not allowed",
-    ast.Compare: "comparisons are not allowed",
-    ast.BoolOp: "'and' / 'or' are not allowed",
-    ast.IfExp: "'if ... else' is not allowed",
-    ast.NamedExpr: "':=' is not allowed",
-    ast.Starred: "'*' unpacking is not allowed",
-}
-
-
-class ExpressionError(InputError):
-    """An expression is refused: the message quotes it and says why. Exit code 2."""
-
-    def __init__(self, text: str, problem: str) -> None:
-        shown = text if len(text) <= 60 else text[:57] + "..."
-        super().__init__(f"expression {shown!r}: {problem}")
-
-
-def compile_expression(text: str) -> Callable[[np.ndarray], np.ndarray]:
-    """Check ``text`` (a formula in ``x``) and return ``f(x)`` over float arrays.
-
-    Only these are accepted: int/float literals, the name ``x``, :data:`CONSTANTS`, the
-    operators + - * / % ** and unary + -, and calls of :data:`FUNCTIONS` with positional
-    arguments. A constant exponent beyond :data:`MAX_EXPONENT` is refused. Nothing is
-    passed to ``eval``: the tree is walked and each node mapped to a numpy operation, so
-    the text cannot reach a Python object the list does not name. Raises
-    :class:`ExpressionError` (one line) on anything else.
-    """
-    if not isinstance(text, str) or not text.strip():
-        raise ExpressionError(str(text), "is empty")
-    if len(text) > MAX_EXPRESSION_LENGTH:
-        raise ExpressionError(text, f"longer than {MAX_EXPRESSION_LENGTH} characters")
-    try:
-        tree = ast.parse(text.strip(), mode="eval")
-    except SyntaxError as exc:
-        raise ExpressionError(text, f"not a formula ({exc.msg})") from None
-    except (RecursionError, MemoryError, ValueError):
-        raise ExpressionError(text, "nested too deeply") from None
-    nodes = list(ast.walk(tree))
-    if len(nodes) > MAX_NODES:
-        raise ExpressionError(text, f"more than {MAX_NODES} terms")
-    called = {id(n.func) for n in nodes if isinstance(n, ast.Call)}
-    # The constructs refused outright first, so the message names them (not the call
-    # that contains them).
-    for node in nodes:
-        for kind, why in _REFUSED.items():
-            if isinstance(node, kind):
-                raise ExpressionError(text, why)
-    for node in nodes:
-        _check_node(text, node, called)
-    body = tree.body
-
-    def f(x: np.ndarray) -> np.ndarray:
-        x = np.asarray(x, dtype=float)
-        with np.errstate(all="ignore"):
-            y = _eval(body, x)
-        return np.broadcast_to(np.asarray(y, dtype=float), x.shape).copy()
-
-    return f
-
-
-def _check_node(text: str, node: ast.AST, called: set[int]) -> None:
-    """Refuse ``node`` unless the module's whitelist allows it (``called``: ids of the
-    nodes that are the function of a call)."""
-    if isinstance(node, (ast.Expression, ast.Load, ast.operator, ast.unaryop)):
-        if isinstance(node, ast.operator) and type(node) not in _BINARY:
-            raise ExpressionError(text, f"operator {type(node).__name__} is not allowed")
-        if isinstance(node, ast.unaryop) and type(node) not in _UNARY:
-            raise ExpressionError(text, f"operator {type(node).__name__} is not allowed")
-        return
-    if isinstance(node, ast.Constant):
-        v = node.value
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ExpressionError(text, f"only numbers are allowed, got {v!r}")
-        if isinstance(v, int) and abs(v) > 10**15:
-            raise ExpressionError(text, f"the number {v} is too large")
-        return
-    if isinstance(node, ast.Name):
-        if id(node) in called:
-            return  # the Call's own check names what is allowed
-        if node.id in FUNCTIONS:
-            raise ExpressionError(text, f"{node.id!r} is a function: call it, {node.id}(...)")
-        if node.id != VARIABLE and node.id not in CONSTANTS:
-            raise ExpressionError(
-                text, f"unknown name {node.id!r}; use x, {', '.join(CONSTANTS)}"
-            )
-        return
-    if isinstance(node, ast.BinOp):
-        if isinstance(node.op, ast.Pow):
-            p = _constant_value(node.right)
-            if p is not None and not abs(p) <= MAX_EXPONENT:
-                raise ExpressionError(
-                    text, f"exponent {p:g} is too large (at most {MAX_EXPONENT:g} in size)"
-                )
-        return
-    if isinstance(node, ast.UnaryOp):
-        return
-    if isinstance(node, ast.Call):
-        if not isinstance(node.func, ast.Name) or node.func.id not in FUNCTIONS:
-            name = node.func.id if isinstance(node.func, ast.Name) else ast.unparse(node.func)
-            raise ExpressionError(
-                text, f"calling {name!r} is not allowed; functions: {', '.join(sorted(FUNCTIONS))}"
-            )
-        if node.keywords:
-            raise ExpressionError(text, "keyword arguments are not allowed")
-        nargs = FUNCTIONS[node.func.id].nin
-        if len(node.args) != nargs:
-            raise ExpressionError(
-                text, f"{node.func.id} takes {nargs} argument(s), got {len(node.args)}"
-            )
-        return
-    raise ExpressionError(text, f"{type(node).__name__} is not allowed")
-
-
-def _constant_value(node: ast.AST) -> float | None:
-    """The value of a subtree without ``x`` (float arithmetic: no huge integers), or None."""
-    if any(isinstance(n, ast.Name) and n.id == VARIABLE for n in ast.walk(node)):
-        return None
-    if any(isinstance(n, ast.Call) for n in ast.walk(node)):
-        return None
-    with np.errstate(all="ignore"):
-        return float(np.ravel(_eval(node, np.zeros(1)))[0])
-
-
-def _eval(node: ast.AST, x: np.ndarray) -> Any:
-    """Evaluate a checked node over ``x``; every number is a float64 (no integer powers)."""
-    if isinstance(node, ast.Constant):
-        return np.float64(node.value)
-    if isinstance(node, ast.Name):
-        return x if node.id == VARIABLE else np.float64(CONSTANTS[node.id])
-    if isinstance(node, ast.BinOp):
-        return _BINARY[type(node.op)](_eval(node.left, x), _eval(node.right, x))
-    if isinstance(node, ast.UnaryOp):
-        return _UNARY[type(node.op)](_eval(node.operand, x))
-    if isinstance(node, ast.Call):
-        return FUNCTIONS[node.func.id](*(_eval(a, x) for a in node.args))
-    raise AssertionError(f"unchecked node {type(node).__name__}")  # _check_node refuses it
-
-
 def sample_function(
-    text: str, x_range: tuple[float, float], step: float = CONTROL_STEP
+    text: str, x_range: tuple[float, float], n: int = FINE_SAMPLES
 ) -> np.ndarray:
-    """Graph points (n, 2) [m] of ``y = text`` at ``x`` every ~``step`` [m] over ``x_range``.
+    """Graph points (n, 2) of ``y = text`` at ``n`` equally spaced ``x`` over ``x_range``,
+    in the graph's own units (the caller fits or scales them; then
+    :func:`resample_by_arc_length` makes the control points).
 
     Raises :class:`ExpressionError` if the range is empty or the function is not finite
     (or not real) somewhere on it.
@@ -241,24 +88,52 @@ def sample_function(
     a, b = (float(v) for v in x_range)
     if not (math.isfinite(a) and math.isfinite(b) and b > a):
         raise ExpressionError(text, f"x range {a:g}:{b:g} must have its start below its end")
-    n = min(max(MIN_CONTROL_POINTS, int(math.ceil((b - a) / step)) + 1), MAX_CONTROL_POINTS)
-    x = np.linspace(a, b, n)
+    x = np.linspace(a, b, max(int(n), MIN_CONTROL_POINTS))
     y = f(x)
     bad = np.flatnonzero(~np.isfinite(y))
     if bad.size:
-        raise ExpressionError(text, f"is not finite at x = {x[bad[0]]:g} m")
+        raise ExpressionError(text, f"is not finite at x = {x[bad[0]]:g}")
     return np.stack([x, y], axis=1)
+
+
+def resample_by_arc_length(points: np.ndarray, step: float = CONTROL_STEP,
+                           source: str = "<authoring>") -> np.ndarray:
+    """Control points (m, 2) [m] every ~``step`` [m] of arc length along the polyline
+    ``points`` (n, 2) [m], its first and last points kept.
+
+    Equal arc length, not equal x: a graph that rises steeply or swings fast gets as many
+    control points on its strokes as on its gentle parts, so the spline through them
+    follows the line instead of cutting across its swings (a 10 mm wave sampled every
+    2.5 mm of x is a zig-zag). Raises :class:`CurveFileError` if the line is so long that
+    more than ``MAX_CONTROL_POINTS`` would be needed.
+    """
+    p = np.asarray(points, dtype=float)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(p, axis=0), axis=1))])
+    length = float(s[-1])
+    m = max(MIN_CONTROL_POINTS, int(math.ceil(length / step)) + 1)
+    if m > MAX_CONTROL_POINTS:
+        raise CurveFileError(
+            source, "path",
+            f"the graph's line is {1e3 * length:.0f} mm long: it swings up and down far too "
+            "often to be felt; make it gentler (fewer waves, a wider --x range or a lower graph)",
+        )
+    keep = np.concatenate([[True], np.diff(s) > 0])  # drop repeated points (flat x steps)
+    p, s = p[keep], s[keep]
+    t = np.linspace(0.0, length, m)
+    return np.column_stack([np.interp(t, s, p[:, 0]), np.interp(t, s, p[:, 1])])
 
 
 # --- data files ---------------------------------------------------------------------------
 
 
-def read_csv_points(path: str | Path) -> np.ndarray:
+def read_csv_points(path: str | Path, warnings: list[str] | None = None) -> np.ndarray:
     """x, y rows (n, 2) in data units from a CSV file.
 
     The first two columns are read; a first row that is not numbers is a header; blank
     lines are skipped; x must increase strictly (a line graph is a function of x). Raises
-    :class:`InputError` naming the file and the line.
+    :class:`InputError` naming the file and the line; a file whose one column holds ';'
+    or tabs gets the hint that its columns are not separated by commas. Columns beyond
+    the second are named in a line appended to ``warnings``.
     """
     path = Path(path)
     try:
@@ -276,12 +151,23 @@ def read_csv_points(path: str | Path) -> np.ndarray:
         lines = list(csv.reader(text.splitlines()))
     except csv.Error as exc:
         raise InputError(f"{path}: not CSV ({exc})") from None
+    extra_noted = False
     for lineno, cells in enumerate(lines, start=1):
         cells = [c.strip() for c in cells]
         if not any(cells):
             continue
         if len(cells) < 2:
-            raise InputError(f"{path}: line {lineno}: needs two columns x, y, got {len(cells)}")
+            sep = next((name for ch, name in ((";", "';'"), ("\t", "tabs")) if ch in cells[0]),
+                       None)
+            hint = (f" (the columns look separated by {sep}: separate them with commas, e.g. "
+                    "save as 'CSV (comma delimited)')" if sep else "")
+            raise InputError(
+                f"{path}: line {lineno}: needs two columns x, y, got {len(cells)}{hint}")
+        if len(cells) > 2 and warnings is not None and not extra_noted:
+            extra_noted = True
+            names = ", ".join(repr(c) for c in cells[2:5]) + (", ..." if len(cells) > 5 else "")
+            warnings.append(f"{path}: only the first two columns (x, y) are read; "
+                            f"{len(cells) - 2} more ignored, from line {lineno}: {names}")
         try:
             x, y = float(cells[0]), float(cells[1])
         except ValueError:
@@ -367,8 +253,10 @@ def graph_curve(
     +z) so the tip riding on their tops traces the graph; a tube's path is the graph
     itself. The count places primitives every ``spacing`` or closer (equal arc length).
     Checked exactly as ``load_curve`` checks a file (same one-line
-    :class:`CurveFileError`, named after ``source``), and the spacing must leave no gap:
-    at most a sphere's diameter, or a torus's wall thickness 2 r.
+    :class:`CurveFileError`, named after ``source``), the spacing must leave no gap (at
+    most a sphere's diameter, or a torus's wall thickness 2 r), and the line must pass
+    :func:`check_followable` first, so a graph too fast for its bumps gets that reason
+    rather than a consequence of it (a tube's pinched start).
     """
     g = np.asarray(graph, dtype=float)
     spacing = prim.default_spacing() if prim.spacing is None else float(prim.spacing)
@@ -390,6 +278,7 @@ def graph_curve(
             f"spacing {1e3 * spacing:.3g} mm exceeds {what} {1e3 * gap_limit:.3g} mm: the line "
             "would have gaps",
         )
+    check_followable(g, bump_radius(prim), prim.primitive, source)
     points3 = np.column_stack([g[:, 0], g[:, 1], np.full(len(g), plane_z - depth)])
     count = int(math.ceil(_path_length(points3) / spacing)) + 1
     data: dict[str, Any] = {
@@ -407,6 +296,91 @@ def graph_curve(
             source, "count", f"spacing {1e3 * curve.spacing:.3g} mm exceeds {what}"
         )
     return data, curve
+
+
+def bump_radius(prim: Primitives) -> float:
+    """[m] How far a primitive reaches from the line: a sphere's radius, a torus's outer
+    radius R + r (the tube's half width)."""
+    if prim.primitive == "torus":
+        return prim.major_radius + prim.minor_radius
+    return prim.radius
+
+
+FOLLOW_SAMPLES = 2000
+"""At most this many points of the line are compared pairwise (a 32 MB distance matrix)."""
+
+
+def check_followable(graph: np.ndarray, reach: float, primitive: str = "sphere",
+                     source: str = "<authoring>") -> None:
+    """Refuse a line (n, 2) [m] whose strokes come closer than its primitives' width.
+
+    Two points of the line more than pi * ``reach`` apart along it (more than half a turn
+    round a bump) and less than 2 * ``reach`` apart in space carry bumps (or rings) that
+    touch: the trainee cannot feel the two strokes apart, and a tube's rings would cut into
+    each other. A line bent no tighter than ``reach`` never triggers it (a half circle of
+    radius ``reach`` has its ends exactly 2 * ``reach`` apart). Raises
+    :class:`CurveFileError` (field ``path``) in the teacher's words, naming where.
+    """
+    g = np.asarray(graph, dtype=float)
+    s = np.concatenate([[0.0], np.cumsum(np.linalg.norm(np.diff(g, axis=0), axis=1))])
+    length = float(s[-1])
+    if length <= 0.0:
+        return
+    n = int(min(FOLLOW_SAMPLES, max(MIN_CONTROL_POINTS, math.ceil(length / 5e-4) + 1)))
+    t = np.linspace(0.0, length, n)
+    p = np.column_stack([np.interp(t, s, g[:, 0]), np.interp(t, s, g[:, 1])])
+    d = np.linalg.norm(p[:, None, :] - p[None, :, :], axis=2)
+    apart = np.abs(t[:, None] - t[None, :]) > math.pi * reach
+    close = apart & (d < 2.0 * reach)
+    if not close.any():
+        return
+    i = int(np.flatnonzero(close.any(axis=1))[0])  # the first place from the start
+    j = int(np.argmin(np.where(close[i], d[i], np.inf)))
+    what = ("bumps" if primitive == "sphere" else "rings")
+    width = ("bumps" if primitive == "sphere" else "tube")
+    consequence = ("a trainee would feel the bumps of two strokes as one" if primitive == "sphere"
+                   else "the rings of two strokes would cut into each other")
+    raise CurveFileError(
+        source, "path",
+        f"the line comes back within {1e3 * d[i, j]:.1f} mm of itself near x = "
+        f"{round(1e3 * p[i, 0])} mm: its strokes are closer than its {1e3 * 2 * reach:.0f} mm "
+        f"{width}, so {consequence}; make the graph gentler (fewer waves, a wider x range "
+        f"or a lower graph){'' if what == 'bumps' else ' or use bumps'}",
+    )
+
+
+def graph_warnings(curve: Curve, tip_radius: float = TIP_RADIUS) -> list[str]:
+    """What a teacher should know about a graph that is made but may not read well, one
+    line each: nearly flat (its height, the spread of the ride line across the plane's
+    vertical y, below :data:`FLAT_HEIGHT`), or, for spheres, bent tighter than a bump's
+    radius somewhere (a corner is felt there, not the bend's shape). The bend radius is
+    the ride line's: arc length over turning angle between points 0.5 mm apart."""
+    out: list[str] = []
+    s = np.linspace(0.0, curve.length, max(8, int(math.ceil(curve.length / 5e-4)) + 1))
+    ride = curve.ride_point_at(s, tip_radius)
+    height = float(np.ptp(ride[:, 1]))
+    width = float(np.ptp(ride[:, 0]))
+    if height < FLAT_HEIGHT:
+        out.append(
+            f"the graph is only {1e3 * height:.1f} mm high over its {1e3 * width:.0f} mm: a "
+            f"trainee feels it as nearly flat (fit it into the workspace with --fit, or give "
+            f"a larger --scale)"
+        )
+    if curve.primitive == "sphere":
+        seg = np.diff(ride, axis=0)
+        h = np.linalg.norm(seg, axis=1)
+        u = seg / h[:, None]
+        turn = np.arccos(np.clip(np.einsum("ij,ij->i", u[:-1], u[1:]), -1.0, 1.0))
+        with np.errstate(divide="ignore"):
+            bend = np.where(turn > 0, 0.5 * (h[:-1] + h[1:]) / turn, np.inf)
+        k = int(np.argmin(bend))
+        if bend[k] < curve.radius:
+            out.append(
+                f"the line bends tighter than its {1e3 * curve.radius:.0f} mm bumps near x = "
+                f"{round(1e3 * ride[k + 1, 0])} mm (bend radius {1e3 * bend[k]:.1f} mm): a trainee "
+                "feels a corner there, not the bend's shape"
+            )
+    return out
 
 
 def axis_curves(
@@ -458,6 +432,7 @@ def axis_curves(
             "size": {"radius": AXIS_RADIUS},
             "touch_normal": [0.0, 0.0, 1.0],
             "path": [[round(float(v), 9) for v in p] for p in pts],
+            **({"dotted": True} if ticks is not None else {}),
         }
         out[key] = (data, curve_from_dict(data, source=f"{source} ({key})"))
     return out
