@@ -165,16 +165,17 @@ class Reference(NamedTuple):
 def apply_kernel(act: Actuation, batch: BatchArrays, theta_master: np.ndarray,
                  tau_slave: np.ndarray) -> None:
     """Step 3 of the loop: the master's gravity compensation (N2 = c2 cos th2,
-    N3 = c3 sin th3 at its sensed angles ``theta_master`` (n_sim, 3), saturated and rounded
-    by its DAC) and the slave's torques ``tau_slave`` (n_sim, 3) [N m] as ``ctrl``; the
-    hands' forces as ``xfrc_applied`` on the hand bodies (their centres of mass are the
-    tips)."""
+    N3 = c3 sin th3 at its sensed angles ``theta_master`` (n_sim, 3)) plus the torques of
+    the objects its servo renders ``act.tau_render`` (zero when they are contacts),
+    saturated and rounded by its DAC, and the slave's torques ``tau_slave`` (n_sim, 3)
+    [N m] as ``ctrl``; the hands' forces as ``xfrc_applied`` on the hand bodies (their
+    centres of mass are the tips)."""
     for a in range(theta_master.shape[0]):
         g2, g3 = closedform.gravity_kernel(act.c2, act.c3, theta_master[a, 1],
                                            theta_master[a, 2])
         g = (0.0, g2, g3)
         for j in range(3):
-            t = saturate_quantise(g[j], act.limit[j], act.quantum[j])
+            t = saturate_quantise(g[j] + act.tau_render[a, j], act.limit[j], act.quantum[j])
             batch.ctrl[a, act.act_master[j]] = t
             act.tau_master[a, j] = t
             batch.ctrl[a, act.act_slave[j]] = tau_slave[a, j]
@@ -206,11 +207,14 @@ class Actuation(NamedTuple):
     """The trainee's force on the slave tip (n_sim, 3) [N] (views into the log row)."""
     tau_master: np.ndarray
     """The master's torques (n_sim, 3) [N m] (views into the log row)."""
+    tau_render: np.ndarray
+    """The torques J^T F of the objects the master's servo renders (n_sim, 3) [N m]
+    (:mod:`telehaptic_mj.world.proxy`; zeros when the objects are contacts)."""
 
     axes = {"c2": SHARED, "c3": SHARED, "limit": SHARED, "quantum": SHARED,
             "act_master": SHARED, "act_slave": SHARED, "hand_master": SHARED,
             "hand_slave": SHARED, "force_trainer": ROW, "force_trainee": ROW,
-            "tau_master": ROW}
+            "tau_master": ROW, "tau_render": ROW}
     kernel = apply_kernel
 
 

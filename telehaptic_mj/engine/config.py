@@ -14,6 +14,7 @@ from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.contact import ContactParams
 from telehaptic_mj.world.field import FieldParams
 from telehaptic_mj.world.hands import HandImpedance, TrainerPlan
+from telehaptic_mj.world.proxy import RENDERINGS
 from telehaptic_mj.world.trainee import TraineeBehaviour
 
 DEFAULT_HOLD = 0.5
@@ -54,6 +55,11 @@ class RunConfig:
     field: FieldParams | None = None
     """An attractive field the slave renders toward the curve's ride line
     (:mod:`telehaptic_mj.world.field`); None: none."""
+    render: str = "contact"
+    """How the curve's objects push on the tips (:data:`telehaptic_mj.world.proxy.RENDERINGS`):
+    ``"contact"``, MuJoCo's implicit contacts with ``contact``'s K and B; ``"servo"``, the
+    devices' servos through a proxy with the same K and B, from the sensed state and within
+    the motors' limits (:mod:`telehaptic_mj.world.proxy`)."""
 
     def __post_init__(self) -> None:
         if not np.isfinite(self.duration) or self.duration <= 0:
@@ -69,6 +75,9 @@ class RunConfig:
             raise OptionError(
                 f"unknown compensation {self.compensation!r}; choose one of {sorted(COMPENSATORS)}"
             )
+        if self.render not in RENDERINGS:
+            raise OptionError(f"unknown render {self.render!r}; choose one of "
+                              f"{', '.join(RENDERINGS)}")
         if not self.seeds:
             raise OptionError("at least one seed is needed")
         if not np.isfinite(self.press_depth) or not (0 <= self.press_depth < 0.01):

@@ -26,7 +26,7 @@ import numpy as np
 
 from telehaptic_mj.backend.cbatch import mjb_step_call, warnings_changed
 from telehaptic_mj.backend.jit import njit
-from telehaptic_mj.backend.records import NESTED, run
+from telehaptic_mj.backend.records import NESTED, hook, run
 from telehaptic_mj.control.coupling import controller_step
 from telehaptic_mj.engine.components import (
     Actuation,
@@ -70,6 +70,11 @@ class Components(NamedTuple):
     compensator: NamedTuple
     """Its compensator, between the two: ``kernel(comp, error, tau_env, tau_servo) -> tau_c``
     and ``applied(comp, tau_c, tau_servo)`` (:mod:`telehaptic_mj.control.compensators`)."""
+    render: NamedTuple
+    """The objects as the devices' servos render them: ``report(render, f_env, tau_env)``
+    after the read, ``kernel(render, theta_m, dtheta_m, theta_s, dtheta_s, tau_cmd, tau,
+    tau_master)`` after the coupling (:class:`telehaptic_mj.world.proxy.ProxyState`,
+    :class:`telehaptic_mj.world.proxy.NoRender`)."""
     field: NamedTuple
     """An effect on the slave's torques: ``kernel(field, theta, dtheta, tau)``
     (:class:`telehaptic_mj.world.field.FieldState`, :class:`telehaptic_mj.world.field.NoField`)."""
@@ -79,6 +84,9 @@ class Components(NamedTuple):
 
 
 Components.axes = dict.fromkeys(Components._fields, NESTED)  # each field taken by its own axes
+
+run_report = hook("report")
+"""``run_report(render, f_env, tau_env)``: a renderer's report of the force it rendered."""
 
 
 def _drive(
@@ -108,6 +116,7 @@ def _drive(
     for i in range(i0, i1):
         # 1. Read, and the sensors.
         read_kernel(readout, batch, i)
+        run_report(parts.render, f_env, readout.tau_env)
         run(master, i, readout.theta[:, 0:3], readout.dtheta[:, 0:3], readout.tau_env[:, 0:3])
         run(slave, i, readout.theta[:, 3:6], readout.dtheta[:, 3:6], readout.tau_env[:, 3:6])
         # 2. Compute. The people act on the true state (they are physics); the
@@ -118,6 +127,8 @@ def _drive(
         reference_kernel(ref, master.theta, readout.h, i > 0)
         tau_slave = controller_step(parts.coupling, parts.compensator, ref.theta_ref, ref.rate,
                                     slave.theta, slave.dtheta, slave.tau_env)
+        run(parts.render, master.theta, master.dtheta, slave.theta, slave.dtheta,
+            parts.coupling.tau_cmd, tau_slave, parts.actuation.tau_render)
         run(parts.field, slave.theta, slave.dtheta, tau_slave)
         # 3. Apply (and the master's gravity compensation); log the state at t and the
         # commands applied over [t, t + h].

@@ -26,7 +26,9 @@ from telehaptic_mj.engine.metrics import StreamingMetrics
 from telehaptic_mj.engine.trace import RunResult, row_layout, trace_from_log
 from telehaptic_mj.engine.watchdog import WATCH_EVERY, Watch, Watchdog, watch_geometry
 from telehaptic_mj.errors import SimulationUnstable
+from telehaptic_mj.world.curve_geoms import CURVE_CONTACT
 from telehaptic_mj.world.field import FieldRenderer, NoField
+from telehaptic_mj.world.proxy import NoRender, ProxyRenderer
 from telehaptic_mj.world.scene import Scene, last_mujoco_warning
 
 CHUNK_STEPS = 10_000
@@ -102,6 +104,16 @@ class TelehapticLoop:
         mdev, sdev = sc.master, sc.slave
         trainer, trainee = act.trainer, act.trainee
 
+        # Servo-rendered objects must not push as contacts too: their geoms stay (the
+        # viewer draws them) but accept no contact. Set on every run, as the scene may be
+        # shared by runs of both renderings; the batches below copy the model.
+        # The world body's conaffinity is its geoms' union, which the broad phase tests
+        # first: cleared, MuJoCo looks at none of the objects' geoms.
+        objects_collide = c.render == "contact"
+        accept = int(CURVE_CONTACT["conaffinity"]) if objects_collide else 0
+        m.geom_conaffinity[sc.curve_geoms] = accept
+        if sc.curve_geoms.size:
+            m.body_conaffinity[0] = accept
         # The simulations in contiguous groups of rows, one batch and one thread each.
         qpos0 = act.initial_qpos()  # (nq,): every simulation starts there
         groups = [Group(m, r, qpos0) for r in row_groups(n, c.nthread)]
@@ -177,6 +189,9 @@ class TelehapticLoop:
         field = NoField() if c.field is None else FieldRenderer(
             c.field, c.curve if c.curve is not None else c.path_curve, sp, n,
             torque_quantum(sp, act.profiles[1])).state
+        render = NoRender() if objects_collide or c.curve is None else ProxyRenderer(
+            c.curve, c.contact.stiffness, c.contact.damping, (mp, sp), n, act.start,
+            torque_quantum(sp, act.profiles[1])).state
         failure: SimulationUnstable | None = None
         row_fail: list[SimulationUnstable | None] = [None] * n
         row_steps = [steps] * n
@@ -194,12 +209,14 @@ class TelehapticLoop:
                               np.empty((n, 3)), th_ref, th_ref_prev, float(sense_m.alpha),
                               np.zeros((n, 3)))
         actuation = Actuation(c2m, c3m, lim_m, dac_m, act_m, act_s, hand_m, hand_s,
-                              view["force_trainer"], view["force_trainee"], tau_m)
+                              view["force_trainer"], view["force_trainee"], tau_m,
+                              np.zeros((n, 3)))
         parts = Components(
             readout=readout, master_sensors=sense_m.state, slave_sensors=sense_s.state,
             reference=reference, master_hand=trainer.record(0)[0],
             slave_hand=trainee.record(0)[0], coupling=ctl.state,
-            compensator=ctl.compensator.state, field=field, actuation=actuation,
+            compensator=ctl.compensator.state, render=render, field=field,
+            actuation=actuation,
             log=LogRow(row, ctl.tau_c, ctl.tau_cmd, model, cols),
             watch=Watch(WATCH_EVERY, stopped, watch_geometry(c.curve)))
         for g in groups:
