@@ -12,7 +12,7 @@ import pytest
 
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.engine.loop import simulate
-from telehaptic_mj.experiments.cases import case_config
+from telehaptic_mj.experiments.cases import SERVO_SURFACE, case_config
 from telehaptic_mj.world.curve_files import builtin_curve
 from telehaptic_mj.world.curves import torus_distance
 from telehaptic_mj.world.proxy import (
@@ -170,3 +170,60 @@ def test_a_servo_run_renders_the_objects_force_from_the_sensed_tip() -> None:
     # The trainer's ~1.6 N press over K = 0.23 N/mm is ~7 mm; the spheres hold the tip to
     # within that, and far less than their 8 mm grown radius.
     assert np.nanmax(depth) < 0.008
+
+
+@pytest.fixture(scope="module")
+def servo_run():
+    """A short servo-rendered case 3 (0.2 s rest, then 0.6 s of the pass) at the stiffest
+    surface the servos render stably."""
+    return simulate(case_config("3", render="servo", contact=SERVO_SURFACE, duration=0.8,
+                                hold=0.2))
+
+
+def test_the_trace_carries_each_proxy_on_the_surface_and_its_force(servo_run) -> None:
+    tr = servo_run.trace
+    curve = servo_run.config.curve
+    centres, axis, major, minor = grown_objects(curve)
+    k = servo_run.config.contact.stiffness
+    pressed = 0
+    for proxies, forces, theta, params in (
+            (tr.proxy_master, tr.f_object_master, tr.theta_master_sensed,
+             servo_run.scene.master.params),
+            (tr.proxy_slave, tr.f_object_slave, tr.theta_slave_sensed,
+             servo_run.scene.slave.params)):
+        tips = closedform.fk(params, theta[:, 0])  # the sensed tips the servo rendered at
+        # The damper's part is B |v . n| <= B |v|; the sensed (filtered) tip speed stays
+        # within twice the true tip's largest.
+        true = tr.tip_master if params is servo_run.scene.master.params else tr.tip_slave
+        v_max = 2.0 * np.linalg.norm(np.diff(true[:, 0], axis=0), axis=1).max() / 1e-3
+        b = servo_run.config.contact.damping
+        for i in range(0, tr.steps_done, 20):
+            p, f, x = proxies[i, 0], forces[i, 0], tips[i]
+            phi = min(object_distance(*centres[j], *axis[j], major, minor, *p)[0]
+                      for j in range(len(centres)))
+            assert phi >= -1e-6  # never inside the (grown) objects
+            if np.linalg.norm(p - x) > 1e-4:
+                pressed += 1
+                # The spring part is K (p - x); the rest is the damper, along p - x.
+                n = (p - x) / np.linalg.norm(p - x)
+                np.testing.assert_allclose(np.cross(f, n), 0.0, atol=1e-9)
+                assert abs(f @ n - k * np.linalg.norm(p - x)) <= b * v_max
+    assert pressed > 10
+
+
+def test_a_contact_trace_has_no_proxies() -> None:
+    result = simulate(case_config("3", duration=0.05))
+    assert not result.trace.servo_rendered and result.trace.f_object_slave is None
+
+
+def test_the_recording_shows_the_proxies_and_the_curve(servo_run, tmp_path) -> None:
+    from rerun.chunk import RrdReader
+
+    from telehaptic_mj.outputs import recording
+
+    path = tmp_path / "servo.rrd"
+    recording.record_run(servo_run, path, "3", strict=True)
+    entities = {c.entity_path for c in RrdReader(path).stream().to_chunks()}
+    assert any(e.endswith("/proxies") for e in entities)
+    assert any(e.endswith("/proxy_springs") for e in entities)
+    assert any(e.endswith("/curve") for e in entities)  # drawn though not in the run's model

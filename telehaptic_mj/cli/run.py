@@ -105,6 +105,12 @@ def register(sub: argparse._SubParsersAction) -> None:
                    default=0.4,
                    metavar="N*s/mm",
                    help="surface damping B (default 0.4 N s/mm, GHOST as printed)")
+    p.add_argument("--render", choices=("contact", "servo"), default="contact",
+                   help="how the spheres and tori push on the tips: MuJoCo's implicit "
+                        "contacts (default), or the devices' own servos as GHOST rendered "
+                        "them, a proxy on the surfaces and K, B from the sensed state within "
+                        "the motors' limits (docs/rendering.md: the thesis's B = 0.4 N s/mm "
+                        "is not stable by servo; the largest stable setting is there)")
     p.add_argument("--lambda", dest="lam", type=options.forgetting_factor, default=0.98,
                    metavar="L",
                    help="RLS forgetting factor in (0, 1] (default 0.98)")
@@ -149,8 +155,8 @@ def register(sub: argparse._SubParsersAction) -> None:
         a.dest: (a.option_strings[0], a.default) for a in p._actions if a.dest in _RUN_ONLY})
 
 
-_RUN_ONLY = ("all", "curve", "speed", "contact_k", "contact_b", "lam", "sensing", "delay",
-             "noise", "rrd", "trace")
+_RUN_ONLY = ("all", "curve", "speed", "contact_k", "contact_b", "render", "lam", "sensing",
+             "delay", "noise", "rrd", "trace")
 """What ``telehaptic run`` takes and ``--link udp`` does not (the link runs the case's
 defaults and writes --json only)."""
 
@@ -191,6 +197,7 @@ def _overrides(args: argparse.Namespace) -> dict[str, Any]:
         "speed": getattr(args, "speed", 1.0),
         "seeds": tuple(args.seed or (0,)),
         "contact": ContactParams(stiffness=per_mm(args.contact_k), damping=per_mm(args.contact_b)),
+        "render": getattr(args, "render", "contact"),
         "rls": dataclasses.replace(RLSSettings(), lam=args.lam),
     }
 

@@ -183,11 +183,16 @@ def build_actors(
                 f"batch row {k}: a row has one seed and differs from the batch only in "
                 f"{', '.join(ROW_FIELDS)}"
             )
+    if (scene is not None and c.render == "contact" and scene.curve is not None
+            and not scene.curve_geoms.size):
+        raise OptionError("render contact needs a scene with the curve's objects as geoms; "
+                          "this one was built for render servo")
     scene = scene or build_scene(
         c.curve,
         contact=c.contact,
         trainer_hand=HandMass(c.trainer.mass),
         trainee_hand=HandMass(c.trainee.mass),
+        objects=c.render == "contact",
     )
     profiles = (c.sensing.for_device(scene.master.params),
                 c.sensing.for_device(scene.slave.params))

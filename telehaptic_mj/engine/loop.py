@@ -142,7 +142,8 @@ class TelehapticLoop:
 
         # One log row per step: the state and the hands' forces are views into ``row`` that
         # the kernels write in place; log_kernel adds the commands and copies the row.
-        layout = row_layout(m.nq, width)
+        servo = c.render == "servo" and c.curve is not None
+        layout = row_layout(m.nq, width, proxies=servo)
         stream = bounded and not keep_going and steps > CHUNK_STEPS
         log = np.empty((CHUNK_STEPS if stream else steps, n, layout["width"]))
         kept = np.empty(((steps + TRACE_EVERY - 1) // TRACE_EVERY if stream else 0, n,
@@ -189,9 +190,10 @@ class TelehapticLoop:
         field = NoField() if c.field is None else FieldRenderer(
             c.field, c.curve if c.curve is not None else c.path_curve, sp, n,
             torque_quantum(sp, act.profiles[1])).state
-        render = NoRender() if objects_collide or c.curve is None else ProxyRenderer(
+        render = ProxyRenderer(
             c.curve, c.contact.stiffness, c.contact.damping, (mp, sp), n, act.start,
-            torque_quantum(sp, act.profiles[1])).state
+            torque_quantum(sp, act.profiles[1]), proxy=view["proxy"].reshape(n, 2, 3),
+            force=view["f_object"].reshape(n, 2, 3)).state if servo else NoRender()
         failure: SimulationUnstable | None = None
         row_fail: list[SimulationUnstable | None] = [None] * n
         row_steps = [steps] * n

@@ -48,6 +48,16 @@ class Trace:
     """Rows in the arrays."""
     every: int = 1
     """Row i is step ``every * i`` (1: every step; a bounded-memory run keeps fewer)."""
+    proxy_master: np.ndarray | None = None
+    """Where the master's servo put its proxy at step i, (n_steps, n_sim, 3) [m]
+    (:mod:`telehaptic_mj.world.proxy`); None when the objects are contacts."""
+    proxy_slave: np.ndarray | None = None
+    """The slave's proxy [m]."""
+    f_object_master: np.ndarray | None = None
+    """The objects' force the master's servo rendered over [t, t + h], (n_steps, n_sim, 3)
+    [N], before saturation; None when the objects are contacts."""
+    f_object_slave: np.ndarray | None = None
+    """The slave's [N]."""
 
     def truncated(self, n: int) -> Trace:
         """The first ``n`` steps (after an unstable run stopped early)."""
@@ -67,6 +77,11 @@ class Trace:
         }
         kw.setdefault("rls_coefficients", None)
         return Trace(**kw, steps_done=n, every=self.every)
+
+    @property
+    def servo_rendered(self) -> bool:
+        """Whether the objects were rendered by the servos (the trace has their proxies)."""
+        return self.proxy_slave is not None
 
 
 @dataclass
@@ -122,9 +137,10 @@ class RunResult:
 
 
 
-def row_layout(nq: int, history_width: int) -> dict:
+def row_layout(nq: int, history_width: int, proxies: bool = False) -> dict:
     """Column ranges of the loop's log row; ``history_width`` columns of the compensator's
-    coefficients (0: none)."""
+    coefficients (0: none); ``proxies``: the servo-rendered objects' proxies and forces
+    (master, slave) after them."""
     widths = [
         ("theta", 6),  # master theta1..3, slave theta1..3
         ("theta_ref", 3),
@@ -141,6 +157,8 @@ def row_layout(nq: int, history_width: int) -> dict:
     ]
     if history_width:
         widths.append(("rls", history_width))
+    if proxies:
+        widths += [("proxy", 6), ("f_object", 6)]  # master, slave
     slices, a = {}, 0
     for key, w in widths:
         slices[key] = (a, a + w)
@@ -177,5 +195,8 @@ def trace_from_log(log: np.ndarray, layout: dict, t: np.ndarray) -> Trace:
         rls_coefficients=col("rls").reshape(n_steps, n_sim, 3, -1) if "rls" in sl else None,
         qpos=col("qpos"),
         steps_done=n_steps,
+        **({"proxy_master": col("proxy", 0, 3), "proxy_slave": col("proxy", 3, 6),
+            "f_object_master": col("f_object", 0, 3), "f_object_slave": col("f_object", 3, 6)}
+           if "proxy" in sl else {}),
     )
 

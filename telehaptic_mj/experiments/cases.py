@@ -33,9 +33,11 @@ from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import PHANTOM_15
 from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.errors import CurveFileError, OptionError
+from telehaptic_mj.world.contact import ContactParams
 from telehaptic_mj.world.curve_files import builtin_curve, curve_from_dict
 from telehaptic_mj.world.curves import Curve
 from telehaptic_mj.world.field import FieldParams
+from telehaptic_mj.world.proxy import RENDERINGS
 
 
 @dataclass(frozen=True)
@@ -75,6 +77,15 @@ CASES: dict[str, Case] = {
                    rls=(("budget", 0.9 - FieldParams().stiffness / PHANTOM_15.max_stiffness),),
                    field=FieldParams()),
 }
+SERVO_SURFACE = ContactParams(stiffness=2350.0, damping=2.0)
+"""The stiffest surface the devices' servos render stably in the cases (``render="servo"``,
+:mod:`telehaptic_mj.world.proxy`), at realistic sensing: K = 2.35 N/mm with B = 2 N s/m,
+a point of the Z-width atlas's grid (``telehaptic zwidth --device 15 --k 1000:20000:8:log
+--b 0:4:3``: stable, not passive, up to 3.6 N/mm; unstable from 5.5 N/mm), the largest at
+which every case and baseline runs with no limit cycle and chatter-free
+(``scripts/render_table.py``, docs/rendering.md). The thesis's B = 0.4 N s/mm (400 N s/m)
+is not renderable by the servo at any K: the 20 Hz filtered velocity and one sample of
+delay make such damping an oscillator."""
 BASELINES = ("3ff", "3pd", "3frozen", "3w0")
 """The non-adaptive (and thesis-literal) comparisons run beside case 3."""
 EXTENSIONS = ("3field",)
@@ -177,9 +188,13 @@ def curves_for(
 def case_config(
     key: str, curves: tuple[Curve, Curve] | None = None, **overrides: Any
 ) -> RunConfig:
-    """The :class:`RunConfig` of a case; ``overrides`` replace RunConfig fields."""
+    """The :class:`RunConfig` of a case; ``overrides`` replace RunConfig fields (``render``
+    one of :data:`telehaptic_mj.world.proxy.RENDERINGS`: how the objects push)."""
     if key not in CASES:
         raise OptionError(f"unknown case {key!r}; choose one of {', '.join(CASES)}")
+    if overrides.get("render", RENDERINGS[0]) not in RENDERINGS:
+        raise OptionError(f"unknown render {overrides['render']!r}; choose one of "
+                          f"{', '.join(RENDERINGS)}")
     case = CASES[key]
     spheres, tube = curves or curve_pair()
     base = RunConfig(compensation=case.compensation)

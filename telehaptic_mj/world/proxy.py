@@ -427,18 +427,23 @@ class ProxyRenderer:
 
     def __init__(self, curve: object, stiffness: float, damping: float,
                  devices: tuple[DeviceParams, DeviceParams], n_sim: int, start: np.ndarray,
-                 quantum: np.ndarray, params: ProxyParams | None = None) -> None:
+                 quantum: np.ndarray, params: ProxyParams | None = None,
+                 proxy: np.ndarray | None = None, force: np.ndarray | None = None) -> None:
+        """``proxy``, ``force`` (n_sim, 2, 3): where the proxies and the objects' forces
+        go (views into the loop's log row); None: arrays of its own."""
         p = params or ProxyParams()
         centres, axis, major, minor = grown_objects(curve)
         lengths = np.array([[d.l1, d.l2] for d in devices], dtype=float)
-        proxy = np.empty((n_sim, 2, 3))
+        proxy = np.empty((n_sim, 2, 3)) if proxy is None else proxy
         proxy[:] = np.asarray(start, dtype=float)
+        force = np.zeros((n_sim, 2, 3)) if force is None else force
+        force[:] = 0.0
         self.state = ProxyState(
             lengths, centres, axis, major, minor, major + minor, float(stiffness),
             float(damping), float(p.step_max), int(p.iterations), int(p.sweeps),
             np.asarray(devices[1].torque_limit_array, dtype=float),
-            np.asarray(quantum, dtype=float), np.zeros((n_sim, 2, 3)), proxy,
-            np.zeros((n_sim, 2, 3)), np.zeros((n_sim, 6)), np.zeros((MAX_ACTIVE, 3)),
+            np.asarray(quantum, dtype=float), np.zeros((n_sim, 2, 3)), proxy, force,
+            np.zeros((n_sim, 6)), np.zeros((MAX_ACTIVE, 3)),
             np.zeros(MAX_ACTIVE, dtype=np.int64))
         """The renderer's record, which the compiled loop steps."""
 

@@ -150,6 +150,7 @@ def build_scene(
     trainer_hand: HandMass | None = None,
     trainee_hand: HandMass | None = None,
     roles: tuple[str, ...] = ROLES,
+    objects: bool = True,
 ) -> Scene:
     """Compose and compile the scene.
 
@@ -157,6 +158,9 @@ def build_scene(
     ``contact`` sets the tips' spring-damper (default: the thesis's K and B). ``roles``
     names the devices the scene holds: both (the default), or one (``("master",)`` or
     ``("slave",)``) for one side of a networked link, each with its own copy of the curve.
+    ``objects`` False: the curve's objects are not MuJoCo geoms (the devices' servos render
+    them, :mod:`telehaptic_mj.world.proxy`; static geoms cost MuJoCo time every step even
+    when they accept no contact).
     """
     if not roles or any(r not in ROLES for r in roles) or len(set(roles)) != len(roles):
         raise ValueError(f"roles must be a non-empty subset of {ROLES}, got {roles!r}")
@@ -177,7 +181,7 @@ def build_scene(
         if role in roles:
             _attach_device(root, role, params[role], hands[role])
     n_curve = 0
-    if curve is not None:
+    if curve is not None and objects:
         n_curve = add_curve_geoms(root.worldbody, curve)
     for role in roles:
         # The net contact force on each tip [N] in the world frame, from the contacts alone

@@ -31,6 +31,7 @@ from telehaptic_mj.outputs.recording.frames import (
     display_frames,
 )
 from telehaptic_mj.outputs.recording.geometry import Body, device_bodies, geom_archetype, with_alpha
+from telehaptic_mj.world.scene import build_scene
 
 
 @dataclass(frozen=True)
@@ -249,15 +250,21 @@ def log_case(
                 arch = geom_archetype(model, np.array([g]), rgba)
                 if arch is not None:
                     rec.log(f"{scene}/{body.entity}/{leaf}", arch, static=True)
-    if sc.curve_geoms.size:
-        geoms = np.asarray(sc.curve_geoms)
-        for kind in np.unique(model.geom_type[geoms]):
-            ids = geoms[model.geom_type[geoms] == kind]
-            rgba = np.rint(255 * model.geom_rgba[ids]).astype(np.uint8)
+    drawn = sc
+    if not sc.curve_geoms.size and sc.curve is not None:
+        # Servo-rendered objects are not geoms of the run's model: draw them from a scene
+        # built with them (the same curve, the same geoms as a contact run's).
+        drawn = build_scene(sc.curve)
+    if drawn.curve_geoms.size:
+        geoms = np.asarray(drawn.curve_geoms)
+        dm = drawn.model
+        for kind in np.unique(dm.geom_type[geoms]):
+            ids = geoms[dm.geom_type[geoms] == kind]
+            rgba = np.rint(255 * dm.geom_rgba[ids]).astype(np.uint8)
             rgba[:, :3] = CURVE_RGB
-            arch = geom_archetype(model, ids, rgba)
+            arch = geom_archetype(dm, ids, rgba)
             if arch is not None:
-                suffix = "" if np.unique(model.geom_type[geoms]).size == 1 else f"_{int(kind)}"
+                suffix = "" if np.unique(dm.geom_type[geoms]).size == 1 else f"_{int(kind)}"
                 rec.log(f"{scene}/curve{suffix}", arch, static=True)
     tips = np.stack([tr.tip_master[:n, sim], tr.tip_slave[:n, sim]], axis=1)  # (n, 2, 3)
     roles_rgba = [with_alpha(ROLE_RGB["master"]), with_alpha(ROLE_RGB["slave"])]
@@ -297,6 +304,30 @@ def log_case(
             radii=np.full(2 * n_f, 0.001),
         ).partition(np.full(n_f, 2)),
     )
+    if tr.servo_rendered:
+        # The servos' proxies (the god-objects, tip-sized spheres on the objects' surfaces)
+        # and the spring from each tip to its proxy, whose stretch is the rendered force.
+        proxies = np.stack([tr.proxy_master[frames, sim], tr.proxy_slave[frames, sim]], axis=1)
+        rec.send_columns(
+            f"{scene}/proxies",
+            indexes=frame_index,
+            columns=rr.Points3D.columns(
+                positions=proxies.reshape(-1, 3),
+                colors=np.tile([with_alpha(ROLE_RGB[r], 0.3) for r in ("master", "slave")],
+                               (n_f, 1)),
+                radii=np.full(2 * n_f, TIP_RADIUS),
+            ).partition(np.full(n_f, 2)),
+        )
+        rec.send_columns(
+            f"{scene}/proxy_springs",
+            indexes=frame_index,
+            columns=rr.LineStrips3D.columns(
+                strips=[np.stack([tips[f, r], proxies[k, r]]) for k, f in enumerate(frames)
+                        for r in (0, 1)],
+                colors=np.tile(roles_rgba, (n_f, 1)),
+                radii=np.full(2 * n_f, 0.0003),
+            ).partition(np.full(n_f, 2)),
+        )
     # Contact forces on touching tips, from the contact point (the tip surface toward the
     # obstacle, opposite the force), 10 mm per newton.
     force = np.stack(
