@@ -227,3 +227,15 @@ def test_the_recording_shows_the_proxies_and_the_curve(servo_run, tmp_path) -> N
     assert any(e.endswith("/proxies") for e in entities)
     assert any(e.endswith("/proxy_springs") for e in entities)
     assert any(e.endswith("/curve") for e in entities)  # drawn though not in the run's model
+
+
+def test_a_sweep_varies_the_rendering_and_refuses_anything_between() -> None:
+    from telehaptic_mj.errors import OptionError
+    from telehaptic_mj.sweeps.grid import PARAMS, parse_param
+
+    base = case_config("3")
+    assert PARAMS["servo"].apply(base, 1.0).render == "servo"
+    assert PARAMS["servo"].apply(base, 0.0).render == "contact"
+    assert parse_param("servo=0,1") == ("servo", (0.0, 1.0))
+    with pytest.raises(OptionError, match="servo: 0.5 is not one of 0, 1"):
+        parse_param("servo=0.5")

@@ -142,6 +142,7 @@ def _settings(outcome: CaseOutcome) -> dict[str, Any]:
         "speed": c.speed,
         "seeds": list(c.seeds),
         "contact": dataclasses.asdict(c.contact),
+        "render": c.render,
         "coupling": dataclasses.asdict(c.gains),
         "rls": dataclasses.asdict(c.rls),
         "trainer": dataclasses.asdict(c.trainer),

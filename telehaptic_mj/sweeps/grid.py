@@ -44,6 +44,8 @@ class SweepParam:
     help: str
     apply: Callable[[Any, float], Any]
     """(RunConfig, value) -> RunConfig with the value in place."""
+    values: tuple[float, ...] = ()
+    """The only values it takes (a choice, ``servo``'s 0 and 1); empty: any in range."""
 
     @property
     def name(self) -> str:
@@ -55,6 +57,10 @@ class SweepParam:
 
     def check(self, value: float) -> None:
         self.range.check(value, f"--param {self.name}")
+        if self.values and value not in self.values:
+            raise OptionError(f"--param {self.name}: {value:g} is not one of "
+                              f"{', '.join(f'{v:g}' for v in self.values)} "
+                              f"({self.range.reason})")
 
     def range_text(self) -> str:
         return self.range.text()
@@ -68,6 +74,13 @@ def _whole_ms(value: float) -> int:
     if value != int(value):
         raise OptionError(f"--param delay: {value:g} ms is not a whole number of 1 ms steps")
     return int(value)
+
+
+def _rendering(value: float) -> str:
+    """``--param servo``'s value as a :class:`RunConfig` ``render``."""
+    if value not in (0.0, 1.0):
+        raise OptionError(f"--param servo: {value:g} is neither 0 (contact) nor 1 (servo)")
+    return "servo" if value == 1.0 else "contact"
 
 
 def _scaled(gains: tuple[float, ...], factor: float) -> tuple[float, ...]:
@@ -161,6 +174,12 @@ PARAMS: dict[str, SweepParam] = {
             RANGES["trainee_mass"],
             "trainee hand mass",
             lambda c, v: _replace(c, trainee=_replace(c.trainee, mass=v)),
+        ),
+        SweepParam(
+            RANGES["servo"],
+            "how the objects push: 0 MuJoCo contacts, 1 the devices' servos (--render)",
+            lambda c, v: _replace(c, render=_rendering(v)),
+            values=(0.0, 1.0),
         ),
     )
 }

@@ -148,6 +148,11 @@ VELOCITY_CUTOFF = Range(
     "velocity_cutoff", "Hz", 0.0, 500.0, True,
     "a filter of the 1 kHz samples: 500 Hz is their Nyquist frequency",
 )
+SERVO = Range(
+    "servo", "", 0.0, 1.0, False,
+    "0: the curve's objects are MuJoCo contacts (--render contact), 1: the devices' servos "
+    "render them (--render servo); nothing between",
+)
 BUDGET = Range(
     "budget", "x", 0.0, 10.0, False,
     "share of the device's 1.86 N/mm the compensated controller may render; above 1 is "
@@ -164,6 +169,7 @@ RANGES: dict[str, Range] = {
     for r in (
         CONTACT_K, CONTACT_B, LAMBDA, RHO, KP_SCALE, KD_SCALE, SPEED, PUSH_FORCE, PUSH_RATE,
         WANDER_STD, TRAINEE_K, TRAINEE_B, DELAY, NOISE, VELOCITY_CUTOFF, BUDGET, TRAINEE_MASS,
+        SERVO,
     )
 }
 """The sweepable parameters' ranges, by their sweep name, in ``sweep --help``'s order."""

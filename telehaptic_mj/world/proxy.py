@@ -67,6 +67,10 @@ STEP_MAX = 0.002
 """[m] The longest move of the proxy per iteration: under half the thinnest grown object
 (the 6 mm grown tube of the built-in tori, the 8 mm grown spheres), so a projection never
 leaves by the far side."""
+FREE_STEP = 2e-4
+"""[m] The longest move of a proxy in free space taken without the constrained search: a
+chord that short sags at most FREE_STEP^2 / (8 r) = 0.8 um into a grown object of radius
+r = 6 mm (the tube's), and a tip moves 0.02-0.1 mm a sample."""
 ITERATIONS = 4
 """Moves of the proxy per sample (it starts each sample from the last one's, so it is
 converged at a tip speed of up to ITERATIONS * STEP_MAX per ms)."""
@@ -191,6 +195,22 @@ def proxy_step(centres: np.ndarray, axis: np.ndarray, major: float, minor: float
     along a tangent leaves them), out of any object it is in."""
     cap = normals.shape[0]
     reach2 = (reach + 2.0 * ACTIVE_TOL) ** 2
+    # Free space, the common case: a tip outside every object and within FREE_STEP of the
+    # proxy is where the proxy goes (the move cuts into a grown object's surface by at
+    # most FREE_STEP^2 / (8 radius), under 1 um).
+    d0, d1, d2 = x0 - p0, x1 - p1, x2 - p2
+    if d0 * d0 + d1 * d1 + d2 * d2 <= FREE_STEP * FREE_STEP:
+        free = True
+        for k in range(centres.shape[0]):
+            e0, e1, e2 = x0 - centres[k, 0], x1 - centres[k, 1], x2 - centres[k, 2]
+            if e0 * e0 + e1 * e1 + e2 * e2 >= reach2:
+                continue
+            if object_distance(centres[k, 0], centres[k, 1], centres[k, 2], axis[k, 0],
+                               axis[k, 1], axis[k, 2], major, minor, x0, x1, x2)[0] < 0.0:
+                free = False
+                break
+        if free:
+            return x0, x1, x2
     for _ in range(iterations):
         m = 0
         for k in range(centres.shape[0]):
