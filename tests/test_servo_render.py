@@ -239,3 +239,16 @@ def test_a_sweep_varies_the_rendering_and_refuses_anything_between() -> None:
     assert parse_param("servo=0,1") == ("servo", (0.0, 1.0))
     with pytest.raises(OptionError, match="servo: 0.5 is not one of 0, 1"):
         parse_param("servo=0.5")
+
+
+def test_the_trace_file_carries_the_proxies_and_forces(servo_run, tmp_path) -> None:
+    from telehaptic_mj.engine.metrics import case_metrics, summarize
+    from telehaptic_mj.experiments.experiment import CaseOutcome
+    from telehaptic_mj.outputs.tracefile import load_trace, write_trace
+
+    outcome = CaseOutcome("3", servo_run, summarize(case_metrics(servo_run)), None, None)
+    data = load_trace(write_trace(tmp_path / "servo.npz", [outcome]))
+    n = servo_run.trace.steps_done
+    np.testing.assert_array_equal(data["proxy_slave"][0, :n], servo_run.trace.proxy_slave)
+    np.testing.assert_array_equal(data["f_object_master"][0, :n],
+                                  servo_run.trace.f_object_master)

@@ -44,6 +44,9 @@ SERIES = (
 )
 """The float series copied from :class:`telehaptic_mj.engine.trace.Trace`, each (n_steps, n_sim,
 3)."""
+PROXY_SERIES = ("proxy_master", "proxy_slave", "f_object_master", "f_object_slave")
+"""The series of servo-rendered objects (:mod:`telehaptic_mj.world.proxy`), (n_steps, n_sim,
+3): written when a case of the run was servo-rendered, NaN for its contact-rendered cases."""
 CONTACTS = {"contact_master": "tau_env_master", "contact_slave": "tau_env_slave"}
 """Contact flag -> the Trace's environment torque it is computed from."""
 
@@ -90,15 +93,18 @@ def trace_arrays(outcomes: Sequence[CaseOutcome]) -> dict[str, np.ndarray]:
         "time": np.arange(n_steps) * h,
         "tau_slave_limit": np.array(first.scene.slave.params.torque_limit_array, dtype=float),
     }
-    for key in SERIES:
+    series = SERIES + (PROXY_SERIES if any(o.result.trace.servo_rendered for o in outcomes)
+                       else ())
+    for key in series:
         out[key] = np.full((n_cases, n_steps, n_sim, 3), np.nan)
     for key in CONTACTS:
         out[key] = np.zeros((n_cases, n_steps, n_sim), dtype=bool)
     for c, o in enumerate(outcomes):
         tr = o.result.trace
         n = tr.steps_done
-        for key in SERIES:
-            out[key][c, :n] = getattr(tr, key)[:n]
+        for key in series:
+            if getattr(tr, key) is not None:
+                out[key][c, :n] = getattr(tr, key)[:n]
         for key, source in CONTACTS.items():
             out[key][c, :n] = touching(getattr(tr, source)[:n])
     return out
