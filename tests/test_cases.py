@@ -112,12 +112,14 @@ def test_rls_does_no_better_than_the_best_pd_within_the_budget(thesis):
     assert (pd["rms_tip_error_mm"] <= rls["rms_tip_error_mm"]).all()
 
 
-def test_rls_is_within_2_percent_of_its_frozen_model(thesis):
-    """With the dead zone and b1 projected onto a decade of the prior, the filters stay
-    near the prior on this task, and so does what they achieve."""
-    rls, frozen = thesis["3"][1], thesis["3frozen"][1]
-    ratio = rls["rms_tip_error_mm"] / frozen["rms_tip_error_mm"]
-    assert (np.abs(ratio - 1.0) < 0.02).all(), ratio
+def test_the_default_case_3_filters_barely_update_so_it_is_a_capped_pd(thesis):
+    """What the README says case 3 is: on the default 12 s run the dead zone of two encoder
+    counts blocks (nearly) every update (measured: 0 on every joint of seeds 0-1, 4 on one
+    joint of seed 2), so the correction is the capped PD term on the prior model. This fails
+    the day the filters start to run on this task, and the README's words with it."""
+    est = thesis["3"][0].result.estimator
+    assert est is not None and est["updates"].shape == (len(SEEDS), 3)
+    assert est["updates"].max() <= 20, est["updates"]
 
 
 def test_case4_cuts_case3_rms_tip_error_by_a_further_8_percent(thesis):

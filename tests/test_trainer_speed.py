@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from telehaptic_mj.control.compensators import physical_arx
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.engine.actors import build_actors
 from telehaptic_mj.engine.config import RunConfig
@@ -246,15 +247,17 @@ def test_a_sweep_takes_the_speed_once(capsys: pytest.CaptureFixture[str]) -> Non
     assert "speed once" in capsys.readouterr().err
 
 
-def test_a_slow_pass_keeps_the_coefficients_near_the_prior() -> None:
-    """The encoders' rounding is noise in e; without the filters' dead zone it biases the
-    equation-error estimate under this poor excitation (|a1 + 2| reached 0.4 in 60 s, b1
-    two decades past the prior before b1 was projected onto a decade either side). With a
-    dead zone of two counts, a1 and a2 stay within 0.2 of the double integrator's."""
-    config = case_config("3", duration=60.0, speed=0.1, seeds=SEEDS)
+def test_a_slow_pass_leaves_the_guarded_filters_physical() -> None:
+    """Speed 0.1 for 60 s, poor excitation: case 3g's filters (case 3's, kept physical)
+    end on every seed and joint with poles within the unit circle and a static gain of the
+    prior's sign, b1 within the projection's decade, as the kernel that runs reports."""
+    config = case_config("3g", duration=60.0, speed=0.1, seeds=SEEDS)
     actors = build_actors(config)
     result = TelehapticLoop(actors).run()
-    c = result.trace.rls_coefficients
-    assert np.abs(c[..., 0] + 2.0).max() < 0.2 and np.abs(c[..., 1] - 1.0).max() < 0.2
-    ratio = c[..., 2] / actors.rls_prior()[..., 2]
+    assert result.failure is None
+    est = result.estimator
+    th = est["theta_end"]
+    assert all(physical_arx(*th[s, j]) for s in range(len(SEEDS)) for j in range(3)), th
+    ratio = th[..., 2] / actors.rls_prior()[..., 2]
     assert ratio.min() >= 0.1 - 1e-9 and ratio.max() <= 10.0 + 1e-9
+    np.testing.assert_array_equal(est["theta0"], actors.rls_prior())

@@ -34,12 +34,23 @@ sample of delay, a 12-bit DAC, 0.06 N back-drive friction).
 
 cases:  1        free space (the trainer traces the curve's path in the air)
         2        the curve of spheres, no compensation
-        3        as 2 with the per-joint RLS filters
+        3        as 2 with the thesis's per-joint RLS filters (P(0) = 1e4 I, lambda 0.98)
+                 and a dead zone of two encoder counts; on the default 12 s run the dead
+                 zone blocks (nearly) every update, so case 3 is a PD capped at the
+                 stiffness budget acting on the prior model; in longer runs the rare
+                 updates can leave a model that is not physical (the JSON's 'estimator')
         4        as 3 inside the tube of tori on the same path
         3ff      baseline: feed-forward of the rendered contact torque
         3pd      baseline: the best fixed-gain PD coupling within the stiffness budget
         3frozen  baseline: case 3's compensator with its model frozen at the prior
         3w0      baseline: the thesis-literal RLS filter started from w(0) = 0
+        3g       case 3's filters kept physical: P(0) from the prior's spread, no
+                 forgetting, an update that leaves a pole outside the unit circle or a
+                 static gain of the wrong sign undone
+
+The JSON's 'estimator' of an RLS case says what its filters did, per seed and joint:
+updates kept and undone, trace(P), the largest move of each coefficient from the prior,
+and whether the final model is physical; the table sums the updates over the seeds.
 
 --duration is how long each run lasts; --speed is how fast the trainer moves. At speed 1
 (the thesis's) the trainer rests 0.5 s, traces the whole curve in 11 s and rests 0.5 s at
@@ -233,6 +244,22 @@ def format_table(report: dict[str, Any]) -> str:
             f" {_cell(c['rms_torque_step_n_m'], '6.1f', 1e3)} {_cell(kmax, '6.2f')}"
             f" {_cell(c['realtime_factor'], '6.1f')}{flag}"
         )
+    estimators = {k: c["estimator"] for k, c in report["cases"].items() if c.get("estimator")}
+    if estimators:
+        lines.append("")
+        lines.append("estimator per joint (th1/th2/th3; updates summed over the seeds, the rest "
+                     "the worst seed):")
+        lines.append(f"  {'case':<7} {'updates':>17} {'undone':>17} {'trace(P) end':>23}"
+                     f" {'|db1|/|b1(0)|':>17}  physical")
+        for key, e in estimators.items():
+            def joints(rows: list[list[float]], spec: str, worst: Any = max) -> str:
+                return "/".join(format(worst(r[j] for r in rows), spec) for j in range(3))
+            ups = "/".join(str(sum(r[j] for r in e["updates"])) for j in range(3))
+            undone = "/".join(str(sum(r[j] for r in e["updates_undone"])) for j in range(3))
+            phys = "yes" if all(all(r) for r in e["physical_end"]) else "NO"
+            lines.append(f"  {key:<7} {ups:>17} {undone:>17} {joints(e['trace_p_end'], '.3g'):>23}"
+                         f" {joints(e['largest_move_from_prior']['b1_over_prior_b1'], '.3g'):>17}"
+                         f"  {phys}")
     if report["reductions"]:
         lines.append("")
         lines.append("reductions (1 - after/before):  RMS tip error  RMS joint error  rel. error")

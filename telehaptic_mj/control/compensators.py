@@ -83,6 +83,14 @@ class Compensator:
         kernel that updates the estimator, or None."""
         return None
 
+    def activity(self) -> dict[str, np.ndarray] | None:
+        """What the estimator did so far, or None without one: copies of ``updates`` and
+        ``rejected`` (n_sim, 3) (updates kept and undone), ``trace_p_end`` and ``trace_p_max``
+        (n_sim, 3) (trace(P) now and its largest), ``theta0`` and ``theta_end``
+        (n_sim, 3, n_par) (the model's start and now) and ``move_max`` (n_sim, 3, n_par) (the
+        largest |theta - theta0| per coefficient), all kept by the kernel that runs."""
+        return None
+
 
 @njit(cache=True)
 def no_compensation_kernel(comp: NoCompensationState, error: np.ndarray, tau_env: np.ndarray,
@@ -197,7 +205,30 @@ class RLSSettings:
     in its first steps or under saturation, would turn the correction into positive
     feedback."""
 
+    start_sd: tuple[float, float] | None = None
+    """The start covariance from the prior's uncertainty: (sigma_a, sigma_b), the standard
+    deviation of a1 and a2 [1] and of b1 and b2 relative to the prior's |b1| [1], giving
+    P(0) = diag(sigma_a^2, sigma_a^2, (sigma_b b1)^2, (sigma_b b1)^2) / :attr:`noise_sd`^2:
+    RLS is then the Bayesian estimate with that prior on theta and equation-error noise of
+    ``noise_sd`` (Ljung, "System Identification", 2nd ed., Sec. 11.2). None: the thesis's
+    P(0) = p0 I, which for b (of order 1e-5 rad/(N m)) is a prior spread of 1e2 and lets the
+    first updates that pass the dead zone set b to whatever fits one sample."""
+    noise_sd: float = 4e-5
+    """[rad] The equation error's noise that :attr:`start_sd` is relative to: the slave's
+    encoder rounding, one count (1.4e-4 / 1.8e-4 rad) over sqrt(12)."""
+    physical: bool = False
+    """Undo an update after which a joint's model is not physical (a pole outside
+    :data:`POLE_RADIUS` or a static gain of the wrong sign: :func:`physical_arx`), a
+    projection onto the stability region (Goodwin and Sin, Sec. 3.7). False: the thesis's
+    filter, which keeps whatever the data give."""
+
     def __post_init__(self) -> None:
+        if self.start_sd is not None and not (
+                len(self.start_sd) == 2 and all(np.isfinite(v) and v > 0 for v in self.start_sd)):
+            raise OptionError(f"RLS start_sd must be two positive numbers (sigma_a, sigma_b), "
+                              f"got {self.start_sd!r}")
+        if not (self.noise_sd > 0.0 and np.isfinite(self.noise_sd)):
+            raise OptionError(f"RLS noise_sd must be finite and > 0, got {self.noise_sd!r}")
         if not (0.0 < self.lam <= 1.0):
             raise OptionError(f"RLS forgetting factor lambda must be in (0, 1], got {self.lam!r}")
         if not (self.p0 > 0.0) or not np.isfinite(self.p0):
@@ -206,6 +237,29 @@ class RLSSettings:
             raise OptionError(f"RLS control weighting rho must be finite and >= 0: {self.rho!r}")
         if self.warmup < 0 or not (self.b1_min >= 0.0):
             raise OptionError("RLS warmup and b1_min must be >= 0")
+
+
+POLE_RADIUS = 1.0 + 1e-4
+"""The largest pole modulus a physical joint model may have. The plant from torque to error
+is a damped double integrator, -1/(M s^2 + B s): poles at z = 1 and exp(-h B / M) < 1, none
+outside the unit circle. The margin above 1 lets the double integrator's own pole at 1 sit
+on the boundary through rounding; a pole at 1 + 1e-4 doubles an error in 7 s, longer than
+the pass's motion, so it is still indistinguishable from an integrator over a pass."""
+
+
+@njit(cache=True)
+def physical_arx(a1: float, a2: float, b1: float, b2: float) -> bool:
+    """Whether the ARX(2, 2, 1) joint model [a1, a2, b1, b2] of e = theta_ref - theta is
+    physical: both roots of z^2 + a1 z + a2 within :data:`POLE_RADIUS` (the Schur-Cohn
+    conditions of the polynomial scaled by r: |a2| <= r^2, r^2 + a1 r + a2 >= 0,
+    r^2 - a1 r + a2 >= 0; Astrom and Wittenmark, "Computer-Controlled Systems", 3rd ed.,
+    Sec. 3.3, the Jury test) and the static gain (b1 + b2) / (1 + a1 + a2) of the prior's
+    sign, negative: a torque that pushes the joint forward lowers the error, so b1 + b2 < 0
+    (the denominator is >= 0 when the poles are within the unit circle)."""
+    r = POLE_RADIUS
+    r2 = r * r
+    return (abs(a2) <= r2 and r2 + a1 * r + a2 >= 0.0 and r2 - a1 * r + a2 >= 0.0
+            and b1 + b2 < 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -230,12 +284,19 @@ def _rls_correction_kernel(
     disturbance: bool,
     dead_zone: np.ndarray,
     tau_out: np.ndarray,
+    updates: np.ndarray,
+    physical: bool,
+    q_prev: np.ndarray,
+    rejected: np.ndarray,
 ) -> None:
     """One step of :class:`RLSCompensation` for every simulation and joint (its
     docstring for the equations). ``hist`` (n_sim, 3, 4) holds e(t-1), e(t-2), d(t-1),
     d(t-2); d(t-1) gets tau_env(t-1) added here, its servo and correction parts were stored
     by :meth:`RLSCompensation.applied`. ``q`` is the filters' state (``BatchRLS.q``);
-    ``lam`` (n_sim,), ``rho`` (n_sim,) and ``k_avail`` (n_sim, 3) are per simulation."""
+    ``lam`` (n_sim,), ``rho`` (n_sim,) and ``k_avail`` (n_sim, 3) are per simulation.
+    ``updates`` (n_sim, 3) counts the updates kept; with ``physical``, an update after which
+    :func:`physical_arx` fails is undone (``q`` restored from ``q_prev``, (n_sim, 3, 5, 5))
+    and counted in ``rejected`` (n_sim, 3) instead."""
     n_sim = error.shape[0]
     n = q.shape[2] - 1
     for a in range(n_sim):
@@ -248,13 +309,25 @@ def _rls_correction_kernel(
                 phi[a, j, 1] = -hist[a, j, 1]
                 phi[a, j, 2] = hist[a, j, 2]
                 phi[a, j, 3] = hist[a, j, 3]
-        rls_update_kernel(q, phi, error, lam, p_max, work, e_buf, dead_zone)
+        if physical:
+            q_prev[...] = q
+        rls_update_kernel(q, phi, error, lam, p_max, work, e_buf, dead_zone, updates)
         # Projection of b1 onto its physical sign and scale (Goodwin and Sin, Sec. 3.7).
         for a in range(n_sim):
             for j in range(3):
                 b = min(max(q[a, j, 2, n], b1_lo[a, j]), b1_max[a, j])
                 q[a, j, 2, n] = b
                 q[a, j, n, 2] = b
+        if physical:
+            for a in range(n_sim):
+                for j in range(3):
+                    th = q[a, j]
+                    # The model before this step was physical (the prior is, and every
+                    # step keeps it so): a model that is not has just been updated.
+                    if not physical_arx(th[0, n], th[1, n], th[2, n], th[3, n]):
+                        th[...] = q_prev[a, j]
+                        updates[a, j] -= 1
+                        rejected[a, j] += 1
     for a in range(n_sim):
         for j in range(3):
             th = q[a, j]
@@ -353,6 +426,18 @@ class RLSCompensation(Compensator):
         self.dead_zone = np.zeros(3) if dead_zone is None else np.asarray(dead_zone, float)
         self.settings = s
         self.rls = BatchRLS(n_sim, 3, 4, lam=s.lam, p0=s.p0, p_max=s.p_max, theta0=theta0)
+        if s.start_sd is not None:
+            if theta0 is None:
+                raise OptionError("RLS start_sd scales P(0) by the prior's b1: it needs the "
+                                  "prior (RLSSettings.prior)")
+            b1 = np.broadcast_to(np.asarray(theta0, float)[..., 2], (n_sim, 3))
+            sd = np.empty((n_sim, 3, 4))
+            sd[..., :2] = s.start_sd[0]
+            sd[..., 2:] = (s.start_sd[1] * b1)[..., None]
+            q = self.rls.q
+            q[..., :4, :4] = 0.0
+            for i in range(4):
+                q[..., i, i] = (sd[..., i] / s.noise_sd) ** 2
         # Parameter projection: b1 is kept at or below a fraction of the prior's (negative)
         # b1, the physically known sign and scale; +inf (no projection) without a prior.
         self._b1_max = np.full((n_sim, 3), np.inf)
@@ -369,7 +454,9 @@ class RLSCompensation(Compensator):
             self.tau, self.rls.q, self._work, self._e, self._phi, self._hist, self.lam,
             self._p_max, self._b1_max, self._b1_lo, self.rho, self.k_avail, float(s.b1_min),
             bool(s.adapt), int(s.warmup), bool(s.disturbance), self.dead_zone,
-            np.zeros(n_sim, dtype=np.int64), np.zeros((n_sim, 3)))
+            np.zeros(n_sim, dtype=np.int64), np.zeros((n_sim, 3)),
+            np.zeros((n_sim, 3), dtype=np.int64), bool(s.physical), np.zeros((n_sim, 3, 5, 5)),
+            np.zeros((n_sim, 3), dtype=np.int64), self.rls.theta.copy(), np.zeros((n_sim, 3, 4)))
 
     def coefficients(self) -> np.ndarray:
         return self.rls.theta
@@ -381,6 +468,13 @@ class RLSCompensation(Compensator):
     def covariance_trace_max(self) -> np.ndarray:
         return self.state.trace_max
 
+    def activity(self) -> dict[str, np.ndarray]:
+        st = self.state
+        return {"updates": st.updates.copy(), "rejected": st.rejected.copy(),
+                "trace_p_end": self.covariance_trace(), "trace_p_max": st.trace_max.copy(),
+                "theta0": st.theta0.copy(), "theta_end": self.rls.theta.copy(),
+                "move_max": st.move_max.copy()}
+
 
 @njit(cache=True)
 def rls_compensator_kernel(comp: RLSState, error: np.ndarray, tau_env: np.ndarray,
@@ -389,7 +483,8 @@ def rls_compensator_kernel(comp: RLSState, error: np.ndarray, tau_env: np.ndarra
     with e(t), tau_env(t-1) and tau_servo(t) (from the third step on, the regressor
     needing two steps of history), and tau_c(t) [N m] (n_sim, 3) returned
     (:func:`_rls_correction_kernel`); ``comp.trace_max`` keeps the largest trace(P) per
-    simulation and joint."""
+    simulation and joint, ``comp.move_max`` the largest |theta - theta(0)| per coefficient,
+    ``comp.updates`` and ``comp.rejected`` count the updates kept and undone."""
     steps = comp.count[0]
     update = steps >= 2 and comp.adapt
     for a in range(comp.count.shape[0]):
@@ -397,13 +492,16 @@ def rls_compensator_kernel(comp: RLSState, error: np.ndarray, tau_env: np.ndarra
     _rls_correction_kernel(comp.q, comp.work, comp.e_buf, comp.phi, error, tau_env, tau_servo,
                            comp.hist, comp.lam, comp.p_max, comp.b1_max, comp.b1_lo, comp.rho,
                            comp.k_avail, comp.b1_min, update, steps + 1 > comp.warmup,
-                           comp.disturbance, comp.dead_zone, comp.tau)
+                           comp.disturbance, comp.dead_zone, comp.tau, comp.updates,
+                           comp.physical, comp.q_prev, comp.rejected)
     n = comp.q.shape[2] - 1
     for a in range(comp.q.shape[0]):
         for j in range(comp.q.shape[1]):
             trace = 0.0
             for i in range(n):
                 trace += comp.q[a, j, i, i]
+                move = abs(comp.q[a, j, i, n] - comp.theta0[a, j, i])
+                comp.move_max[a, j, i] = max(comp.move_max[a, j, i], move)
             comp.trace_max[a, j] = max(comp.trace_max[a, j], trace)
     return comp.tau
 
@@ -456,11 +554,25 @@ class RLSState(NamedTuple):
     trace_max: np.ndarray
     """The largest trace(P) over the steps so far, per simulation and joint (n_sim, 3)
     (0 before the first)."""
+    updates: np.ndarray
+    """Updates kept so far, per simulation and joint (n_sim, 3) int64."""
+    physical: bool
+    """Undo an update after which the model is not physical (:attr:`RLSSettings.physical`)."""
+    q_prev: np.ndarray
+    """The filters' state before this step's update (n_sim, 3, 5, 5), to undo it."""
+    rejected: np.ndarray
+    """Updates undone so far, per simulation and joint (n_sim, 3) int64."""
+    theta0: np.ndarray
+    """The filters' start [a1, a2, b1, b2] (n_sim, 3, 4)."""
+    move_max: np.ndarray
+    """The largest |theta - theta0| over the steps so far, per coefficient (n_sim, 3, 4)."""
 
     axes = {"tau": ROW, "q": ROW, "work": COPY, "e_buf": ROW, "phi": ROW, "hist": ROW,
             "lam": ROW, "p_max": SHARED, "b1_max": ROW, "b1_lo": ROW, "rho": ROW,
             "k_avail": ROW, "b1_min": SHARED, "adapt": SHARED, "warmup": SHARED,
-            "disturbance": SHARED, "dead_zone": SHARED, "count": ROW, "trace_max": ROW}
+            "disturbance": SHARED, "dead_zone": SHARED, "count": ROW, "trace_max": ROW,
+            "updates": ROW, "physical": SHARED, "q_prev": ROW, "rejected": ROW,
+            "theta0": ROW, "move_max": ROW}
     kernel = rls_compensator_kernel
     applied = rls_applied_kernel
 

@@ -32,6 +32,7 @@ def rls_update_kernel(
     w: np.ndarray,
     e_out: np.ndarray,
     dead_zone: np.ndarray,
+    updates: np.ndarray,
 ) -> None:
     """One RLS step for every (sim, channel) pair of ``q`` (n_sim, n_ch, n+1, n+1), in place.
 
@@ -46,6 +47,8 @@ def rls_update_kernel(
     dead zone, Peterson and Narendra, "Bounded error adaptive control", IEEE Trans.
     Automat. Contr. 27(6), 1982: errors the size of the measurement's noise carry no
     information and, under poor excitation, make the estimate drift); zeros: always.
+    ``updates`` (n_sim, n_ch) int64 counts the steps that updated each pair (not the ones
+    the dead zone skipped).
     Compiled (numba): the numpy form costs ~10 calls of interpreter overhead per step.
 
     The state is one augmented matrix per channel,
@@ -83,6 +86,7 @@ def rls_update_kernel(
             e_out[a, c] = -w[n]
             if abs(w[n]) < dead_zone[c]:
                 continue
+            updates[a, c] += 1
             inv_den = 1.0 / den
             # (w_i w_j) / den is the same product both ways round: P stays exactly symmetric.
             for i in range(n1):
@@ -210,6 +214,8 @@ class BatchRLS:
         self._work = np.empty(n + 1)
         self._dead_zone = np.zeros(n_ch)
         self._e = np.empty(batch)
+        self.updates = np.zeros(batch, dtype=np.int64)
+        """Steps that updated each pair since the last :meth:`reset`, (n_sim, n_ch)."""
 
         self.reset(theta0)
 
@@ -226,6 +232,7 @@ class BatchRLS:
                 f"{(self.n_sim, self.n_ch, n)}, got shape {np.shape(theta0)}"
             ) from exc
         self._q.fill(0.0)
+        self.updates.fill(0)
         self._q_p[...] = self.p0 * np.eye(n)
         self._q[..., :n, n] = theta
         self._q[..., n, :n] = theta
@@ -243,7 +250,7 @@ class BatchRLS:
         """
         rls_update_kernel(
             self._q, phi, y, self._lam, -1.0 if self.p_max is None else self.p_max,
-            self._work, self._e, self._dead_zone,
+            self._work, self._e, self._dead_zone, self.updates,
         )
         return self._e
 

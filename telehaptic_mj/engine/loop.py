@@ -269,10 +269,11 @@ class TelehapticLoop:
             progress(steps, steps)
         p_max = ctl.compensator.covariance_trace_max()
         p_max = None if p_max is None else p_max.copy()
+        activity = ctl.compensator.activity()
         if not stream:
             tr = trace_from_log(log[:done], layout, np.arange(done) * h)
             result = RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
-                               rows=act.rows, covariance_trace_max=p_max)
+                               rows=act.rows, covariance_trace_max=p_max, estimator=activity)
             if keep_going and failure is not None:
                 result.row_failures, result.row_steps = tuple(row_fail), tuple(row_steps)
             return result
@@ -282,7 +283,7 @@ class TelehapticLoop:
         tr.every = TRACE_EVERY
         return RunResult(config=c, scene=sc, trace=tr, wall_time=wall, failure=failure,
                          rows=act.rows, metrics=acc.metrics(0.0), steps=done,
-                         covariance_trace_max=p_max)
+                         covariance_trace_max=p_max, estimator=activity)
 
 
 

@@ -97,6 +97,9 @@ class RunResult:
     joint (n_sim, 3), as the compiled step kept it
     (:meth:`telehaptic_mj.control.compensators.Compensator.covariance_trace_max`); None
     without an estimator."""
+    estimator: dict[str, np.ndarray] | None = None
+    """What the compensator's estimator did over the run, arrays with a leading simulation
+    axis (:meth:`telehaptic_mj.control.compensators.Compensator.activity`); None without one."""
 
     @property
     def steps_done(self) -> int:
@@ -112,7 +115,9 @@ class RunResult:
         p_max = self.covariance_trace_max
         return RunResult(config=config, scene=self.scene, trace=self.trace.row(sim, n),
                          wall_time=self.wall_time, failure=fail, rows=(config,),
-                         covariance_trace_max=None if p_max is None else p_max[sim : sim + 1])
+                         covariance_trace_max=None if p_max is None else p_max[sim : sim + 1],
+                         estimator=None if self.estimator is None else
+                         {k: v[sim : sim + 1] for k, v in self.estimator.items()})
 
     @property
     def realtime_factor(self) -> float:

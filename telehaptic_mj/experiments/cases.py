@@ -57,6 +57,13 @@ BEST_PD = CouplingGains(kp=(77.38, 77.38, 48.38), kd=(2.4, 2.4, 1.8))
 """The best fixed-gain PD coupling within the device's stiffness budget on case 2's task,
 as ``scripts/tune_pd.py`` finds it (it prints the sweep)."""
 
+GUARDED = (("start_sd", (0.02, 0.5)), ("lam", 1.0), ("p_max", None), ("physical", True))
+"""Case 3g's estimator: P(0) from the prior's spread (a1, a2 within 0.02, b within 50 %:
+the trainee's hand is 0.25-1.5 kg where the prior assumes 0.554), no forgetting (the joint
+and the hand do not change within a session, and without forgetting P only shrinks, so it
+cannot wind up), and every update that would leave the model unphysical undone
+(:attr:`telehaptic_mj.control.compensators.RLSSettings.physical`)."""
+
 CASES: dict[str, Case] = {
     "1": Case("1", "free space", "none", "none"),
     "2": Case("2", "spheres, no compensation", "spheres", "none"),
@@ -68,6 +75,7 @@ CASES: dict[str, Case] = {
                     rls=(("adapt", False),)),
     "3w0": Case("3w0", "spheres, RLS from w(0) = 0", "spheres", "rls",
                 rls=(("prior", False),)),
+    "3g": Case("3g", "spheres, RLS kept physical", "spheres", "rls", rls=GUARDED),
     # The thesis's other solution (Sections 1.2, 5.4): case 3 plus an attractive field
     # toward the ride line; the field's 0.5 N/mm comes out of the RLS correction's share
     # of the stiffness budget (0.9 - 0.5 / 1.86 of K_max), so the sum stays within it.
@@ -77,7 +85,7 @@ CASES: dict[str, Case] = {
 }
 BASELINES = ("3ff", "3pd", "3frozen", "3w0")
 """The non-adaptive (and thesis-literal) comparisons run beside case 3."""
-EXTENSIONS = ("3field",)
+EXTENSIONS = ("3field", "3g")
 """Cases beyond the thesis's four and their baselines."""
 THESIS_CASES = tuple(k for k in CASES if k not in BASELINES + EXTENSIONS)
 """The thesis's four cases."""

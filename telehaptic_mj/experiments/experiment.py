@@ -7,7 +7,10 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from telehaptic_mj import __version__
+from telehaptic_mj.control.compensators import physical_arx
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
@@ -152,9 +155,40 @@ def _settings(outcome: CaseOutcome) -> dict[str, Any]:
     }
 
 
+def estimator_dict(activity: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The JSON of a run's estimator activity (:meth:`RunResult.estimator
+    <telehaptic_mj.engine.trace.RunResult>`), every entry a list per seed of a list per
+    joint: the updates kept and undone, trace(P) at the end and its largest, the largest
+    move of each coefficient from the prior (a1, a2 absolute; b1, b2 over the prior's |b1|),
+    the model at the end and whether it is physical
+    (:func:`telehaptic_mj.control.compensators.physical_arx`) with its largest pole modulus."""
+    th0, th = activity["theta0"], activity["theta_end"]
+    move = activity["move_max"]
+    scale = np.abs(th0[..., 2])
+    scale = np.where(scale > 0.0, scale, 1.0)  # a filter from w(0) = 0: b moves unscaled
+    poles = np.array([[float(np.abs(np.roots([1.0, *th[s, j, :2]])).max())
+                       for j in range(th.shape[1])] for s in range(th.shape[0])])
+    physical = [[bool(physical_arx(*map(float, th[s, j]))) for j in range(th.shape[1])]
+                for s in range(th.shape[0])]
+    return {
+        "updates": activity["updates"].tolist(),
+        "updates_undone": activity["rejected"].tolist(),
+        "trace_p_end": activity["trace_p_end"].tolist(),
+        "trace_p_max": activity["trace_p_max"].tolist(),
+        "largest_move_from_prior": {
+            "a1": move[..., 0].tolist(), "a2": move[..., 1].tolist(),
+            "b1_over_prior_b1": (move[..., 2] / scale).tolist(),
+            "b2_over_prior_b1": (move[..., 3] / scale).tolist(),
+        },
+        "coefficients_end": th.tolist(),
+        "largest_pole_end": poles.tolist(),
+        "physical_end": physical,
+    }
+
+
 OVER_SEEDS = ("each seed is one simulation of a batch; every figure is the mean over the "
               "seeds, except max_* and saturated_fraction (the worst seed) and "
-              "limit_cycle_s (the earliest)")
+              "limit_cycle_s (the earliest); 'estimator' is per seed")
 """How the metrics of several seeds are combined into one row (metrics.summarize)."""
 
 
@@ -181,6 +215,8 @@ def report_dict(
             **o.summary,
             "chatter_free": free[o.key],
         }
+        if r.estimator is not None:
+            cases[o.key]["estimator"] = estimator_dict(r.estimator)
         if o.probe is not None:
             p = o.probe.to_dict()
             cases[o.key]["rendered_stiffness_n_per_mm"] = p["rendered_stiffness_n_per_mm"]
