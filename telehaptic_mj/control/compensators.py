@@ -393,7 +393,14 @@ class RLSCompensation(Compensator):
     * ``p_max`` bounds trace(P) (covariance wind-up under poor excitation);
     * a dead zone of a few encoder counts stops updates on quantisation noise;
     * the weighting per joint is raised so that the correction's gain stays within the
-      device's stiffness budget (:attr:`RLSSettings.budget`).
+      device's stiffness budget (:attr:`RLSSettings.budget`);
+    * optionally (:attr:`RLSSettings.start_sd`, :attr:`RLSSettings.physical`, case 3g), a
+      start covariance from the prior's spread and an undo of every update that leaves the
+      model unphysical (:func:`physical_arx`).
+
+    With the thesis's settings and the dead zone, the filters seldom update on a 12 s run:
+    the correction is then the prior model's at the budget's cap.
+    :meth:`activity` reports what they did.
 
     ``coefficients()`` is [a1, a2, b1, b2] per simulation and joint, shape (n_sim, 3, 4).
     """
