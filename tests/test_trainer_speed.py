@@ -12,7 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from telehaptic_mj.control.compensators import physical_arx
+from telehaptic_mj.control.rls import physical_arx
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.engine.actors import build_actors
 from telehaptic_mj.engine.config import RunConfig

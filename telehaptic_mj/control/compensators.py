@@ -25,7 +25,7 @@ import numpy as np
 
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import COPY, ROW, SHARED, hook, run
-from telehaptic_mj.control.rls import BatchRLS, rls_update_kernel
+from telehaptic_mj.control.rls import BatchRLS, physical_arx, rls_update_kernel
 from telehaptic_mj.errors import OptionError
 
 run_applied = hook("applied")
@@ -218,9 +218,9 @@ class RLSSettings:
     encoder rounding, one count (1.4e-4 / 1.8e-4 rad) over sqrt(12)."""
     physical: bool = False
     """Undo an update after which a joint's model is not physical (a pole outside
-    :data:`POLE_RADIUS` or a static gain of the wrong sign: :func:`physical_arx`), a
-    projection onto the stability region (Goodwin and Sin, Sec. 3.7). False: the thesis's
-    filter, which keeps whatever the data give."""
+    :data:`telehaptic_mj.control.rls.POLE_RADIUS` or a static gain of the wrong sign:
+    :func:`physical_arx`), a projection onto the stability region (Goodwin and Sin,
+    Sec. 3.7). False: the thesis's filter, which keeps whatever the data give."""
 
     def __post_init__(self) -> None:
         if self.start_sd is not None and not (
@@ -237,29 +237,6 @@ class RLSSettings:
             raise OptionError(f"RLS control weighting rho must be finite and >= 0: {self.rho!r}")
         if self.warmup < 0 or not (self.b1_min >= 0.0):
             raise OptionError("RLS warmup and b1_min must be >= 0")
-
-
-POLE_RADIUS = 1.0 + 1e-4
-"""The largest pole modulus a physical joint model may have. The plant from torque to error
-is a damped double integrator, -1/(M s^2 + B s): poles at z = 1 and exp(-h B / M) < 1, none
-outside the unit circle. The margin above 1 lets the double integrator's own pole at 1 sit
-on the boundary through rounding; a pole at 1 + 1e-4 doubles an error in 7 s, longer than
-the pass's motion, so it is still indistinguishable from an integrator over a pass."""
-
-
-@njit(cache=True)
-def physical_arx(a1: float, a2: float, b1: float, b2: float) -> bool:
-    """Whether the ARX(2, 2, 1) joint model [a1, a2, b1, b2] of e = theta_ref - theta is
-    physical: both roots of z^2 + a1 z + a2 within :data:`POLE_RADIUS` (the Schur-Cohn
-    conditions of the polynomial scaled by r: |a2| <= r^2, r^2 + a1 r + a2 >= 0,
-    r^2 - a1 r + a2 >= 0; Astrom and Wittenmark, "Computer-Controlled Systems", 3rd ed.,
-    Sec. 3.3, the Jury test) and the static gain (b1 + b2) / (1 + a1 + a2) of the prior's
-    sign, negative: a torque that pushes the joint forward lowers the error, so b1 + b2 < 0
-    (the denominator is >= 0 when the poles are within the unit circle)."""
-    r = POLE_RADIUS
-    r2 = r * r
-    return (abs(a2) <= r2 and r2 + a1 * r + a2 >= 0.0 and r2 - a1 * r + a2 >= 0.0
-            and b1 + b2 < 0.0)
 
 
 @njit(cache=True, error_model="numpy")
@@ -295,8 +272,8 @@ def _rls_correction_kernel(
     by :meth:`RLSCompensation.applied`. ``q`` is the filters' state (``BatchRLS.q``);
     ``lam`` (n_sim,), ``rho`` (n_sim,) and ``k_avail`` (n_sim, 3) are per simulation.
     ``updates`` (n_sim, 3) counts the updates kept; with ``physical``, an update after which
-    :func:`physical_arx` fails is undone (``q`` restored from ``q_prev``, (n_sim, 3, 5, 5))
-    and counted in ``rejected`` (n_sim, 3) instead."""
+    :func:`telehaptic_mj.control.rls.physical_arx` fails is undone (``q`` restored from
+    ``q_prev``, (n_sim, 3, 5, 5)) and counted in ``rejected`` (n_sim, 3) instead."""
     n_sim = error.shape[0]
     n = q.shape[2] - 1
     for a in range(n_sim):

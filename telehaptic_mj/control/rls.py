@@ -8,7 +8,9 @@ joints) at once, allocation-free, for the 1 kHz loop:
 * :class:`BatchRLS` — the estimator: its equations, the wind-up guard, update, prediction
   and loss;
 * :func:`rls_update_kernel` — its compiled step (the augmented matrix it updates), for
-  compiled callers.
+  compiled callers;
+* :func:`physical_arx` — whether an ARX(2, 2, 1) joint model is physical (stable, the
+  static gain of a joint's sign).
 
 All arrays are float64 with a leading batch axis: ``(n_sim, n_ch, ...)``.
 """
@@ -97,6 +99,29 @@ def rls_update_kernel(
                     for j in range(n):
                         qq[i, j] *= inv_lam
                 qq[n, n] *= lam_a
+
+
+POLE_RADIUS = 1.0 + 1e-4
+"""The largest pole modulus a physical joint model may have. The plant from torque to error
+is a damped double integrator, -1/(M s^2 + B s): poles at z = 1 and exp(-h B / M) < 1, none
+outside the unit circle. The margin above 1 lets the double integrator's own pole at 1 sit
+on the boundary through rounding; a pole at 1 + 1e-4 doubles an error in 7 s, longer than
+the pass's motion, so it is still indistinguishable from an integrator over a pass."""
+
+
+@njit(cache=True)
+def physical_arx(a1: float, a2: float, b1: float, b2: float) -> bool:
+    """Whether the ARX(2, 2, 1) joint model [a1, a2, b1, b2] of e = theta_ref - theta is
+    physical: both roots of z^2 + a1 z + a2 within :data:`POLE_RADIUS` (the Schur-Cohn
+    conditions of the polynomial scaled by r: |a2| <= r^2, r^2 + a1 r + a2 >= 0,
+    r^2 - a1 r + a2 >= 0; Astrom and Wittenmark, "Computer-Controlled Systems", 3rd ed.,
+    Sec. 3.3, the Jury test) and the static gain (b1 + b2) / (1 + a1 + a2) of the prior's
+    sign, negative: a torque that pushes the joint forward lowers the error, so b1 + b2 < 0
+    (the denominator is >= 0 when the poles are within the unit circle)."""
+    r = POLE_RADIUS
+    r2 = r * r
+    return (abs(a2) <= r2 and r2 + a1 * r + a2 >= 0.0 and r2 - a1 * r + a2 >= 0.0
+            and b1 + b2 < 0.0)
 
 
 def _check_positive_int(name: str, value: object) -> int:

@@ -10,7 +10,7 @@ from typing import Any
 import numpy as np
 
 from telehaptic_mj import __version__
-from telehaptic_mj.control.compensators import physical_arx
+from telehaptic_mj.control.rls import physical_arx
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
@@ -161,7 +161,7 @@ def estimator_dict(activity: dict[str, np.ndarray]) -> dict[str, Any]:
     joint: the updates kept and undone, trace(P) at the end and its largest, the largest
     move of each coefficient from the prior (a1, a2 absolute; b1, b2 over the prior's |b1|),
     the model at the end and whether it is physical
-    (:func:`telehaptic_mj.control.compensators.physical_arx`) with its largest pole modulus."""
+    (:func:`telehaptic_mj.control.rls.physical_arx`) with its largest pole modulus."""
     th0, th = activity["theta0"], activity["theta_end"]
     move = activity["move_max"]
     scale = np.abs(th0[..., 2])
