@@ -160,3 +160,19 @@ def test_compensated_controllers_stay_within_the_budget_and_stable_under_a_stiff
     assert result.failure is None and result.within_budget, result.rendered_stiffness_n_per_mm
     assert max(result.static_stiffness_n_per_mm.values()) < result.device_max_stiffness_n_per_mm
     assert result.stiff_hand is not None and result.stiff_hand.stable
+
+
+def test_a_2_n_push_along_y_saturates_the_command_and_the_probe_counts_it():
+    """The probe counts saturation on the command before the DAC, as a run does: the
+    applied torque is a whole number of 12-bit DAC counts, below the limit, so a count on
+    it can never fire. 2 N along +y is above the slave's 1.4 N continuous force: the
+    command sits at a joint's limit for most of the hold (ideal sensing gives 0.72)."""
+    config = case_config("2")
+    dirs = _unit_directions({"+y": (0.0, 1.0, 0.0)})
+    _, res = _pulsed_run(config, dirs, 2.0, 0.075, 0.5, 0.075, 0.3, 0.3)
+    limit = res.scene.slave.params.torque_limit_array
+    assert (np.abs(res.trace.tau_slave) < limit).all()  # the applied torque never reaches it
+    cmd_at_limit = (np.abs(res.trace.tau_slave_cmd) >= limit).any(axis=-1).mean()
+    result = probe_stiffness(config, {"+y": (0.0, 1.0, 0.0)}, force=2.0, stiff_hand=False)
+    assert result.saturated_fraction["+y"] == pytest.approx(cmd_at_limit, abs=1e-3)
+    assert result.max_saturated_fraction > 0.5

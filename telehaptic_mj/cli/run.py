@@ -48,6 +48,10 @@ cases:  1        free space (the trainer traces the curve's path in the air)
                  forgetting, an update that leaves a pole outside the unit circle or a
                  static gain of the wrong sign undone
 
+A probed case is also run with the stylus released (no hand; friction on and off): the
+JSON's 'released_stylus', and BUZZES RELEASED in the table when the tip then keeps moving
+by more than two encoder counts (a limit cycle a trainee letting go would feel).
+
 The JSON's 'estimator' of an RLS case says what its filters did, per seed and joint:
 updates kept and undone, trace(P), the largest move of each coefficient from the prior,
 and whether the final model is physical; the table sums the updates over the seeds.
@@ -231,6 +235,8 @@ def format_table(report: dict[str, Any]) -> str:
                 else "  SUSPECT (stderr says why)" if c["status"] == "suspect" else "")
         if c.get("chatter_free") is False:
             flag += "  CHATTERS"
+        if c.get("released_stylus_limit_cycle_free") is False:
+            flag += "  BUZZES RELEASED"
         k = c.get("rendered_stiffness_n_per_mm")
         kmax = None if not k else max(k.values())
         lines.append(

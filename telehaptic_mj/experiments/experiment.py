@@ -18,6 +18,7 @@ from telehaptic_mj.experiments.cases import CASES, case_config
 from telehaptic_mj.experiments.plausibility import check_run
 from telehaptic_mj.experiments.probe import ProbeResult
 from telehaptic_mj.experiments.probe_cache import cached_probe
+from telehaptic_mj.experiments.released import ReleasedResult, released_check
 from telehaptic_mj.world.curves import Curve
 
 # (after, before) pairs whose relative reductions the tables report: the thesis's, then
@@ -40,6 +41,9 @@ class CaseOutcome:
     summary: dict[str, Any]
     probe: ProbeResult | None = None
     """The case's controller probed for its rendered stiffness (free space, master held)."""
+    released: tuple[ReleasedResult, ReleasedResult] | None = None
+    """The case's controller with the stylus released, friction on and off
+    (:func:`telehaptic_mj.experiments.released.released_check`), when probed."""
     suspect: str | None = None
     """Why a run that did not fail is physically implausible
     (:mod:`telehaptic_mj.experiments.plausibility`), naming the seed when several ran; None: it is
@@ -86,7 +90,8 @@ def run_cases(
         cb = None if progress is None else (lambda i, n, k=key: progress(f"case {k}", i, n))
         result = simulate(config, cb, bounded=bounded)
         pr = cached_probe(config, stiff_hand=False) if probe else None
-        out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
+        rel = (released_check(config, True), released_check(config, False)) if probe else None
+        out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr, rel,
                                suspect_reason(result)))
     return out
 
@@ -222,6 +227,13 @@ def report_dict(
             cases[o.key]["rendered_stiffness_n_per_mm"] = p["rendered_stiffness_n_per_mm"]
             cases[o.key]["static_stiffness_n_per_mm"] = p["static_stiffness_n_per_mm"]
             cases[o.key]["within_stiffness_budget"] = p["within_budget"]
+            cases[o.key]["probe_saturated_fraction"] = p["max_saturated_fraction"]
+        if o.released is not None:
+            on, off = o.released
+            cases[o.key]["released_stylus"] = {"friction": on.to_dict(),
+                                               "no_friction": off.to_dict()}
+            cases[o.key]["released_stylus_limit_cycle_free"] = (
+                on.limit_cycle_free and off.limit_cycle_free)
     return {
         "telehaptic_mj": __version__,
         "status": ("failed" if any(o.failed for o in outcomes)

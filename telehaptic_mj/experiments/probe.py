@@ -26,6 +26,7 @@ from telehaptic_mj.devices.params import PHANTOM_15, DeviceParams
 from telehaptic_mj.engine.actors import Actors, build_actors
 from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import TelehapticLoop
+from telehaptic_mj.engine.metrics import saturated_fraction as metrics_saturated_fraction
 from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.hands import ProbeHandState, TrainerHand, probe_hand_kernel
@@ -53,9 +54,6 @@ after the pulse starts, that counts as no sustained oscillation (see
 LATE = 0.5
 """[s] After the stiff-hand pulse's end, when a passive coupling's transient has died out
 (its decay time is tens of ms): motion after that is the controller's own."""
-SATURATED = 1.0 - 1e-9
-"""A joint torque at or above this fraction of its limit is saturated (the controller
-clips exactly at the limit)."""
 
 
 def raised_cosine_pulse(
@@ -161,9 +159,11 @@ def _pulsed_run(
     rest: float,
     stiffness: float = 0.0,
     damping: float = 0.0,
+    friction: bool = True,
 ) -> tuple[Actors, RunResult]:
     """One batch, one simulation per row of ``dirs`` (n_dirs, 3): the master held, a pulse
-    of ``force`` [N] along each direction on the slave's tip."""
+    of ``force`` [N] along each direction on the slave's tip; ``friction`` False takes the
+    devices' joint friction out of the scene."""
     for name, v in (("force", force), ("rise", rise), ("hold", hold), ("fall", fall),
                     ("settle", settle), ("rest", rest)):
         if not np.isfinite(v) or v < 0:
@@ -172,6 +172,8 @@ def _pulsed_run(
         raise OptionError(f"probe rise and fall must be > 0 and settle >= {BASELINE} s")
     duration = settle + rise + hold + fall + rest
     actors = build_actors(probe_config(config, len(dirs), duration))
+    if not friction:
+        actors.scene.set_joint_friction(np.zeros(3), np.zeros(3))
     shape = raised_cosine_pulse(actors.n_steps, actors.h, settle, rise, hold, fall)
     push = force * shape[:, None, None] * dirs[None, :, :]
     actors.trainer = holding_trainer(actors)
@@ -180,10 +182,13 @@ def _pulsed_run(
 
 
 def saturated_fraction(result: RunResult) -> np.ndarray:
-    """Fraction of the steps in which any slave joint's torque is at its limit, (n_sim,)."""
+    """Fraction of the steps in which any slave joint's torque *command*, before the
+    saturation and the DAC's rounding, reaches its limit, (n_sim,): the applied torque is
+    a whole number of DAC counts, at most 0.99906 of the limit with 12 bits, so it never
+    reaches the limit itself (:func:`telehaptic_mj.engine.metrics.saturated_fraction`, as a
+    run counts it)."""
     limit = result.scene.slave.params.torque_limit_array
-    at_limit = np.abs(result.trace.tau_slave) >= SATURATED * limit
-    return at_limit.any(axis=-1).mean(axis=0)
+    return metrics_saturated_fraction(result.trace.tau_slave_cmd, limit)
 
 
 def fit_impedance(s: np.ndarray, f: np.ndarray, timestep: float) -> np.ndarray:
