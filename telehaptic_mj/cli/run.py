@@ -238,7 +238,10 @@ def format_table(report: dict[str, Any]) -> str:
         if c.get("released_stylus_limit_cycle_free") is False:
             flag += "  BUZZES RELEASED"
         k = c.get("rendered_stiffness_n_per_mm")
-        kmax = None if not k else max(k.values())
+        kmax = c.get("rendered_stiffness_max_n_per_mm", None if not k else max(k.values()))
+        if c.get("within_stiffness_budget") is False:
+            flag += "  OVER BUDGET"
+
         lines.append(
             f"{key:<7} {c['title']:<31} {_cell(joint[0], '7.3f', 1e3)}"
             f" {_cell(joint[1], '7.3f', 1e3)}"

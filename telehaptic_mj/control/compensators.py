@@ -216,6 +216,12 @@ class RLSSettings:
     noise_sd: float = 4e-5
     """[rad] The equation error's noise that :attr:`start_sd` is relative to: the slave's
     encoder rounding, one count (1.4e-4 / 1.8e-4 rad) over sqrt(12)."""
+    tip_budget: bool = False
+    """Cap the correction by the tip stiffness matrix along the path: the correction's
+    stiffness per joint is the largest share of budget * K_max L_j^2 - Kp_j for which
+    coupling and correction render at most budget * K_max in every direction at every
+    pose of the path (:func:`telehaptic_mj.control.budget.tip_capped_extra`). False: the
+    per-joint cap alone, which the Jacobian's cross-coupling exceeds off-axis."""
     physical: bool = False
     """Undo an update after which a joint's model is not physical (a pole outside
     :data:`telehaptic_mj.control.rls.POLE_RADIUS` or a static gain of the wrong sign:

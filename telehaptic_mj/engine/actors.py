@@ -20,6 +20,7 @@ from typing import NamedTuple, Protocol
 import mujoco
 import numpy as np
 
+from telehaptic_mj.control.budget import tip_capped_extra
 from telehaptic_mj.control.compensators import COMPENSATORS, RLSCompensation, joint_arx_prior
 from telehaptic_mj.control.coupling import SlaveController
 from telehaptic_mj.control.sensing import (
@@ -111,6 +112,14 @@ class Actors:
         prior = joint_arx_prior(np.diag(m_total), self.h)
         return np.broadcast_to(prior, (self.n_sim, 3, 4))
 
+    def path_jacobians(self, n: int = 200) -> np.ndarray:
+        """The slave's tip Jacobians (n, 3, 3) [m/rad] at ``n`` poses equally spaced along
+        the run's path (its ride line), where the stiffness budget must hold."""
+        path = self.config.curve if self.config.curve is not None else self.config.path_curve
+        pts = path.ride_point_at(np.linspace(0.0, path.length, n), TIP_RADIUS)
+        p = self.scene.slave.params
+        return closedform.jac_tip(p, closedform.ik(p, pts))
+
     def make_controller(self) -> SlaveController:
         """A fresh slave controller and compensator (filters at their prior, empty
         histories)."""
@@ -121,6 +130,11 @@ class Actors:
             lever2 = levers(slave) ** 2
             k_avail = np.array([r.rls.budget * slave.max_stiffness * lever2
                                 - np.asarray(r.gains.kp) for r in self.rows])
+            if c.rls.tip_budget:
+                jac = self.path_jacobians()
+                k_avail = np.array([
+                    tip_capped_extra(jac, r.gains.kp, k, r.rls.budget * slave.max_stiffness)
+                    for r, k in zip(self.rows, k_avail, strict=True)])
             comp = RLSCompensation(
                 self.n_sim, c.rls, self.rls_prior(), k_avail=k_avail,
                 dead_zone=c.rls.dead_zone * encoder_quantum(slave, self.profiles[1]),

@@ -57,12 +57,14 @@ BEST_PD = CouplingGains(kp=(77.38, 77.38, 48.38), kd=(2.4, 2.4, 1.8))
 """The best fixed-gain PD coupling within the device's stiffness budget on case 2's task,
 as ``scripts/tune_pd.py`` finds it (it prints the sweep)."""
 
-GUARDED = (("start_sd", (0.02, 0.5)), ("lam", 1.0), ("p_max", None), ("physical", True))
+GUARDED = (("start_sd", (0.02, 0.5)), ("lam", 1.0), ("p_max", None), ("physical", True),
+           ("tip_budget", True))
 """Case 3g's estimator: P(0) from the prior's spread (a1, a2 within 0.02, b within 50 %:
 the trainee's hand is 0.25-1.5 kg where the prior assumes 0.554), no forgetting (the joint
 and the hand do not change within a session, and without forgetting P only shrinks, so it
-cannot wind up), and every update that would leave the model unphysical undone
-(:attr:`telehaptic_mj.control.compensators.RLSSettings.physical`)."""
+cannot wind up), every update that would leave the model unphysical undone
+(:attr:`telehaptic_mj.control.compensators.RLSSettings.physical`), and the correction capped
+by the tip stiffness matrix along the path (``tip_budget``)."""
 
 CASES: dict[str, Case] = {
     "1": Case("1", "free space", "none", "none"),

@@ -11,12 +11,14 @@ import numpy as np
 
 from telehaptic_mj import __version__
 from telehaptic_mj.control.rls import physical_arx
+from telehaptic_mj.devices.params import PHANTOM_15
+from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.experiments.cases import CASES, case_config
 from telehaptic_mj.experiments.plausibility import check_run
-from telehaptic_mj.experiments.probe import ProbeResult
+from telehaptic_mj.experiments.probe import ProbeResult, stiffest_push
 from telehaptic_mj.experiments.probe_cache import cached_probe
 from telehaptic_mj.experiments.released import ReleasedResult, released_check
 from telehaptic_mj.world.curves import Curve
@@ -28,6 +30,8 @@ REDUCTIONS = (
     ("3ff", "2"), ("3pd", "2"), ("3frozen", "2"), ("3w0", "2"),
     ("3", "3ff"), ("3", "3pd"), ("3", "3frozen"), ("3", "3w0"),
 )
+DEVICE_BUDGET_N_PER_MM = 1e-3 * PHANTOM_15.max_stiffness
+"""The slave's stable stiffness [N/mm] every direction at every pose must stay under."""
 CHATTER_SATURATION = 0.01
 """A chatter-free run saturates in under this fraction of its steps ..."""
 CHATTER_TORQUE_STEP = 2.0
@@ -41,6 +45,9 @@ class CaseOutcome:
     summary: dict[str, Any]
     probe: ProbeResult | None = None
     """The case's controller probed for its rendered stiffness (free space, master held)."""
+    stiffest: dict[str, Any] | None = None
+    """The probe along the stiffest direction at the start pose, a pulse and a slow ramp,
+    and the closed form along the path (:func:`stiffest_probe`), when probed."""
     released: tuple[ReleasedResult, ReleasedResult] | None = None
     """The case's controller with the stylus released, friction on and off
     (:func:`telehaptic_mj.experiments.released.released_check`), when probed."""
@@ -91,9 +98,38 @@ def run_cases(
         result = simulate(config, cb, bounded=bounded)
         pr = cached_probe(config, stiff_hand=False) if probe else None
         rel = (released_check(config, True), released_check(config, False)) if probe else None
-        out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr, rel,
+        out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
+                               stiffest_probe(config) if probe else None, rel,
                                suspect_reason(result)))
     return out
+
+
+SLOW_RAMP = 2.0
+"""[s] The slow ramp's rise: a quasi-static push, which shows integral action and the
+hold's stiffness without the closed loop's lag."""
+
+
+def stiffest_probe(config: RunConfig) -> dict[str, Any]:
+    """The stiffness along the stiffest direction of the controller's tip stiffness matrix
+    at the start pose (:func:`telehaptic_mj.experiments.probe.stiffest_push`): a 1 N pulse
+    (the probe's default) and a slow ramp of :data:`SLOW_RAMP`, fitted and static [N/mm],
+    beside the closed form there and its largest over the path (both cached as the
+    probe is)."""
+    d, k_start, k_path = stiffest_push(config)
+    push = {"stiffest": tuple(float(v) for v in d)}
+    pulse = cached_probe(config, directions=push, stiff_hand=False)
+    ramp = cached_probe(config, directions=push, rise=SLOW_RAMP, stiff_hand=False)
+    return {
+        "direction": list(push["stiffest"]),
+        "pulse_fit_n_per_mm": pulse.rendered_stiffness_n_per_mm["stiffest"],
+        "pulse_static_n_per_mm": pulse.static_stiffness_n_per_mm["stiffest"],
+        "ramp_fit_n_per_mm": ramp.rendered_stiffness_n_per_mm["stiffest"],
+        "ramp_static_n_per_mm": ramp.static_stiffness_n_per_mm["stiffest"],
+        "ramp_hold_drift": ramp.hold_drift["stiffest"],
+        "closed_form_start_n_per_mm": 1e-3 * k_start,
+        "closed_form_path_max_n_per_mm": 1e-3 * k_path,
+        "saturated_fraction": max(pulse.max_saturated_fraction, ramp.max_saturated_fraction),
+    }
 
 
 def _mean(values: list[float | None] | None) -> float | None:
@@ -228,6 +264,16 @@ def report_dict(
             cases[o.key]["static_stiffness_n_per_mm"] = p["static_stiffness_n_per_mm"]
             cases[o.key]["within_stiffness_budget"] = p["within_budget"]
             cases[o.key]["probe_saturated_fraction"] = p["max_saturated_fraction"]
+        if o.stiffest is not None:
+            st = o.stiffest
+            measured = [*cases[o.key].get("rendered_stiffness_n_per_mm", {}).values(),
+                        st["pulse_fit_n_per_mm"], st["ramp_fit_n_per_mm"],
+                        st["ramp_static_n_per_mm"]]
+            worst = max(measured + [st["closed_form_path_max_n_per_mm"]])
+            cases[o.key]["stiffest_direction_probe"] = st
+            cases[o.key]["rendered_stiffness_max_n_per_mm"] = max(measured)
+            # Within the budget: every push measured and the closed form at every pose.
+            cases[o.key]["within_stiffness_budget"] = bool(worst < DEVICE_BUDGET_N_PER_MM)
         if o.released is not None:
             on, off = o.released
             cases[o.key]["released_stylus"] = {"friction": on.to_dict(),

@@ -20,6 +20,7 @@ from typing import Any
 
 import numpy as np
 
+from telehaptic_mj.control.budget import largest_tip_stiffness
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import PHANTOM_15, DeviceParams
@@ -526,3 +527,29 @@ def closed_form_stiffness(
     dirs = _unit_directions(directions)
     k = 1.0 / np.einsum("dc,ce,de->d", dirs, compliance, dirs)
     return _per_direction(list(directions), k)
+
+
+def joint_stiffness(config: RunConfig) -> np.ndarray:
+    """The joint stiffness the slave's controller renders quasi-statically [N m/rad], (3,):
+    the coupling's Kp, plus the RLS correction's capped gain k_avail when it has one (its
+    one-step-ahead correction at the cap is a spring of k_avail on the error, as the probe
+    measures: :class:`telehaptic_mj.control.compensators.RLSCompensation`)."""
+    actors = build_actors(dataclasses.replace(probe_config(config, 1, 0.01), seeds=(0,)))
+    comp = actors.make_controller().compensator
+    k = np.asarray(config.gains.kp, dtype=float)
+    extra = getattr(comp, "k_avail", None)
+    return k if extra is None else k + np.where(np.isfinite(extra[0]), extra[0], 0.0)
+
+
+def stiffest_push(config: RunConfig) -> tuple[np.ndarray, float, float]:
+    """(d (3,), k_start [N/m], k_path [N/m]): the direction of the largest eigenvalue of the
+    tip stiffness matrix of :func:`joint_stiffness` at the probe's start pose, that
+    eigenvalue, and the largest over the whole path (200 poses,
+    :meth:`telehaptic_mj.engine.actors.Actors.path_jacobians`), in closed form."""
+    actors = build_actors(dataclasses.replace(probe_config(config, 1, 0.01), seeds=(0,)))
+    k = joint_stiffness(config)
+    p = actors.scene.slave.params
+    jac0 = closedform.jac_tip(p, closedform.ik(p, actors.start))
+    k0, d = largest_tip_stiffness(jac0, k)
+    k_path, _ = largest_tip_stiffness(actors.path_jacobians(), k)
+    return d, float(k0), float(k_path.max())
