@@ -164,3 +164,61 @@ def test_run_exits_3_on_a_suspect_run_and_still_writes_its_json(
     doc = json.loads(out.read_text())
     assert doc["status"] == "suspect" and doc["cases"]["3"]["status"] == "suspect"
     assert "exceeds" in doc["cases"]["3"]["suspect"]
+
+
+def _too_fast_curve(path: Path) -> Path:
+    """The zig-zag that y = 0.02 sin(2 pi x / 0.01) becomes sampled every 2.5 mm of x over
+    [-60, 60] mm: 20 mm up and down every 2.5 mm, a 974 mm path in a 120 mm box (written
+    here, not by ``telehaptic curve``, which may refuse the formula)."""
+    x = np.linspace(-0.06, 0.06, 49)
+    y = 0.02 * np.sin(2 * np.pi * x / 0.01)
+    data = {"name": "too_fast", "description": "a zig-zag faster than the task allows",
+            "primitive": "sphere", "count": 237, "size": {"radius": 0.004},
+            "touch_normal": [0.0, 0.0, 1.0],
+            "path": [[float(a), float(b), -0.008] for a, b in zip(x, y, strict=True)]}
+    path.write_text(json.dumps(data))
+    return path
+
+
+def test_run_case_3_alone_on_a_too_fast_curve_exits_3_suspect_with_the_reason(
+    tmp_path: Path, capsys
+) -> None:
+    """Measured: 13.7 mm RMS tip error (40 mm largest), the command saturated 46 % of the
+    steps. Judged on its own: case 2's chatter reference is run for it."""
+    curve = _too_fast_curve(tmp_path / "fast.json")
+    out = tmp_path / "r.json"
+    rc = _call(["run", "--case", "3", "--curve", str(curve), "--no-probe", "--quiet",
+                "--json", str(out)])
+    err = capsys.readouterr().err
+    assert rc == 3
+    assert "case 3: suspect" in err and "primitive" in err
+    case = json.loads(out.read_text())["cases"]["3"]
+    assert case["status"] == "suspect" and "not on the curve" in case["suspect"]
+    assert case["chatter_free"] is False  # no case 2 in the run, its reference was run
+
+
+def test_an_rms_error_beyond_the_primitive_and_a_saturated_run_are_suspect() -> None:
+    p = DEVICES["phantom15"]
+    n = 800
+    tips = np.repeat(fk(p, np.zeros(3))[None, None, :], 3, axis=0).repeat(n, axis=1)
+    err = np.full((3, n), 0.001)
+    err[1] = 0.006  # 6 mm RMS on a 4 mm sphere
+    sat = np.array([0.0, 0.0, 0.5])
+    box = P.workspace_box(p)
+    why = P.suspect_reasons(err, tips, DT, 0.1, box, saturated=sat, feature=0.004)
+    assert why[0] is None
+    assert why[1] is not None and "6 mm" in why[1] and "4 mm" in why[1]
+    assert why[2] is not None and "50 %" in why[2]
+    # At the threshold, not beyond it: not suspect.
+    edge = P.suspect_reasons(err[:1], tips[:1], DT, 0.1, box,
+                             saturated=np.array([P.SUSPECT_SATURATION]), feature=0.004)
+    assert edge == [None]
+
+
+def test_the_chatter_verdict_of_a_case_run_alone_needs_no_case_2() -> None:
+    alone = experiment.run_cases(("3pd",), duration=3.0, seeds=(0,))
+    verdict = experiment.chatter(alone)
+    assert verdict["3pd"] is not None
+    with_2 = experiment.run_cases(("2", "3pd"), duration=3.0, seeds=(0,))
+    assert experiment.chatter(with_2)["3pd"] == verdict["3pd"]
+    assert alone[0].reference_torque_step == with_2[0].summary["rms_torque_step_n_m"]

@@ -63,8 +63,11 @@ at each turn); a shorter one stops part-way along the curve.
 
 A run that stays finite but is physically implausible is marked "suspect" (the JSON's
 "status" and "suspect" fields; a line on stderr says why): the slave's tip leaves the
-device's workspace, the tip error exceeds the span of the curve's path, or the tip error
-sits in a sustained limit cycle (telehaptic_mj.experiments.plausibility).
+device's workspace, the tip error exceeds the span of the curve's path, the tip error
+sits in a sustained limit cycle, the RMS tip error exceeds the curve's primitive (the
+slave is not on the curve), or the torque command is at its limit in more than a third of
+the steps (telehaptic_mj.experiments.plausibility). Each case's chatter verdict stands on
+its own: without case 2 in the run, case 2 is run on the same curve and seeds for it.
 
 --link udp runs the case over the networked link instead: the master and the slave as two
 processes over loopback UDP, as `telehaptic link run` (the options under "networked link").

@@ -51,6 +51,9 @@ class CaseOutcome:
     released: tuple[ReleasedResult, ReleasedResult] | None = None
     """The case's controller with the stylus released, friction on and off
     (:func:`telehaptic_mj.experiments.released.released_check`), when probed."""
+    reference_torque_step: float | None = None
+    """Case 2's RMS torque step [N m] on this curve and these seeds, run for this case's
+    chatter verdict when case 2 is not among the cases run (None: it is, or not needed)."""
     suspect: str | None = None
     """Why a run that did not fail is physically implausible
     (:mod:`telehaptic_mj.experiments.plausibility`), naming the seed when several ran; None: it is
@@ -100,7 +103,14 @@ def run_cases(
         rel = (released_check(config, True), released_check(config, False)) if probe else None
         out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
                                stiffest_probe(config) if probe else None, rel,
-                               suspect_reason(result)))
+                               suspect=suspect_reason(result)))
+    if out and "2" not in keys:
+        # Each run's chatter verdict on its own: case 2's reference for this curve, these
+        # seeds and settings, run here since it was not asked for.
+        ref = simulate(case_config("2", curves, **overrides), None, bounded=bounded)
+        step = summarize(case_metrics(ref))["rms_torque_step_n_m"]
+        for o in out:
+            o.reference_torque_step = step
     return out
 
 
@@ -163,17 +173,20 @@ def reductions(outcomes: Sequence[CaseOutcome]) -> dict[str, dict[str, float]]:
 def chatter(outcomes: Sequence[CaseOutcome]) -> dict[str, bool | None]:
     """Per case, whether it is chatter-free: saturated in under
     :data:`CHATTER_SATURATION` of its steps, its RMS step-to-step torque change at most
-    :data:`CHATTER_TORQUE_STEP` times case 2's, and no limit cycle (None without case 2)."""
+    :data:`CHATTER_TORQUE_STEP` times case 2's (in the same run, else the reference
+    :func:`run_cases` ran for it), and no limit cycle (None without either)."""
     by_key = {o.key: o.summary for o in outcomes}
-    ref = by_key.get("2")
+    case2 = by_key.get("2")
     out: dict[str, bool | None] = {}
-    for key, m in by_key.items():
-        if ref is None or ref["rms_torque_step_n_m"] is None or m["rms_torque_step_n_m"] is None:
-            out[key] = None
+    for o in outcomes:
+        m = o.summary
+        ref = case2["rms_torque_step_n_m"] if case2 is not None else o.reference_torque_step
+        if ref is None or m["rms_torque_step_n_m"] is None:
+            out[o.key] = None
             continue
-        out[key] = bool(
+        out[o.key] = bool(
             m["saturated_fraction"] < CHATTER_SATURATION
-            and m["rms_torque_step_n_m"] <= CHATTER_TORQUE_STEP * ref["rms_torque_step_n_m"]
+            and m["rms_torque_step_n_m"] <= CHATTER_TORQUE_STEP * ref
             and m["limit_cycle_s"] is None
         )
     return out

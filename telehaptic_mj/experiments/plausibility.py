@@ -26,7 +26,13 @@ training session is judged here, after the run:
    (after it first turns negative, its autocorrelation peaks at :data:`CYCLE_PERIODICITY`
    or more at some lag within :data:`CYCLE_PERIODS`). The trainee's pushes (seeded,
    one-off, 0.6 s smooth bumps) are not periodic, and a transient that rings down decays;
-   neither is flagged.
+   neither is flagged;
+4. **off the curve**: the RMS tip error exceeds the size of the curve's primitive (a
+   sphere's radius, a torus's ring radius): the slave is not on the curve the master
+   traces, and the trainee does not feel it;
+5. **saturated**: a slave joint's torque command sits at its limit in more than
+   :data:`SUSPECT_SATURATION` of the steps: the task asks more than the device's
+   continuous torque, and the run's numbers describe the saturation, not the controller.
 """
 
 from __future__ import annotations
@@ -34,6 +40,8 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+
+from telehaptic_mj.engine.metrics import saturated_fraction
 
 WORKSPACE_MARGIN = 0.005
 """[m] Slack beyond the reachable box before a tip counts as outside it (the joint limits
@@ -61,6 +69,12 @@ CYCLE_PERIODICITY = 0.5
 CYCLE_PERIODS = (0.004, 0.5)
 """[s] Periods searched for: from 250 Hz (a few steps, a chattering servo) to 2 Hz (what
 the moving mean leaves of slower motion)."""
+
+SUSPECT_SATURATION = 1.0 / 3.0
+"""A run whose torque command is at a joint's limit in more than this fraction of its
+steps is suspect (a third: the device spends more of the task saturated than a training
+session can; a chattering but working compensator, like the contact feed-forward at about
+a fifth, stays a finding of its own, flagged by the chatter verdict)."""
 
 
 def _moving_mean(x: np.ndarray, n: int) -> np.ndarray:
@@ -126,6 +140,8 @@ def suspect_reasons(
     dt: float,
     error_limit: float,
     box: tuple[np.ndarray, np.ndarray],
+    saturated: np.ndarray | None = None,
+    feature: float | None = None,
 ) -> list[str | None]:
     """Per simulation, why the run is suspect (the first reason found), or None.
 
@@ -134,7 +150,9 @@ def suspect_reasons(
     series' sample interval (1 ms, or longer for a decimated series: the workspace and
     error checks then see only the samples kept, the limit cycle needs ``dt`` well under
     its shortest period, :data:`CYCLE_PERIODS`); ``error_limit`` [m] (:func:`error_bound`);
-    ``box`` (low (3,), high (3,)) [m] (:func:`workspace_box`).
+    ``box`` (low (3,), high (3,)) [m] (:func:`workspace_box`); ``saturated`` (n_sim,) [1]:
+    the fraction of steps with a torque command at its limit (None: not judged);
+    ``feature`` [m]: the size of the curve's primitive (None: not judged).
     """
     tip_error = np.asarray(tip_error, dtype=float)
     tip_slave = np.asarray(tip_slave, dtype=float)
@@ -156,7 +174,19 @@ def suspect_reasons(
                       f"{1e3 * error_limit:.4g} mm, the span of the curve's path: the slave "
                       "is not following the master")
             continue
-        out[s] = cycles[s]
+        if cycles[s] is not None:
+            out[s] = cycles[s]
+            continue
+        rms = float(np.sqrt(np.mean(tip_error[s] ** 2)))
+        if feature is not None and rms > feature:
+            out[s] = (f"RMS tip error {1e3 * rms:.4g} mm exceeds the curve's primitive "
+                      f"({1e3 * feature:.4g} mm): the slave is not on the curve the master "
+                      "traces")
+            continue
+        if saturated is not None and saturated[s] > SUSPECT_SATURATION:
+            out[s] = (f"the torque command is at a joint's limit in {100 * saturated[s]:.3g} % "
+                      f"of the steps (more than {100 * SUSPECT_SATURATION:.3g} %): the task asks "
+                      "more than the device's continuous torque")
     return out
 
 
@@ -187,13 +217,24 @@ def check_run(result: Any) -> list[str | None]:
     n = tr.steps_done
     curve = result.config.curve if result.config.curve is not None else result.config.path_curve
     err = np.linalg.norm(tr.tip_master[:n] - tr.tip_slave[:n], axis=-1).T
+    limit = result.scene.slave.params.torque_limit_array
+    saturated = saturated_fraction(tr.tau_slave_cmd[:n], limit)
     return suspect_reasons(
         err,
         tr.tip_slave[:n].transpose(1, 0, 2),
         float(result.scene.model.opt.timestep) * tr.every,
         error_bound(curve),
         _box(result.scene.slave.params),
+        saturated=saturated,
+        feature=primitive_size(curve),
     )
+
+
+def primitive_size(curve: Any) -> float:
+    """[m] The size of a curve's primitive: a sphere's radius, a torus's ring (major)
+    radius."""
+    size = curve.size
+    return float(size.get("radius", size.get("major_radius", MIN_ERROR_BOUND)))
 
 
 _BOXES: dict[Any, tuple[np.ndarray, np.ndarray]] = {}
