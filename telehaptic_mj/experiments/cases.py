@@ -22,6 +22,7 @@ traces the given curve's path in the air.
 from __future__ import annotations
 
 import dataclasses
+import json
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -30,7 +31,7 @@ import numpy as np
 
 from telehaptic_mj.control.coupling import CouplingGains
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
-from telehaptic_mj.devices.params import PHANTOM_15
+from telehaptic_mj.devices.params import PHANTOM_15, asset_path
 from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.errors import CurveFileError, OptionError
 from telehaptic_mj.world.curve_files import builtin_curve, curve_from_dict
@@ -54,8 +55,35 @@ class Case:
 
 
 BEST_PD = CouplingGains(kp=(77.38, 77.38, 48.38), kd=(2.4, 2.4, 1.8))
-"""The best fixed-gain PD coupling within the device's stiffness budget on case 2's task,
-as ``scripts/tune_pd.py`` finds it (it prints the sweep)."""
+"""Case 3pd's PD, the corner of an earlier per-joint grid: Kp = 0.9 K_max L_j^2, Kd twice
+the default. Its tip stiffness exceeds 1.86 N/mm off-axis (the closed form's largest
+eigenvalue at the start pose) and its stylus buzzes when released: kept as the earlier
+baseline; case 3pf is the searched one (:data:`FRONT_PD`)."""
+PD_FRONT_FILE = asset_path("pd_front.json")
+"""The PD search's result (:mod:`telehaptic_mj.experiments.pd_search`; written by
+``python scripts/tune_pd.py``)."""
+
+
+def load_pd_front() -> dict[str, Any] | None:
+    """The stored PD search (every candidate, the front's indices and its lowest-error
+    member), or None when :data:`PD_FRONT_FILE` is not there."""
+    if not PD_FRONT_FILE.exists():
+        return None
+    return json.loads(PD_FRONT_FILE.read_text())
+
+
+def front_best_gains(front: dict[str, Any] | None) -> CouplingGains | None:
+    """The lowest-error gains on the PD front, or None."""
+    if front is None or front.get("best") is None:
+        return None
+    p = front["points"][front["best"]]
+    return CouplingGains(kp=tuple(p["kp"]), kd=tuple(p["kd"]))
+
+
+PD_FRONT = load_pd_front()
+FRONT_PD = front_best_gains(PD_FRONT)
+"""Case 3pf's PD: the lowest RMS tip error on the searched front, within the budget in every
+direction along the path, its stylus at rest when released (None before the search ran)."""
 
 GUARDED = (("start_sd", (0.02, 0.5)), ("lam", 1.0), ("p_max", None), ("physical", True),
            ("tip_budget", True))
@@ -85,9 +113,12 @@ CASES: dict[str, Case] = {
                    rls=(("budget", 0.9 - FieldParams().stiffness / PHANTOM_15.max_stiffness),),
                    field=FieldParams()),
 }
+if FRONT_PD is not None:
+    CASES["3pf"] = Case("3pf", "spheres, best PD on the front", "spheres", "none",
+                        gains=FRONT_PD)
 BASELINES = ("3ff", "3pd", "3frozen", "3w0")
 """The non-adaptive (and thesis-literal) comparisons run beside case 3."""
-EXTENSIONS = ("3field", "3g")
+EXTENSIONS = ("3field", "3g", "3pf")
 """Cases beyond the thesis's four and their baselines."""
 THESIS_CASES = tuple(k for k in CASES if k not in BASELINES + EXTENSIONS)
 """The thesis's four cases."""

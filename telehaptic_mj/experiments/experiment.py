@@ -16,7 +16,7 @@ from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
-from telehaptic_mj.experiments.cases import CASES, case_config
+from telehaptic_mj.experiments.cases import CASES, DEFAULT_CURVES, PD_FRONT, case_config
 from telehaptic_mj.experiments.plausibility import check_run
 from telehaptic_mj.experiments.probe import ProbeResult, stiffest_push
 from telehaptic_mj.experiments.probe_cache import cached_probe
@@ -140,6 +140,36 @@ def stiffest_probe(config: RunConfig) -> dict[str, Any]:
         "closed_form_path_max_n_per_mm": 1e-3 * k_path,
         "saturated_fraction": max(pulse.max_saturated_fraction, ramp.max_saturated_fraction),
     }
+
+
+def against_front(summary: dict[str, Any], k_worst: float, config: RunConfig) -> dict[str, Any]:
+    """A case against the PD front (:data:`telehaptic_mj.experiments.cases.PD_FRONT`): the
+    front's points that are no worse on RMS tip error [mm], RMS torque step [N m] and
+    worst-direction stiffness along the path [N/mm] (``k_worst``, closed form) and better
+    on one, and whether the run is the front's task (the thesis's cubic, 12 s, speed 1,
+    seeds 0-2), on which alone the comparison is like for like."""
+    me = {"rms_tip_error_mm": summary["rms_tip_error_mm"],
+          "rms_torque_step_n_m": summary["rms_torque_step_n_m"],
+          "worst_direction_stiffness_n_per_mm": k_worst}
+    points = [PD_FRONT["points"][i] for i in PD_FRONT["front"]]
+    better = [i for i, p in zip(PD_FRONT["front"], points, strict=True) if dominates(p, me)]
+    curve = config.curve if config.curve is not None else config.path_curve
+    same = (curve.name == DEFAULT_CURVES[0] and config.duration == 12.0 and config.speed == 1.0
+            and tuple(config.seeds) == (0, 1, 2))
+    best_tip = min((p["rms_tip_error_mm"] for p in points), default=None)
+    return {"dominated_by": better, "dominated": bool(better), "front_best_tip_mm": best_tip,
+            "same_task": same, **me}
+
+
+def dominates(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether ``a`` is no worse than ``b`` on every objective of the PD front and better
+    on one (:data:`PD_OBJECTIVES`)."""
+    no_worse = all(a[k] <= b[k] for k in PD_OBJECTIVES)
+    return no_worse and any(a[k] < b[k] for k in PD_OBJECTIVES)
+
+
+PD_OBJECTIVES = ("rms_tip_error_mm", "rms_torque_step_n_m", "worst_direction_stiffness_n_per_mm")
+"""What the PD front minimises."""
 
 
 def _mean(values: list[float | None] | None) -> float | None:
@@ -287,14 +317,24 @@ def report_dict(
             cases[o.key]["rendered_stiffness_max_n_per_mm"] = max(measured)
             # Within the budget: every push measured and the closed form at every pose.
             cases[o.key]["within_stiffness_budget"] = bool(worst < DEVICE_BUDGET_N_PER_MM)
+            if PD_FRONT is not None:
+                cases[o.key]["against_pd_front"] = against_front(
+                    o.summary, st["closed_form_path_max_n_per_mm"], r.config)
         if o.released is not None:
             on, off = o.released
             cases[o.key]["released_stylus"] = {"friction": on.to_dict(),
                                                "no_friction": off.to_dict()}
             cases[o.key]["released_stylus_limit_cycle_free"] = (
                 on.limit_cycle_free and off.limit_cycle_free)
+    front = None if PD_FRONT is None else {
+        "command": PD_FRONT["command"], "task": PD_FRONT["task"],
+        "front": [PD_FRONT["points"][i] for i in PD_FRONT["front"]],
+        "best": None if PD_FRONT["best"] is None else PD_FRONT["points"][PD_FRONT["best"]],
+        "candidates": len(PD_FRONT["points"]),
+        "feasible": sum(p["feasible"] for p in PD_FRONT["points"])}
     return {
         "telehaptic_mj": __version__,
+        "pd_front": front,
         "status": ("failed" if any(o.failed for o in outcomes)
                    else "suspect" if any(o.suspect for o in outcomes) else "ok"),
         "settings": _settings(outcomes[0]) if outcomes else {},
