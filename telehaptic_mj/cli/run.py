@@ -41,12 +41,15 @@ cases:  1        free space (the trainer traces the curve's path in the air)
                  updates can leave a model that is not physical (the JSON's 'estimator')
         4        as 3 inside the tube of tori on the same path
         3ff      baseline: feed-forward of the rendered contact torque
-        3pd      baseline: the best fixed-gain PD coupling within the stiffness budget
+        3pd      baseline: a PD at 0.9 K_max L^2 per joint (over the budget off-axis)
         3frozen  baseline: case 3's compensator with its model frozen at the prior
         3w0      baseline: the thesis-literal RLS filter started from w(0) = 0
         3g       case 3's filters kept physical: P(0) from the prior's spread, no
                  forgetting, an update that leaves a pole outside the unit circle or a
-                 static gain of the wrong sign undone
+                 static gain of the wrong sign undone; the correction capped so that
+                 the tip stiffness stays within the budget in every direction
+        3pf      the lowest-error PD on the searched Pareto front (scripts/tune_pd.py;
+                 the JSON's 'pd_front'), within the budget in every direction
 
 A probed case is also run with the stylus released (no hand; friction on and off): the
 JSON's 'released_stylus', and BUZZES RELEASED in the table when the tip then keeps moving

@@ -36,8 +36,10 @@ from telehaptic_mj.experiments.cases import PD_FRONT_FILE, case_config
 from telehaptic_mj.experiments.experiment import dominates
 from telehaptic_mj.experiments.released import released_check
 
-KP_SHARES = (0.6, 0.75, 0.9, 1.0)
-"""Kp as shares of :func:`tip_feasible_stiffness`."""
+KP_SHARES = (0.6, 0.75, 0.9, 0.97)
+"""Kp as shares of :func:`tip_feasible_stiffness`; the largest below 1 leaves the measured
+stiffness room above the closed form (a PD's measured F/s along the stiffest direction
+reads about 1 % above it: the realistic chain's quantisation and friction)."""
 KD_SCALES = (1.0, 1.5, 2.0, 3.0)
 """Kd as multiples of the default coupling's."""
 SEEDS = (0, 1, 2)
