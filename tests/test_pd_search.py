@@ -12,9 +12,11 @@ from telehaptic_mj.control.budget import largest_tip_stiffness
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import PHANTOM_15
-from telehaptic_mj.experiments.cases import CASES, FRONT_PD, PD_FRONT
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.engine.metrics import case_metrics
+from telehaptic_mj.experiments.cases import CASES, FRONT_PD, PD_FRONT, case_config
 from telehaptic_mj.experiments.experiment import PD_OBJECTIVES
-from telehaptic_mj.experiments.pd_search import pareto, tip_feasible_stiffness
+from telehaptic_mj.experiments.pd_search import SEEDS, pareto, tip_feasible_stiffness
 from telehaptic_mj.world.curve_files import builtin_curve
 
 pytestmark = pytest.mark.skipif(PD_FRONT is None, reason="assets/pd_front.json not written")
@@ -65,3 +67,34 @@ def test_case_3pf_runs_the_fronts_lowest_error_gains() -> None:
     assert best["rms_tip_error_mm"] == min(front_tips)
     assert CASES["3pf"].gains == FRONT_PD
     assert tuple(FRONT_PD.kp) == tuple(best["kp"]) and tuple(FRONT_PD.kd) == tuple(best["kd"])
+
+
+@pytest.fixture(scope="module")
+def on_the_task() -> dict:
+    """Cases 3pf and 3g on the front's task (the thesis's cubic, 12 s, seeds 0-2)."""
+    return {key: case_metrics(simulate(case_config(key, seeds=SEEDS))) for key in ("3pf", "3g")}
+
+
+def test_the_stored_front_is_current(on_the_task) -> None:
+    """3pf reruns the front's best point: the stored figures are this code's (a stale
+    assets/pd_front.json fails here; rerun python scripts/tune_pd.py)."""
+    best = PD_FRONT["points"][PD_FRONT["best"]]
+    m = on_the_task["3pf"]
+    assert float(np.mean(m["rms_tip_error_mm"])) == pytest.approx(best["rms_tip_error_mm"],
+                                                                  rel=1e-9)
+    assert float(np.mean(m["rms_torque_step_n_m"])) == pytest.approx(
+        best["rms_torque_step_n_m"], rel=1e-9)
+
+
+def test_at_the_same_stiffness_the_guarded_rls_does_no_better_than_the_pd_front(
+        on_the_task) -> None:
+    """Case 3g renders at most 0.9 K_max in every direction, as the front's 0.9 point: its
+    RMS tip error is no lower than that PD's (by more than the 2 % spread over seeds), and
+    its torque dither is higher."""
+    same = [PD_FRONT["points"][i] for i in PD_FRONT["front"]
+            if PD_FRONT["points"][i]["worst_direction_stiffness_n_per_mm"]
+            == pytest.approx(0.9 * 1e-3 * PHANTOM_15.max_stiffness, rel=1e-3)]
+    assert len(same) == 1
+    m = on_the_task["3g"]
+    assert float(np.mean(m["rms_tip_error_mm"])) >= 0.98 * same[0]["rms_tip_error_mm"]
+    assert float(np.mean(m["rms_torque_step_n_m"])) > same[0]["rms_torque_step_n_m"]
