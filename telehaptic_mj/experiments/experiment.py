@@ -16,7 +16,13 @@ from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
-from telehaptic_mj.experiments.cases import CASES, DEFAULT_CURVES, PD_FRONT, case_config
+from telehaptic_mj.experiments.cases import (
+    CASES,
+    DEFAULT_CURVES,
+    PD_FRONT,
+    case_config,
+    curves_for,
+)
 from telehaptic_mj.experiments.plausibility import check_run
 from telehaptic_mj.experiments.probe import ProbeResult, stiffest_push
 from telehaptic_mj.experiments.probe_cache import cached_probe
@@ -106,11 +112,17 @@ def run_cases(
                                suspect=suspect_reason(result)))
     if out and "2" not in keys:
         # Each run's chatter verdict on its own: case 2's reference for this curve, these
-        # seeds and settings, run here since it was not asked for.
-        ref = simulate(case_config("2", curves, **overrides), None, bounded=bounded)
-        step = summarize(case_metrics(ref))["rms_torque_step_n_m"]
-        for o in out:
-            o.reference_torque_step = step
+        # seeds and settings, run here since it was not asked for (on the spheres of a
+        # given tube's path; none when they cannot be built: no verdict then).
+        ref_curves = curves
+        if curves is not None and curves[0] is None and curves[1] is not None:
+            (spheres, _), _ = curves_for(("2",), curves[1])
+            ref_curves = None if spheres is None else (spheres, curves[1])
+        if curves is None or ref_curves is not None:
+            ref = simulate(case_config("2", ref_curves, **overrides), None, bounded=bounded)
+            step = summarize(case_metrics(ref))["rms_torque_step_n_m"]
+            for o in out:
+                o.reference_torque_step = step
     return out
 
 
