@@ -8,7 +8,9 @@ joints) at once, allocation-free, for the 1 kHz loop:
 * :class:`BatchRLS` — the estimator: its equations, the wind-up guard, update, prediction
   and loss;
 * :func:`rls_update_kernel` — its compiled step (the augmented matrix it updates), for
-  compiled callers.
+  compiled callers;
+* :func:`physical_arx` — whether an ARX(2, 2, 1) joint model is physical (stable, the
+  static gain of a joint's sign).
 
 All arrays are float64 with a leading batch axis: ``(n_sim, n_ch, ...)``.
 """
@@ -32,6 +34,7 @@ def rls_update_kernel(
     w: np.ndarray,
     e_out: np.ndarray,
     dead_zone: np.ndarray,
+    updates: np.ndarray,
 ) -> None:
     """One RLS step for every (sim, channel) pair of ``q`` (n_sim, n_ch, n+1, n+1), in place.
 
@@ -46,6 +49,8 @@ def rls_update_kernel(
     dead zone, Peterson and Narendra, "Bounded error adaptive control", IEEE Trans.
     Automat. Contr. 27(6), 1982: errors the size of the measurement's noise carry no
     information and, under poor excitation, make the estimate drift); zeros: always.
+    ``updates`` (n_sim, n_ch) int64 counts the steps that updated each pair (not the ones
+    the dead zone skipped).
     Compiled (numba): the numpy form costs ~10 calls of interpreter overhead per step.
 
     The state is one augmented matrix per channel,
@@ -83,6 +88,7 @@ def rls_update_kernel(
             e_out[a, c] = -w[n]
             if abs(w[n]) < dead_zone[c]:
                 continue
+            updates[a, c] += 1
             inv_den = 1.0 / den
             # (w_i w_j) / den is the same product both ways round: P stays exactly symmetric.
             for i in range(n1):
@@ -93,6 +99,29 @@ def rls_update_kernel(
                     for j in range(n):
                         qq[i, j] *= inv_lam
                 qq[n, n] *= lam_a
+
+
+POLE_RADIUS = 1.0 + 1e-4
+"""The largest pole modulus a physical joint model may have. The plant from torque to error
+is a damped double integrator, -1/(M s^2 + B s): poles at z = 1 and exp(-h B / M) < 1, none
+outside the unit circle. The margin above 1 lets the double integrator's own pole at 1 sit
+on the boundary through rounding; a pole at 1 + 1e-4 doubles an error in 7 s, longer than
+the pass's motion, so it is still indistinguishable from an integrator over a pass."""
+
+
+@njit(cache=True)
+def physical_arx(a1: float, a2: float, b1: float, b2: float) -> bool:
+    """Whether the ARX(2, 2, 1) joint model [a1, a2, b1, b2] of e = theta_ref - theta is
+    physical: both roots of z^2 + a1 z + a2 within :data:`POLE_RADIUS` (the Schur-Cohn
+    conditions of the polynomial scaled by r: |a2| <= r^2, r^2 + a1 r + a2 >= 0,
+    r^2 - a1 r + a2 >= 0; Astrom and Wittenmark, "Computer-Controlled Systems", 3rd ed.,
+    Sec. 3.3, the Jury test) and the static gain (b1 + b2) / (1 + a1 + a2) of the prior's
+    sign, negative: a torque that pushes the joint forward lowers the error, so b1 + b2 < 0
+    (the denominator is >= 0 when the poles are within the unit circle)."""
+    r = POLE_RADIUS
+    r2 = r * r
+    return (abs(a2) <= r2 and r2 + a1 * r + a2 >= 0.0 and r2 - a1 * r + a2 >= 0.0
+            and b1 + b2 < 0.0)
 
 
 def _check_positive_int(name: str, value: object) -> int:
@@ -210,6 +239,8 @@ class BatchRLS:
         self._work = np.empty(n + 1)
         self._dead_zone = np.zeros(n_ch)
         self._e = np.empty(batch)
+        self.updates = np.zeros(batch, dtype=np.int64)
+        """Steps that updated each pair since the last :meth:`reset`, (n_sim, n_ch)."""
 
         self.reset(theta0)
 
@@ -226,6 +257,7 @@ class BatchRLS:
                 f"{(self.n_sim, self.n_ch, n)}, got shape {np.shape(theta0)}"
             ) from exc
         self._q.fill(0.0)
+        self.updates.fill(0)
         self._q_p[...] = self.p0 * np.eye(n)
         self._q[..., :n, n] = theta
         self._q[..., n, :n] = theta
@@ -243,7 +275,7 @@ class BatchRLS:
         """
         rls_update_kernel(
             self._q, phi, y, self._lam, -1.0 if self.p_max is None else self.p_max,
-            self._work, self._e, self._dead_zone,
+            self._work, self._e, self._dead_zone, self.updates,
         )
         return self._e
 

@@ -7,14 +7,26 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+import numpy as np
+
 from telehaptic_mj import __version__
+from telehaptic_mj.control.rls import physical_arx
+from telehaptic_mj.devices.params import PHANTOM_15
+from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.engine.metrics import case_metrics, reduction, summarize
 from telehaptic_mj.engine.trace import RunResult
-from telehaptic_mj.experiments.cases import CASES, case_config
+from telehaptic_mj.experiments.cases import (
+    CASES,
+    DEFAULT_CURVES,
+    PD_FRONT,
+    case_config,
+    curves_for,
+)
 from telehaptic_mj.experiments.plausibility import check_run
-from telehaptic_mj.experiments.probe import ProbeResult
+from telehaptic_mj.experiments.probe import ProbeResult, stiffest_push
 from telehaptic_mj.experiments.probe_cache import cached_probe
+from telehaptic_mj.experiments.released import ReleasedResult, released_check
 from telehaptic_mj.world.curves import Curve
 
 # (after, before) pairs whose relative reductions the tables report: the thesis's, then
@@ -24,6 +36,8 @@ REDUCTIONS = (
     ("3ff", "2"), ("3pd", "2"), ("3frozen", "2"), ("3w0", "2"),
     ("3", "3ff"), ("3", "3pd"), ("3", "3frozen"), ("3", "3w0"),
 )
+DEVICE_BUDGET_N_PER_MM = 1e-3 * PHANTOM_15.max_stiffness
+"""The slave's stable stiffness [N/mm] every direction at every pose must stay under."""
 CHATTER_SATURATION = 0.01
 """A chatter-free run saturates in under this fraction of its steps ..."""
 CHATTER_TORQUE_STEP = 2.0
@@ -37,6 +51,15 @@ class CaseOutcome:
     summary: dict[str, Any]
     probe: ProbeResult | None = None
     """The case's controller probed for its rendered stiffness (free space, master held)."""
+    stiffest: dict[str, Any] | None = None
+    """The probe along the stiffest direction at the start pose, a pulse and a slow ramp,
+    and the closed form along the path (:func:`stiffest_probe`), when probed."""
+    released: tuple[ReleasedResult, ReleasedResult] | None = None
+    """The case's controller with the stylus released, friction on and off
+    (:func:`telehaptic_mj.experiments.released.released_check`), when probed."""
+    reference_torque_step: float | None = None
+    """Case 2's RMS torque step [N m] on this curve and these seeds, run for this case's
+    chatter verdict when case 2 is not among the cases run (None: it is, or not needed)."""
     suspect: str | None = None
     """Why a run that did not fail is physically implausible
     (:mod:`telehaptic_mj.experiments.plausibility`), naming the seed when several ran; None: it is
@@ -83,9 +106,82 @@ def run_cases(
         cb = None if progress is None else (lambda i, n, k=key: progress(f"case {k}", i, n))
         result = simulate(config, cb, bounded=bounded)
         pr = cached_probe(config, stiff_hand=False) if probe else None
+        rel = (released_check(config, True), released_check(config, False)) if probe else None
         out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
-                               suspect_reason(result)))
+                               stiffest_probe(config) if probe else None, rel,
+                               suspect=suspect_reason(result)))
+    if out and "2" not in keys:
+        # Each run's chatter verdict on its own: case 2's reference for this curve, these
+        # seeds and settings, run here since it was not asked for (on the spheres of a
+        # given tube's path; none when they cannot be built: no verdict then).
+        ref_curves = curves
+        if curves is not None and curves[0] is None and curves[1] is not None:
+            (spheres, _), _ = curves_for(("2",), curves[1])
+            ref_curves = None if spheres is None else (spheres, curves[1])
+        if curves is None or ref_curves is not None:
+            ref = simulate(case_config("2", ref_curves, **overrides), None, bounded=bounded)
+            step = summarize(case_metrics(ref))["rms_torque_step_n_m"]
+            for o in out:
+                o.reference_torque_step = step
     return out
+
+
+SLOW_RAMP = 2.0
+"""[s] The slow ramp's rise: a quasi-static push, which shows integral action and the
+hold's stiffness without the closed loop's lag."""
+
+
+def stiffest_probe(config: RunConfig) -> dict[str, Any]:
+    """The stiffness along the stiffest direction of the controller's tip stiffness matrix
+    at the start pose (:func:`telehaptic_mj.experiments.probe.stiffest_push`): a 1 N pulse
+    (the probe's default) and a slow ramp of :data:`SLOW_RAMP`, fitted and static [N/mm],
+    beside the closed form there and its largest over the path (both cached as the
+    probe is)."""
+    d, k_start, k_path = stiffest_push(config)
+    push = {"stiffest": tuple(float(v) for v in d)}
+    pulse = cached_probe(config, directions=push, stiff_hand=False)
+    ramp = cached_probe(config, directions=push, rise=SLOW_RAMP, stiff_hand=False)
+    return {
+        "direction": list(push["stiffest"]),
+        "pulse_fit_n_per_mm": pulse.rendered_stiffness_n_per_mm["stiffest"],
+        "pulse_static_n_per_mm": pulse.static_stiffness_n_per_mm["stiffest"],
+        "ramp_fit_n_per_mm": ramp.rendered_stiffness_n_per_mm["stiffest"],
+        "ramp_static_n_per_mm": ramp.static_stiffness_n_per_mm["stiffest"],
+        "ramp_hold_drift": ramp.hold_drift["stiffest"],
+        "closed_form_start_n_per_mm": 1e-3 * k_start,
+        "closed_form_path_max_n_per_mm": 1e-3 * k_path,
+        "saturated_fraction": max(pulse.max_saturated_fraction, ramp.max_saturated_fraction),
+    }
+
+
+def against_front(summary: dict[str, Any], k_worst: float, config: RunConfig) -> dict[str, Any]:
+    """A case against the PD front (:data:`telehaptic_mj.experiments.cases.PD_FRONT`): the
+    front's points that are no worse on RMS tip error [mm], RMS torque step [N m] and
+    worst-direction stiffness along the path [N/mm] (``k_worst``, closed form) and better
+    on one, and whether the run is the front's task (the thesis's cubic, 12 s, speed 1,
+    seeds 0-2), on which alone the comparison is like for like."""
+    me = {"rms_tip_error_mm": summary["rms_tip_error_mm"],
+          "rms_torque_step_n_m": summary["rms_torque_step_n_m"],
+          "worst_direction_stiffness_n_per_mm": k_worst}
+    points = [PD_FRONT["points"][i] for i in PD_FRONT["front"]]
+    better = [i for i, p in zip(PD_FRONT["front"], points, strict=True) if dominates(p, me)]
+    curve = config.curve if config.curve is not None else config.path_curve
+    same = (curve.name == DEFAULT_CURVES[0] and config.duration == 12.0 and config.speed == 1.0
+            and tuple(config.seeds) == (0, 1, 2))
+    best_tip = min((p["rms_tip_error_mm"] for p in points), default=None)
+    return {"dominated_by": better, "dominated": bool(better), "front_best_tip_mm": best_tip,
+            "same_task": same, **me}
+
+
+def dominates(a: dict[str, Any], b: dict[str, Any]) -> bool:
+    """Whether ``a`` is no worse than ``b`` on every objective of the PD front and better
+    on one (:data:`PD_OBJECTIVES`)."""
+    no_worse = all(a[k] <= b[k] for k in PD_OBJECTIVES)
+    return no_worse and any(a[k] < b[k] for k in PD_OBJECTIVES)
+
+
+PD_OBJECTIVES = ("rms_tip_error_mm", "rms_torque_step_n_m", "worst_direction_stiffness_n_per_mm")
+"""What the PD front minimises."""
 
 
 def _mean(values: list[float | None] | None) -> float | None:
@@ -119,17 +215,20 @@ def reductions(outcomes: Sequence[CaseOutcome]) -> dict[str, dict[str, float]]:
 def chatter(outcomes: Sequence[CaseOutcome]) -> dict[str, bool | None]:
     """Per case, whether it is chatter-free: saturated in under
     :data:`CHATTER_SATURATION` of its steps, its RMS step-to-step torque change at most
-    :data:`CHATTER_TORQUE_STEP` times case 2's, and no limit cycle (None without case 2)."""
+    :data:`CHATTER_TORQUE_STEP` times case 2's (in the same run, else the reference
+    :func:`run_cases` ran for it), and no limit cycle (None without either)."""
     by_key = {o.key: o.summary for o in outcomes}
-    ref = by_key.get("2")
+    case2 = by_key.get("2")
     out: dict[str, bool | None] = {}
-    for key, m in by_key.items():
-        if ref is None or ref["rms_torque_step_n_m"] is None or m["rms_torque_step_n_m"] is None:
-            out[key] = None
+    for o in outcomes:
+        m = o.summary
+        ref = case2["rms_torque_step_n_m"] if case2 is not None else o.reference_torque_step
+        if ref is None or m["rms_torque_step_n_m"] is None:
+            out[o.key] = None
             continue
-        out[key] = bool(
+        out[o.key] = bool(
             m["saturated_fraction"] < CHATTER_SATURATION
-            and m["rms_torque_step_n_m"] <= CHATTER_TORQUE_STEP * ref["rms_torque_step_n_m"]
+            and m["rms_torque_step_n_m"] <= CHATTER_TORQUE_STEP * ref
             and m["limit_cycle_s"] is None
         )
     return out
@@ -153,9 +252,40 @@ def _settings(outcome: CaseOutcome) -> dict[str, Any]:
     }
 
 
+def estimator_dict(activity: dict[str, np.ndarray]) -> dict[str, Any]:
+    """The JSON of a run's estimator activity (:meth:`RunResult.estimator
+    <telehaptic_mj.engine.trace.RunResult>`), every entry a list per seed of a list per
+    joint: the updates kept and undone, trace(P) at the end and its largest, the largest
+    move of each coefficient from the prior (a1, a2 absolute; b1, b2 over the prior's |b1|),
+    the model at the end and whether it is physical
+    (:func:`telehaptic_mj.control.rls.physical_arx`) with its largest pole modulus."""
+    th0, th = activity["theta0"], activity["theta_end"]
+    move = activity["move_max"]
+    scale = np.abs(th0[..., 2])
+    scale = np.where(scale > 0.0, scale, 1.0)  # a filter from w(0) = 0: b moves unscaled
+    poles = np.array([[float(np.abs(np.roots([1.0, *th[s, j, :2]])).max())
+                       for j in range(th.shape[1])] for s in range(th.shape[0])])
+    physical = [[bool(physical_arx(*map(float, th[s, j]))) for j in range(th.shape[1])]
+                for s in range(th.shape[0])]
+    return {
+        "updates": activity["updates"].tolist(),
+        "updates_undone": activity["rejected"].tolist(),
+        "trace_p_end": activity["trace_p_end"].tolist(),
+        "trace_p_max": activity["trace_p_max"].tolist(),
+        "largest_move_from_prior": {
+            "a1": move[..., 0].tolist(), "a2": move[..., 1].tolist(),
+            "b1_over_prior_b1": (move[..., 2] / scale).tolist(),
+            "b2_over_prior_b1": (move[..., 3] / scale).tolist(),
+        },
+        "coefficients_end": th.tolist(),
+        "largest_pole_end": poles.tolist(),
+        "physical_end": physical,
+    }
+
+
 OVER_SEEDS = ("each seed is one simulation of a batch; every figure is the mean over the "
               "seeds, except max_* and saturated_fraction (the worst seed) and "
-              "limit_cycle_s (the earliest)")
+              "limit_cycle_s (the earliest); 'estimator' is per seed")
 """How the metrics of several seeds are combined into one row (metrics.summarize)."""
 
 
@@ -182,13 +312,42 @@ def report_dict(
             **o.summary,
             "chatter_free": free[o.key],
         }
+        if r.estimator is not None:
+            cases[o.key]["estimator"] = estimator_dict(r.estimator)
         if o.probe is not None:
             p = o.probe.to_dict()
             cases[o.key]["rendered_stiffness_n_per_mm"] = p["rendered_stiffness_n_per_mm"]
             cases[o.key]["static_stiffness_n_per_mm"] = p["static_stiffness_n_per_mm"]
             cases[o.key]["within_stiffness_budget"] = p["within_budget"]
+            cases[o.key]["probe_saturated_fraction"] = p["max_saturated_fraction"]
+        if o.stiffest is not None:
+            st = o.stiffest
+            measured = [*cases[o.key].get("rendered_stiffness_n_per_mm", {}).values(),
+                        st["pulse_fit_n_per_mm"], st["ramp_fit_n_per_mm"],
+                        st["ramp_static_n_per_mm"]]
+            worst = max(measured + [st["closed_form_path_max_n_per_mm"]])
+            cases[o.key]["stiffest_direction_probe"] = st
+            cases[o.key]["rendered_stiffness_max_n_per_mm"] = max(measured)
+            # Within the budget: every push measured and the closed form at every pose.
+            cases[o.key]["within_stiffness_budget"] = bool(worst < DEVICE_BUDGET_N_PER_MM)
+            if PD_FRONT is not None:
+                cases[o.key]["against_pd_front"] = against_front(
+                    o.summary, st["closed_form_path_max_n_per_mm"], r.config)
+        if o.released is not None:
+            on, off = o.released
+            cases[o.key]["released_stylus"] = {"friction": on.to_dict(),
+                                               "no_friction": off.to_dict()}
+            cases[o.key]["released_stylus_limit_cycle_free"] = (
+                on.limit_cycle_free and off.limit_cycle_free)
+    front = None if PD_FRONT is None else {
+        "command": PD_FRONT["command"], "task": PD_FRONT["task"],
+        "front": [PD_FRONT["points"][i] for i in PD_FRONT["front"]],
+        "best": None if PD_FRONT["best"] is None else PD_FRONT["points"][PD_FRONT["best"]],
+        "candidates": len(PD_FRONT["points"]),
+        "feasible": sum(p["feasible"] for p in PD_FRONT["points"])}
     return {
         "telehaptic_mj": __version__,
+        "pd_front": front,
         "status": ("failed" if any(o.failed for o in outcomes)
                    else "suspect" if any(o.suspect for o in outcomes) else "ok"),
         "settings": _settings(outcomes[0]) if outcomes else {},

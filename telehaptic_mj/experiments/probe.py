@@ -20,12 +20,14 @@ from typing import Any
 
 import numpy as np
 
+from telehaptic_mj.control.budget import largest_tip_stiffness
 from telehaptic_mj.devices import closedform
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import PHANTOM_15, DeviceParams
 from telehaptic_mj.engine.actors import Actors, build_actors
 from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.engine.loop import TelehapticLoop
+from telehaptic_mj.engine.metrics import saturated_fraction as metrics_saturated_fraction
 from telehaptic_mj.engine.trace import RunResult
 from telehaptic_mj.errors import OptionError
 from telehaptic_mj.world.hands import ProbeHandState, TrainerHand, probe_hand_kernel
@@ -53,9 +55,6 @@ after the pulse starts, that counts as no sustained oscillation (see
 LATE = 0.5
 """[s] After the stiff-hand pulse's end, when a passive coupling's transient has died out
 (its decay time is tens of ms): motion after that is the controller's own."""
-SATURATED = 1.0 - 1e-9
-"""A joint torque at or above this fraction of its limit is saturated (the controller
-clips exactly at the limit)."""
 
 
 def raised_cosine_pulse(
@@ -161,9 +160,11 @@ def _pulsed_run(
     rest: float,
     stiffness: float = 0.0,
     damping: float = 0.0,
+    friction: bool = True,
 ) -> tuple[Actors, RunResult]:
     """One batch, one simulation per row of ``dirs`` (n_dirs, 3): the master held, a pulse
-    of ``force`` [N] along each direction on the slave's tip."""
+    of ``force`` [N] along each direction on the slave's tip; ``friction`` False takes the
+    devices' joint friction out of the scene."""
     for name, v in (("force", force), ("rise", rise), ("hold", hold), ("fall", fall),
                     ("settle", settle), ("rest", rest)):
         if not np.isfinite(v) or v < 0:
@@ -172,6 +173,8 @@ def _pulsed_run(
         raise OptionError(f"probe rise and fall must be > 0 and settle >= {BASELINE} s")
     duration = settle + rise + hold + fall + rest
     actors = build_actors(probe_config(config, len(dirs), duration))
+    if not friction:
+        actors.scene.set_joint_friction(np.zeros(3), np.zeros(3))
     shape = raised_cosine_pulse(actors.n_steps, actors.h, settle, rise, hold, fall)
     push = force * shape[:, None, None] * dirs[None, :, :]
     actors.trainer = holding_trainer(actors)
@@ -180,10 +183,13 @@ def _pulsed_run(
 
 
 def saturated_fraction(result: RunResult) -> np.ndarray:
-    """Fraction of the steps in which any slave joint's torque is at its limit, (n_sim,)."""
+    """Fraction of the steps in which any slave joint's torque *command*, before the
+    saturation and the DAC's rounding, reaches its limit, (n_sim,): the applied torque is
+    a whole number of DAC counts, at most 0.99906 of the limit with 12 bits, so it never
+    reaches the limit itself (:func:`telehaptic_mj.engine.metrics.saturated_fraction`, as a
+    run counts it)."""
     limit = result.scene.slave.params.torque_limit_array
-    at_limit = np.abs(result.trace.tau_slave) >= SATURATED * limit
-    return at_limit.any(axis=-1).mean(axis=0)
+    return metrics_saturated_fraction(result.trace.tau_slave_cmd, limit)
 
 
 def fit_impedance(s: np.ndarray, f: np.ndarray, timestep: float) -> np.ndarray:
@@ -521,3 +527,29 @@ def closed_form_stiffness(
     dirs = _unit_directions(directions)
     k = 1.0 / np.einsum("dc,ce,de->d", dirs, compliance, dirs)
     return _per_direction(list(directions), k)
+
+
+def joint_stiffness(config: RunConfig) -> np.ndarray:
+    """The joint stiffness the slave's controller renders quasi-statically [N m/rad], (3,):
+    the coupling's Kp, plus the RLS correction's capped gain k_avail when it has one (its
+    one-step-ahead correction at the cap is a spring of k_avail on the error, as the probe
+    measures: :class:`telehaptic_mj.control.compensators.RLSCompensation`)."""
+    actors = build_actors(dataclasses.replace(probe_config(config, 1, 0.01), seeds=(0,)))
+    comp = actors.make_controller().compensator
+    k = np.asarray(config.gains.kp, dtype=float)
+    extra = getattr(comp, "k_avail", None)
+    return k if extra is None else k + np.where(np.isfinite(extra[0]), extra[0], 0.0)
+
+
+def stiffest_push(config: RunConfig) -> tuple[np.ndarray, float, float]:
+    """(d (3,), k_start [N/m], k_path [N/m]): the direction of the largest eigenvalue of the
+    tip stiffness matrix of :func:`joint_stiffness` at the probe's start pose, that
+    eigenvalue, and the largest over the whole path (200 poses,
+    :meth:`telehaptic_mj.engine.actors.Actors.path_jacobians`), in closed form."""
+    actors = build_actors(dataclasses.replace(probe_config(config, 1, 0.01), seeds=(0,)))
+    k = joint_stiffness(config)
+    p = actors.scene.slave.params
+    jac0 = closedform.jac_tip(p, closedform.ik(p, actors.start))
+    k0, d = largest_tip_stiffness(jac0, k)
+    k_path, _ = largest_tip_stiffness(actors.path_jacobians(), k)
+    return d, float(k0), float(k_path.max())
