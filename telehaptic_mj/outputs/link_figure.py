@@ -14,7 +14,7 @@ from matplotlib.figure import Figure
 
 from telehaptic_mj.devices.params import PHANTOM_15
 from telehaptic_mj.io import atomic_write_bytes
-from telehaptic_mj.outputs.figures import pdf_bytes, png_bytes, styled
+from telehaptic_mj.outputs.figures import png_bytes, styled
 
 COLORS = {"position": "#1f5fa8", "position-force": "#c8452c", "wave": "#2e8b3a",
           "tdpa": "#7a3fa0", "tdpa-ref": "#d08a1c"}
@@ -84,14 +84,12 @@ def _seeds_text(sweep: dict[str, Any]) -> str:
 
 
 def write_link_figure(out_dir: str | Path, sweep: dict[str, Any]) -> list[Path]:
-    """``link_delay.png`` (and .pdf) and ``link.md`` in ``out_dir`` from a ``telehaptic link sweep``
+    """``link_delay.png`` and ``link.md`` in ``out_dir`` from a ``telehaptic link sweep``
     JSON (its ``rows``)."""
     out = Path(out_dir)
     rows = sweep["rows"]
     with styled():
-        fig = figure_link_delay(rows)
-        png = atomic_write_bytes(out / "link_delay.png", png_bytes(fig))
-        pdf = atomic_write_bytes(out / "link_delay.pdf", pdf_bytes(fig))
+        png = atomic_write_bytes(out / "link_delay.png", png_bytes(figure_link_delay(rows)))
     r0 = rows[0]
     lines = [
         "# The networked link against delay", "",
@@ -119,4 +117,4 @@ def write_link_figure(out_dir: str | Path, sweep: dict[str, Any]) -> list[Path]:
                                     else f" + {r['predict']}")
             lines.append(f"| {name} | {1e3 * r['round_trip_s']:g} ms | {cell} |")
     md = atomic_write_bytes(out / "link.md", ("\n".join(lines) + "\n").encode())
-    return [png, pdf, md]
+    return [png, md]
