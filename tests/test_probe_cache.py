@@ -99,3 +99,34 @@ def test_what_the_probe_replaces_and_the_command_line_are_not_in_its_key() -> No
     assert not any("/cli/" in f or "/outputs/" in f for f in files)
     assert any(f.endswith("/cli/run.py") for f in
                probe_cache._walk(str(probe_cache.PACKAGE), (".py",)))
+
+
+RELEASED = {"directions": {"+x": (1.0, 0.0, 0.0), "-y": (0.0, -1.0, 0.0)}, "hold": 0.05,
+            "settle": 0.05, "rest": 1.2}
+"""A released-stylus check of two directions, about 1.4 s long."""
+
+
+def test_a_cached_released_check_equals_a_fresh_one_and_friction_keys_it(
+    cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    from telehaptic_mj.experiments import released
+
+    config = case_config("3", duration=0.05)
+    fresh = released.released_check(config, True, **RELEASED)
+    calls: list[bool] = []
+    real = released.released_check
+
+    def counted(config: object, friction: bool = True, **params: object) -> object:
+        calls.append(friction)
+        return real(config, friction, **params)
+
+    monkeypatch.setattr(released, "released_check", counted)
+    stored = probe_cache.cached_released(config, True, **RELEASED)
+    read = probe_cache.cached_released(config, True, **RELEASED)
+    assert calls == [True]  # computed once, then read
+    assert repr(dataclasses.asdict(read)) == repr(dataclasses.asdict(fresh))
+    assert repr(dataclasses.asdict(stored)) == repr(dataclasses.asdict(fresh))
+    assert read.limit_cycle_free == fresh.limit_cycle_free
+    probe_cache.cached_released(config, False, **RELEASED)
+    assert calls == [True, False]  # friction off is another check
+    assert len(list((cache.parent / "released").glob("*.json"))) == 2

@@ -25,8 +25,8 @@ from telehaptic_mj.experiments.cases import (
 )
 from telehaptic_mj.experiments.plausibility import check_run
 from telehaptic_mj.experiments.probe import ProbeResult, stiffest_push
-from telehaptic_mj.experiments.probe_cache import cached_probe
-from telehaptic_mj.experiments.released import ReleasedResult, released_check
+from telehaptic_mj.experiments.probe_cache import cached_probe, cached_released
+from telehaptic_mj.experiments.released import ReleasedResult
 from telehaptic_mj.world.curves import Curve
 
 # (after, before) pairs whose relative reductions the tables report: the thesis's, then
@@ -56,7 +56,8 @@ class CaseOutcome:
     and the closed form along the path (:func:`stiffest_probe`), when probed."""
     released: tuple[ReleasedResult, ReleasedResult] | None = None
     """The case's controller with the stylus released, friction on and off
-    (:func:`telehaptic_mj.experiments.released.released_check`), when probed."""
+    (:func:`telehaptic_mj.experiments.released.released_check`, kept in the user's cache:
+    :func:`telehaptic_mj.experiments.probe_cache.cached_released`), when probed."""
     reference_torque_step: float | None = None
     """Case 2's RMS torque step [N m] on this curve and these seeds, run for this case's
     chatter verdict when case 2 is not among the cases run (None: it is, or not needed)."""
@@ -106,7 +107,7 @@ def run_cases(
         cb = None if progress is None else (lambda i, n, k=key: progress(f"case {k}", i, n))
         result = simulate(config, cb, bounded=bounded)
         pr = cached_probe(config, stiff_hand=False) if probe else None
-        rel = (released_check(config, True), released_check(config, False)) if probe else None
+        rel = (cached_released(config, True), cached_released(config, False)) if probe else None
         out.append(CaseOutcome(key, result, summarize(case_metrics(result)), pr,
                                stiffest_probe(config) if probe else None, rel,
                                suspect=suspect_reason(result)))

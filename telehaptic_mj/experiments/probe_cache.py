@@ -3,7 +3,9 @@ its controller again (``telehaptic run``'s default) reads the numbers instead of
 
 * :func:`cached_probe` — :func:`telehaptic_mj.experiments.probe.probe_stiffness`'s result
   for these inputs from the cache, or computed and stored;
-* :func:`probe_key` — the key a result is stored under;
+* :func:`cached_released` — :func:`telehaptic_mj.experiments.released.released_check`'s
+  result, kept the same way;
+* :func:`probe_key`, :func:`released_key` — the keys results are stored under;
 * :func:`cache_folder` — where.
 
 A result is stored under a hash of everything it depends on: the probe's own configuration
@@ -35,7 +37,7 @@ import numpy as np
 from telehaptic_mj.backend.aot import installed_version
 from telehaptic_mj.engine.config import RunConfig
 from telehaptic_mj.errors import TelehapticError
-from telehaptic_mj.experiments import probe
+from telehaptic_mj.experiments import probe, released
 from telehaptic_mj.io import cache_folder
 
 PACKAGE = Path(__file__).resolve().parent.parent
@@ -110,8 +112,26 @@ def probe_key(config: RunConfig, params: dict[str, Any],
     the versions and the machine (the module's docstring)."""
     directions = params.get("directions") or probe.DIRECTIONS
     config = probe.probe_config(config, len(directions), 1.0)
+    return _key([fingerprint(config), fingerprint(params)], read)
+
+
+def released_key(config: RunConfig, friction: bool, params: dict[str, Any],
+                 read: Callable[[str], bytes] = _read) -> str:
+    """The key of the released-stylus check of ``config`` (``friction`` and
+    released_check's other keyword arguments ``params``), as :func:`probe_key`'s: the
+    configuration the check runs (the probe's, with no hand), the arguments, the sources,
+    the versions and the machine."""
+    directions = params.get("directions") or probe.DIRECTIONS
+    free = dataclasses.replace(config.trainee, mass=0.0, stiffness=0.0, damping=0.0)
+    config = probe.probe_config(dataclasses.replace(config, trainee=free), len(directions), 1.0)
+    return _key(["released", bool(friction), fingerprint(config), fingerprint(params)], read)
+
+
+def _key(parts: list[Any], read: Callable[[str], bytes]) -> str:
+    """A hash of ``parts`` (JSON-ready), the sources (``read``), the versions and the
+    machine."""
     h = hashlib.sha256()
-    h.update(json.dumps([fingerprint(config), fingerprint(params)]).encode())
+    h.update(json.dumps(parts).encode())
     for path in source_files():
         h.update(os.path.basename(path).encode())
         h.update(read(path))
@@ -137,22 +157,39 @@ def cached_probe(config: RunConfig, **params: Any) -> probe.ProbeResult:
     ``params``: read from the cache when it holds the result for these inputs, else
     computed and stored (a folder that cannot be written, or inputs that cannot be keyed,
     leave the result computed and unstored)."""
+    return _cached("probe", lambda: probe_key(config, params),
+                   lambda: probe.probe_stiffness(config, **params), _encode, _decode)
+
+
+def cached_released(config: RunConfig, friction: bool = True,
+                    **params: Any) -> released.ReleasedResult:
+    """:func:`telehaptic_mj.experiments.released.released_check` of ``config``, as
+    :func:`cached_probe` keeps the probe's (in the cache's ``released`` folder)."""
+    return _cached("released", lambda: released_key(config, friction, params),
+                   lambda: released.released_check(config, friction, **params),
+                   lambda r: json.dumps(dataclasses.asdict(r), indent=0),
+                   lambda text: released.ReleasedResult(**json.loads(text)))
+
+
+def _cached(folder: str, key: Callable[[], str], compute: Callable[[], Any],
+            encode: Callable[[Any], str], decode: Callable[[str], Any]) -> Any:
+    """``compute()``'s result, read from ``folder`` of the cache under ``key()`` when there,
+    else computed and stored (whole or not at all, for a concurrent reader)."""
     try:
-        key = probe_key(config, params)
+        path = cache_folder() / folder / f"{key()}.json"
     except Unkeyable:
-        return probe.probe_stiffness(config, **params)
-    path = cache_folder() / "probe" / f"{key}.json"
+        return compute()
     try:
-        return _decode(path.read_text())
+        return decode(path.read_text())
     except (OSError, ValueError, KeyError, TypeError):
         pass  # not there, or unreadable: computed afresh
-    result = probe.probe_stiffness(config, **params)
+    result = compute()
     try:
         path.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.NamedTemporaryFile("w", dir=path.parent, suffix=".tmp",
                                          delete=False) as tmp:
-            tmp.write(_encode(result))
-        os.replace(tmp.name, path)  # whole or not at all, for a concurrent reader
+            tmp.write(encode(result))
+        os.replace(tmp.name, path)
     except OSError:
         pass  # a read-only cache: the result is still right
     return result
