@@ -66,7 +66,9 @@ def test_two_processes_over_loopback_follow_bit_for_bit_as_one_process(tmp_path:
         if key not in ("hello", "ticks", "bye"):
             assert rep_s["counts"][key] == want, key
     assert 700 < rep_s["counts"]["accepted"] < 800  # 5 % lost
-    assert rep_s["counts"]["ticks"] >= 800 and rep_s["counts"]["hello"] >= 1
+    # The ticks came over the stream: fewer than the steps (a side runs ahead of its peer
+    # by up to the one-way delay), none counted as dropped.
+    assert 0 < rep_s["counts"]["ticks"] < 800 and rep_s["counts"]["hello"] >= 1
     # The slave follows: within 3 mm of the master (0.8 s, the trainer just starting).
     err = np.linalg.norm(ref.trace.tip_master[:, 0] - tr["tip"], axis=-1)
     assert err.max() < 3e-3

@@ -313,6 +313,7 @@ def _digest(args: argparse.Namespace, config: Any, settings: Any, channel: Any) 
         "duration": config.duration, "seed": args.seed, "compensation": config.compensation,
         "gains": config.gains, "contact": config.contact, "link": settings,
         "channel": channel, "rate_hz": 1000, "devices": ("PHANToM Desktop", "PHANToM 1.5"),
+        "clock": args.clock,
     })
 
 
@@ -370,6 +371,8 @@ def main_side(args: argparse.Namespace) -> int:
                  f"p99 {rep.period_p99_ms:.3f} ms, jitter {rep.period_jitter_ms:.3f} ms, "
                  f"latest start {rep.max_late_ms:.2f} ms")
     line += f", {rep.cpu_per_step_us:.0f} us CPU per step"
+    if rep.cpu_per_step_quietest_us is not None:
+        line += f" ({rep.cpu_per_step_quietest_us:.0f} in its quietest 100 steps)"
     # One write, newline included: under `link run` both sides share the terminal.
     out_stream = human(args.json)
     out_stream.write(f"{args.role}: {line}\n")

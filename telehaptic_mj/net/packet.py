@@ -46,7 +46,9 @@ sender's role (B: 0 master, 1 slave), the loop rate (I, Hz) and the SHA-256 of
 from __future__ import annotations
 
 import hashlib
+import heapq
 import json
+import math
 import struct
 import zlib
 from dataclasses import dataclass, field
@@ -97,6 +99,52 @@ def encode_bye(seq: int) -> bytes:
 def encode_tick(step: int) -> bytes:
     """The lockstep clock's mark: everything due at the peer up to ``step`` has been sent."""
     return _seal(HEADER.pack(MAGIC, VERSION, TICK, 0, step))
+
+
+_PAYLOAD = {HELLO: HELLO_BODY.size, MASTER_STATE: STATE_BODY.size, SLAVE_STATE: STATE_BODY.size,
+            BYE: 0, TICK: 0}
+"""Each kind's payload length [bytes]."""
+
+
+class Codec:
+    """Writes a session's packets into preallocated buffers (the 1 kHz loop's encoder; the
+    ``encode_*`` functions give the same bytes as new objects).
+
+    ``body_offset`` is where a packet's payload starts, ``state_size`` and ``tick_size``
+    its state packet's and tick's lengths [bytes]."""
+
+    body_offset = HEADER.size
+    state_size = STATE_SIZE
+    tick_size = BYE_SIZE
+
+    def head_into(self, buf: memoryview, kind: int, length: int, seq: int) -> None:
+        """The header of a packet of ``kind`` with a payload of ``length`` bytes."""
+        HEADER.pack_into(buf, 0, MAGIC, VERSION, kind, length, seq & 0xFFFFFFFF)
+
+    def seal_into(self, buf: memoryview, seq: int) -> None:
+        """Set the sequence number of the packet in ``buf`` (its whole length) and seal it:
+        the CRC-32 of everything before the seal."""
+        _SEQ.pack_into(buf, 8, seq & 0xFFFFFFFF)
+        end = len(buf) - CRC.size
+        CRC.pack_into(buf, end, zlib.crc32(buf[:end]))
+
+    def tick_into(self, buf: memoryview, step: int) -> int:
+        """A tick for ``step`` into ``buf`` (at least :attr:`tick_size` bytes); its length."""
+        view = buf[:self.tick_size]
+        self.head_into(view, TICK, 0, step)
+        self.seal_into(view, step)
+        return self.tick_size
+
+    def packet_size(self, buf: memoryview, pos: int) -> int:
+        """The length of the packet whose header starts at ``pos`` (the stream's framing),
+        -1 if no packet has that header."""
+        magic, version, kind, length, _ = HEADER.unpack_from(buf, pos)
+        if magic != MAGIC or version != VERSION or _PAYLOAD.get(kind) != length:
+            return -1
+        return HEADER.size + length + CRC.size
+
+
+_SEQ = struct.Struct("<I")
 
 
 def config_hash(description: dict[str, Any]) -> bytes:
@@ -175,7 +223,8 @@ class Reader:
     tick: int = -1
     """The newest lockstep tick from the peer."""
     _recent: set = field(default_factory=set)
-    _pending: dict = field(default_factory=dict)
+    _pending: list = field(default_factory=list)
+    """A heap of (seq, fields) waiting for their playout."""
 
     def feed(self, data: bytes, now: float) -> bool:
         """Take one datagram at the reader's time ``now`` [s]; True if it became the newest
@@ -195,8 +244,7 @@ class Reader:
         if version != VERSION:
             c.wrong_version += 1
             return False
-        size = {HELLO: HELLO_BODY.size, MASTER_STATE: STATE_BODY.size,
-                SLAVE_STATE: STATE_BODY.size, BYE: 0, TICK: 0}.get(kind)
+        size = _PAYLOAD.get(kind)
         if size is None or length != size or len(data) != HEADER.size + size + CRC.size:
             c.malformed += 1
             return False
@@ -225,7 +273,7 @@ class Reader:
             c.wrong_kind += 1
             return False
         vals = STATE_BODY.unpack_from(data, HEADER.size)
-        if not all(np.isfinite(vals)):
+        if not all(map(math.isfinite, vals)):
             c.non_finite += 1
             return False
         if seq in self._recent:
@@ -241,7 +289,7 @@ class Reader:
         self._remember(seq)
         c.accepted += 1
         if self.playout > 0:
-            self._pending[seq] = vals
+            heapq.heappush(self._pending, (seq, vals))
             return False
         self._set(seq, vals)
         return True
@@ -249,13 +297,12 @@ class Reader:
     def release(self, step: int) -> bool:
         """With a playout delay: make the newest waiting packet sent at or before
         ``step`` - ``playout`` the state (True if one did); older waiting ones are dropped."""
-        due = [s for s in self._pending if s <= step - self.playout]
-        if not due:
+        pending, limit = self._pending, step - self.playout
+        if not pending or pending[0][0] > limit:
             return False
-        seq = max(due)
-        self._set(seq, self._pending[seq])
-        for s in due:
-            del self._pending[s]
+        while pending and pending[0][0] <= limit:
+            seq, vals = heapq.heappop(pending)  # the newest due comes last
+        self._set(seq, vals)
         return True
 
     def _set(self, seq: int, vals: tuple) -> None:

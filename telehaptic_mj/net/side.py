@@ -21,6 +21,7 @@ coupling's own method, the servo or the master's torques (one or two), ``mjb_ste
 
 from __future__ import annotations
 
+import os
 from typing import NamedTuple
 
 import mujoco
@@ -110,7 +111,10 @@ class _Side:
         data = mujoco.MjData(m)
         set_pose(m, data, self.dev, closedform.ik(self.params, actors.start))
         mujoco.mj_forward(m, data)
-        self.batch = CBatch(m, self.n, c.nthread)
+        # No more threads than simulations: a pool thread with nothing to step would only
+        # wait (or spin) beside the caller's.
+        threads = min(c.nthread if c.nthread > 0 else (os.cpu_count() or 1), self.n)
+        self.batch = CBatch(m, self.n, threads)
         self.qpos = self.batch.bind("qpos")
         self.qvel = self.batch.bind("qvel")
         self.qpos[:] = data.qpos

@@ -1,30 +1,38 @@
-"""One side of the link as its own process, talking to the other over UDP.
+"""One side of the link as its own process, talking to the other over UDP (and, in
+lockstep, over a TCP stream beside it).
 
 * :func:`run_side` — the handshake, then the 1 kHz loop of one side (:mod:`.side`), on one
   of two clocks, returning a :class:`SideReport`;
-* :class:`Shaper` — the channel model applied in the sender (netem-like): each packet is
-  held until its scheduled arrival, lost or duplicated as the seeded schedule says.
+* the channel model is applied in the sender (:class:`telehaptic_mj.net.stream.Shaper`):
+  each packet is held until its scheduled arrival, lost or duplicated as the seeded
+  schedule says.
 
 Clocks:
 
-* ``lockstep`` — simulated time. After its step j a side sends what is due at the peer by
-  then and a tick (:func:`telehaptic_mj.net.packet.encode_tick`); the slave starts step j
-  once it has the master's tick j, the master once it has the slave's tick j (sent after
-  the slave's step j - 1). Over a FIFO socket (loopback) this reproduces
-  :func:`telehaptic_mj.net.lockstep.run_lockstep` bit for bit.
+* ``lockstep`` — simulated time. After the UDP hellos agree, the master connects a TCP
+  stream to the slave's address (the same port; :class:`telehaptic_mj.net.stream.Stream`).
+  After its step j a side sends on it one frame: what is due at the peer by then and a
+  tick (:func:`telehaptic_mj.net.packet.encode_tick`); the slave starts step j once it has
+  the master's tick j, the master once it has the slave's tick j (sent after the slave's
+  step j - 1). The stream delivers every frame in order, so a run reproduces
+  :func:`telehaptic_mj.net.lockstep.run_lockstep` bit for bit whatever the real network
+  drops: the channel's losses are the seeded schedule's.
 * ``paced`` — wall clock: step j starts at t0 + j h (sleep, then a short spin), with
-  whatever has arrived; the report holds the achieved rate and the period's median, 99th
-  percentile and jitter. Each side warms up (:func:`warm_up`) before its clock starts.
+  whatever UDP datagrams have arrived; the report holds the achieved rate and the period's
+  median, 99th percentile and jitter. Each side warms up (:func:`warm_up`) before its
+  clock starts.
 
-A peer that stays silent for ``peer_timeout`` wall seconds (before its first tick:
-:data:`HANDSHAKE_TIMEOUT`, as its first step compiles) is lost: the side goes on in
-simulated time without it, its silence ramp (:class:`telehaptic_mj.net.side.Silence`)
-takes the link's force to zero, and the run stops once the ramp is done.
+A lockstep peer whose tick has not come ``peer_timeout`` wall seconds after the side began
+waiting for it (before its first tick: :data:`HANDSHAKE_TIMEOUT`, as its first step
+compiles), or whose stream closed, is lost: the side goes on in simulated time without it,
+its silence ramp (:class:`telehaptic_mj.net.side.Silence`) takes the link's force to zero,
+and the run stops once the ramp is done.
 """
 
 from __future__ import annotations
 
-import heapq
+import resource
+import select
 import socket
 import time
 from collections.abc import Callable
@@ -39,35 +47,13 @@ from telehaptic_mj.net import packet as pk
 from telehaptic_mj.net.channel import ChannelModel
 from telehaptic_mj.net.couplings import LinkSettings
 from telehaptic_mj.net.side import MasterSide, SlaveSide
+from telehaptic_mj.net.stream import Outbox, Shaper, Stream
 
 CLOCKS = ("lockstep", "paced")
+CPU_WINDOW = 100
+"""Steps per window of :attr:`SideReport.cpu_per_step_quietest_us`."""
 HANDSHAKE_TIMEOUT = 20.0
 """[s] How long a side waits for its peer's hello (the peer may still be compiling)."""
-
-
-class Shaper:
-    """Holds one direction's packets until the channel schedule lets them arrive.
-
-    ``arrival`` (n_steps, 2): the step at which each packet's copies arrive (-1 lost),
-    from :meth:`ChannelModel.schedule`; a packet due at step a goes out when the sender's
-    clock reaches a (lockstep: its step; paced: t0 + a h)."""
-
-    def __init__(self, arrival: np.ndarray) -> None:
-        self.arrival = arrival
-        self.queue: list[tuple[int, int, int, bytes]] = []
-
-    def put(self, step: int, data: bytes) -> None:
-        for c in range(2):
-            a = int(self.arrival[step, c])
-            if a >= 0:
-                heapq.heappush(self.queue, (a, step, c, data))
-
-    def due(self, upto: int) -> list[bytes]:
-        """The packets due at or before step ``upto``, in arrival order."""
-        out = []
-        while self.queue and self.queue[0][0] <= upto:
-            out.append(heapq.heappop(self.queue)[3])
-        return out
 
 
 @dataclass
@@ -92,6 +78,11 @@ class SideReport:
     cpu_per_step_us: float | None = None
     """The process's CPU time over the loop per step [us] (the side's step, the packets,
     the socket and the log; the warm-up before it excluded)."""
+    cpu_per_step_quietest_us: float | None = None
+    """The least of it over any :data:`CPU_WINDOW` steps in a row [us]: on a shared
+    machine, what the step costs when other processes leave its caches alone."""
+    cpu_system_per_step_us: float | None = None
+    """The part of it spent in the kernel (the sockets' system calls, the wake-ups) [us]."""
     trace: dict[str, np.ndarray] = field(default_factory=dict)
     failure: str | None = None
 
@@ -141,6 +132,57 @@ def _handshake(sock: socket.socket, role: str, digest: bytes, peer: tuple[str, i
     raise PeerLost(f"no hello from the {other} within {HANDSHAKE_TIMEOUT:g} s")
 
 
+def _listen_stream(sock: socket.socket) -> socket.socket:
+    """The slave's stream listener on its UDP socket's address (TCP, the same port)."""
+    listener = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
+    listener.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)
+    try:
+        listener.bind(sock.getsockname())
+    except OSError as exc:
+        listener.close()
+        from telehaptic_mj.errors import OptionError
+
+        raise OptionError(f"the lockstep stream: cannot listen on TCP "
+                          f"{sock.getsockname()[0]}:{sock.getsockname()[1]} ({exc.strerror})"
+                          ) from None
+    listener.listen(1)
+    return listener
+
+
+def _open_stream(role: str, listener: socket.socket | None, sock: socket.socket,
+                 peer: tuple[str, int], hello: bytes, reader: pk.Reader) -> socket.socket:
+    """The lockstep stream once the hellos agree: the master connects to the slave's
+    address; the slave accepts a connection from the host its hello came from only, and
+    answers the master's hellos meanwhile (its own may have been lost)."""
+    deadline = time.monotonic() + HANDSHAKE_TIMEOUT
+    while time.monotonic() < deadline:
+        if role == "master":
+            try:
+                return socket.create_connection(peer, timeout=1.0)
+            except OSError:
+                time.sleep(0.05)
+                continue
+        assert listener is not None
+        ready, _, _ = select.select([listener, sock], [], [], 0.05)
+        if sock in ready:
+            try:
+                data = sock.recv(2048)
+            except OSError:
+                data = b""
+            reader.hello_seen = None
+            reader.feed(data, 0.0)
+            if reader.hello_seen is not None and reader.hello_seen.role == "master":
+                _send(sock, hello, peer)
+        if listener in ready:
+            conn, addr = listener.accept()
+            if addr[0] == peer[0]:
+                return conn
+            conn.close()  # not the host that said hello
+    other = "slave" if role == "master" else "master"
+    raise PeerLost(f"the {other} agreed in the handshake but its lockstep stream (TCP "
+                   f"{peer[0]}:{peer[1]}) did not open within {HANDSHAKE_TIMEOUT:g} s")
+
+
 def run_side(
     role: str,
     actors: Actors,
@@ -157,73 +199,104 @@ def run_side(
 
     ``channel`` shapes what this side sends (the master's packets: forward; the slave's:
     backward); ``peer`` is the master's destination (the slave learns it from the hello).
-    ``say`` gets one line per silence or resumption."""
+    In lockstep the packets and the ticks take the stream (:class:`Stream`; the slave
+    listens on TCP at its UDP socket's address). ``say`` gets one line per silence or
+    resumption."""
     n_steps, h = actors.n_steps, actors.h
     seed = actors.config.seeds[0]
     master = role == "master"
+    lockstep = clock == "lockstep"
+    listener = _listen_stream(sock) if lockstep and not master else None
     side = MasterSide(actors, settings) if master else SlaveSide(actors, settings)
     warm_up(role, actors, settings)
     expect = pk.SLAVE_STATE if master else pk.MASTER_STATE
     reader = pk.Reader(expect, playout=int(round(settings.playout / h)))
-    peer = _handshake(sock, role, digest, peer, reader)
-    reader.hello_seen = None
+    codec = pk.Codec()
+    hello = pk.encode_hello(role, 1000, digest)
     shaper = Shaper(channel.schedule((seed,), n_steps, h, 0 if master else 1,
                                      0 if master else 1)[0])
-    kind = pk.MASTER_STATE if master else pk.SLAVE_STATE
-    # The slave's packets are due at the master's next step: its tick j + 1 says so.
+    outbox = Outbox(codec, pk.MASTER_STATE if master else pk.SLAVE_STATE, shaper.longest + 2)
+    try:
+        peer = _handshake(sock, role, digest, peer, reader)
+        stream = Stream(_open_stream(role, listener, sock, peer, hello, reader),
+                        codec) if lockstep else None
+    finally:
+        if listener is not None:
+            listener.close()
+    reader.hello_seen = None
+    order, rows, cap = shaper.order, outbox.rows, outbox.capacity
+    # The slave's packets are due at the master's next step at the earliest.
     ahead = 0 if master else 1
+    if stream is not None and shaper.first_tick >= 0:
+        stream.add_tick(shaper.first_tick)
+        stream.flush()
     log = {k: np.zeros((n_steps, 3)) for k in ("tip", "link_force", "x_ref", "tau")}
     log["ramp"] = np.zeros(n_steps)
     sent = 0
     lost_at: int | None = None
     failure = None
     starts = np.zeros(n_steps)
+    inbuf = bytearray(2048)
+    inview = memoryview(inbuf)
     sock.settimeout(None)
+    c = side.coupling
+    events = side.silence.events
+    other = "slave" if master else "master"
+    marks = np.zeros(n_steps // CPU_WINDOW + 1)
     cpu0 = time.process_time()
+    sys0 = resource.getrusage(resource.RUSAGE_SELF).ru_stime
     t0 = time.perf_counter()
     i = 0
     for i in range(n_steps):
-        if clock == "paced":
+        if not lockstep:
             _wait_until(t0 + i * h)
         starts[i] = time.perf_counter()
+        if i % CPU_WINDOW == 0:
+            marks[i // CPU_WINDOW] = time.process_time()
         side.read(i)
         # Take what has arrived (lockstep: wait for the peer's tick for this step).
-        if clock == "lockstep" and lost_at is None and not (master and i == 0):
-            # Until the peer's first tick it may still be compiling its first step.
-            wait = peer_timeout if reader.tick >= 0 else HANDSHAKE_TIMEOUT
-            if not _receive_until(sock, reader, i, i * h, wait):
-                lost_at = i
-                if say is not None:
-                    say(f"{'slave' if master else 'master'} silent for {peer_timeout:g} s of "
-                        f"wall time at step {i}: ramping the link's force to zero over "
-                        f"{1e3 * settings.ramp:g} ms")
+        if stream is not None:
+            if lost_at is None and reader.tick < i:
+                # Until the peer's first tick it may still be compiling its first step.
+                wait = peer_timeout if reader.tick >= 0 else HANDSHAKE_TIMEOUT
+                if not stream.wait_tick(reader, i, i * h, time.monotonic() + wait):
+                    lost_at = i
+                    if say is not None:
+                        why = ("closed its stream" if stream.broken else
+                               f"silent for {wait:g} s of wall time")
+                        say(f"{other} {why} at step {i}: ramping the link's force to zero "
+                            f"over {1e3 * settings.ramp:g} ms")
         else:
-            _receive_until(sock, reader, None, i * h, 0.0)
+            _drain(sock, reader, inbuf, inview, i * h)
+            if reader.hello_seen is not None:  # the master has not heard our hello yet
+                if not master:
+                    _send(sock, hello, peer)
+                reader.hello_seen = None
         if reader.playout > 0:
             if reader.release(i):
                 side.inbox.take(0, reader)
         elif reader.seq != side.inbox.seq[0]:
             side.inbox.take(0, reader)
-        n_events = len(side.silence.events)
+        n_events = len(events)
         side.compute(i)
-        if say is not None:
-            other = "slave" if master else "master"
-            for st, _, ev in side.silence.events[n_events:]:
+        if say is not None and len(events) > n_events:
+            for st, _, ev in events[n_events:]:
                 say(f"link up: the {other}'s first packet at step {st} (t = {st * h:.3f} s)"
                     if ev == "up" else f"the {other} {ev} at step {st} (t = {st * h:.3f} s)")
-        c = side.coupling
-        shaper.put(i, pk.encode_state(kind, i, i * h, side.x_sensed[0], side.v_sensed[0],
-                                      c.out_f[0], c.out_w[0], c.out_e_port[0],
-                                      c.out_e_wave[0]))
+        outbox.write(i, i * h, side.x_sensed[0], side.v_sensed[0], c.out_f[0], c.out_w[0],
+                     c.out_e_port[0], c.out_e_wave[0])
         sent += 1
-        due_step = i + ahead if clock == "lockstep" else int((time.perf_counter() - t0) / h)
-        for data in shaper.due(due_step):
-            _send(sock, data, peer)
-        if clock == "lockstep":
-            _send(sock, pk.encode_tick(i + ahead), peer)
+        if stream is not None:
+            shaper.frame(i, stream, outbox)
+            stream.flush_every(shaper.batch)
+        else:
+            # The wall clock's step, never beyond the packets written (arrival >= k + ahead).
+            lo, hi = shaper.due(min(int((time.perf_counter() - t0) / h), i + ahead))
+            for d in range(lo, hi):
+                _send(sock, rows[order[d] % cap], peer)
         log["tip"][i] = side.tip[0]
         log["link_force"][i] = side.link_force[0]
-        log["x_ref"][i] = side.coupling.x_ref[0] if not master else side.x_sensed[0]
+        log["x_ref"][i] = side.x_sensed[0] if master else c.x_ref[0]
         log["tau"][i] = side.tau[0]
         log["ramp"][i] = side.silence.factor[0]
         fail = side.apply_and_step(i)
@@ -235,15 +308,24 @@ def run_side(
             break
     done = i + 1
     cpu = time.process_time() - cpu0
+    cpu_sys = resource.getrusage(resource.RUSAGE_SELF).ru_stime - sys0
+    bye = pk.encode_bye(done)
+    if stream is not None:
+        stream.add(bye)
+        stream.flush()
+        stream.close()
     for _ in range(3):
-        _send(sock, pk.encode_bye(done), peer)
+        _send(sock, bye, peer)
     periods = np.diff(starts[:done])
     rep = SideReport(
         role=role, clock=clock, steps_done=done, sent=sent, counts=reader.counts.as_dict(),
         events=[(int(a), int(b), e) for a, b, e in side.silence.events], peer_lost_at=lost_at,
         trace={k: v[:done] for k, v in log.items()}, failure=failure,
-        cpu_per_step_us=1e6 * cpu / done,
+        cpu_per_step_us=1e6 * cpu / done, cpu_system_per_step_us=1e6 * cpu_sys / done,
     )
+    windows = np.diff(marks[:done // CPU_WINDOW])
+    if len(windows):
+        rep.cpu_per_step_quietest_us = float(1e6 * windows.min() / CPU_WINDOW)
     if clock == "paced" and done > 1:
         rep.rate_hz = float(1.0 / periods.mean())
         rep.period_jitter_ms = float(1e3 * periods.std())
@@ -289,34 +371,14 @@ def _wait_until(t: float) -> None:
             time.sleep(left - 3e-4)
 
 
-def _receive_until(sock: socket.socket, reader: pk.Reader, tick: int | None,
-                   now: float, timeout: float) -> bool:
-    """Feed the reader what the socket holds; with ``tick``, block (up to ``timeout`` wall
-    seconds of silence) until the peer's tick reaches it (or it said bye). False if the
-    peer stayed silent."""
-    if tick is None:
-        sock.setblocking(False)
+def _drain(sock: socket.socket, reader: pk.Reader, buf: bytearray, view: memoryview,
+           now: float) -> None:
+    """Feed the reader every datagram the socket holds, without waiting."""
+    while True:
         try:
-            while True:
-                try:
-                    data = sock.recv(2048)
-                except (BlockingIOError, InterruptedError):
-                    return True
-                except OSError:  # loopback: an ICMP error from a peer that is gone
-                    return False
-                reader.feed(data, now)
-        finally:
-            sock.setblocking(True)
-    sock.settimeout(timeout)
-    try:
-        while reader.tick < tick and not reader.bye_seen:
-            try:
-                data = sock.recv(2048)
-            except TimeoutError:
-                return False
-            except OSError:  # loopback: the peer's socket is gone
-                return False
-            reader.feed(data, now)
-    finally:
-        sock.settimeout(None)
-    return True
+            n = sock.recv_into(buf, 0, socket.MSG_DONTWAIT)
+        except (BlockingIOError, InterruptedError):
+            return
+        except OSError:  # loopback: an ICMP error from a peer that is gone
+            return
+        reader.feed(view[:n], now)
