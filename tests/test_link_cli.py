@@ -48,6 +48,8 @@ def test_sweep_rows_name_each_run_and_the_figure_draws(tmp_path: Path) -> None:
     for r in rows:
         # The jitter buffer plays out at the longest one-way delay, (rtt / 2) (1 + 0.2).
         assert r["steps_done"] == 800 and r["playout_s"] == pytest.approx(0.6 * r["round_trip_s"])
+        # The loop closes through both sides' playout: the round trip times 1 + jitter.
+        assert r["loop_delay_s"] == pytest.approx(1.2 * r["round_trip_s"])
     # A longer delay cannot track better against the same-time master (the trainer moves).
     assert rows[1]["tracking_rms_mm"] > rows[0]["tracking_rms_mm"]
     fake = [dict(r, stable=(r["coupling"] != "tdpa" or r["round_trip_s"] == 0.0)) for r in rows]
@@ -57,3 +59,16 @@ def test_sweep_rows_name_each_run_and_the_figure_draws(tmp_path: Path) -> None:
     png, md = paths
     assert png.read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert "| tdpa | 200 ms |" in md.read_text()
+
+
+def test_every_link_command_shares_the_sweeps_defaults() -> None:
+    # link run, master and slave run what link sweep's rows were made with, unless told.
+    from telehaptic_mj.cli import build_parser
+
+    parser = build_parser()
+    keys = ("compensation", "jitter", "loss", "burst")
+    sweep = parser.parse_args(["link", "sweep"])
+    for argv in (["link", "run"], ["link", "master", "--peer", "127.0.0.1:9"],
+                 ["link", "slave", "--listen", "9"]):
+        args = parser.parse_args(argv)
+        assert {k: getattr(args, k) for k in keys} == {k: getattr(sweep, k) for k in keys}

@@ -29,7 +29,7 @@ def _reseal(data: bytes) -> bytes:
 def test_a_state_packet_round_trips_every_field() -> None:
     r = pk.Reader(pk.MASTER_STATE)
     data = _state(7, 0.007)
-    assert len(data) == pk.STATE_SIZE == 136
+    assert len(data) == pk.STATE_SIZE == 144
     assert r.feed(data, 0.007)
     assert r.seq == 7 and r.timestamp == 0.007
     for got, want in ((r.x, X), (r.v, 2 * X), (r.f, 3 * X), (r.w, 4 * X)):

@@ -32,8 +32,11 @@ def test_run_with_link_udp_is_link_run(tmp_path: Path) -> None:
                               "--json", str(a)] + CHANNEL, capture_output=True, text=True,
                        timeout=300)
     assert p.returncode == 0, p.stderr
-    q = subprocess.run(EXE + ["link", "run", "--case", "3", "--delay", "100", "--json", str(b)]
-                       + CHANNEL, capture_output=True, text=True, timeout=300)
+    # run --link runs the case as it is, its compensation included (link run's default is
+    # none, as link sweep's).
+    q = subprocess.run(EXE + ["link", "run", "--case", "3", "--delay", "100", "--compensation",
+                              "case", "--json", str(b)] + CHANNEL, capture_output=True,
+                       text=True, timeout=300)
     assert q.returncode == 0, q.stderr
     ra, rb = _sides(a), _sides(b)
     assert ra == rb

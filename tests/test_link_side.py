@@ -67,3 +67,20 @@ def test_a_side_reads_its_sensor_chain_and_the_closed_form_kinematics_on_the_c_b
             assert side.apply_and_step(i) is None
     # The hands pushed and the slave moved: the steps were real.
     assert np.abs(s.hand_force).max() > 0.0 and np.abs(s.tau).max() > 0.0
+
+
+def test_a_record_the_package_does_not_own_takes_the_kernels_not_cached_on_disk() -> None:
+    # numba's cache index of a kernel holds every compilation's types: a record class
+    # another process cannot import (defined here, in a test) must not enter it.
+    from typing import NamedTuple
+
+    from telehaptic_mj.net import kernels as k
+
+    class Mine(NamedTuple):
+        gain: float
+
+    m, s = _sides(0.01)
+    assert s._servo_kernel is k.SLAVE_SERVO[0] and m._hand_kernel is k.MASTER_HAND[0]
+    assert k.SLAVE_SERVO[0].options == {"cache": True} and k.SLAVE_SERVO[1].options == {}
+    assert k.pick(k.SLAVE_SERVO, s._controller[0], Mine(1.0)) is k.SLAVE_SERVO[1]
+    assert k.pick(k.MASTER_HAND, Mine(1.0)) is k.MASTER_HAND[1]

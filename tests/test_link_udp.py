@@ -56,7 +56,7 @@ def test_two_processes_over_loopback_follow_bit_for_bit_as_one_process(tmp_path:
     assert rep_s["sent"] == rep_m["sent"] == 800
     # The same run in one process, through the same seeded channel both ways.
     ch = ChannelModel(delay=40 / 2e3, jitter=0.2, loss=0.05, burst=4.0)
-    ref = run_lockstep(case_config("3", duration=0.8, seeds=(0,)),
+    ref = run_lockstep(case_config("3", duration=0.8, seeds=(0,), compensation="none"),
                        LinkSettings(coupling="tdpa", playout=ch.delay * 1.2), ch, ch)
     tr = np.load(tmp_path / "slave.npz")
     assert np.array_equal(tr["tip"], ref.trace.tip_slave[:, 0])
@@ -83,6 +83,9 @@ def test_a_mismatched_configuration_is_refused_in_one_line(tmp_path: Path) -> No
     for err in (err_m, err_s):
         lines = [ln for ln in err.splitlines() if ln.strip()]
         assert len(lines) == 1 and "handshake refused" in lines[0], err
+        # It names the option that differs, and only that one.
+        assert "'s --coupling differs from this side's" in lines[0], err
+        assert "--duration" not in lines[0], err
     assert not (tmp_path / "slave.json").exists()
 
 

@@ -85,12 +85,19 @@ examples:
 """
 
 
+DEFAULTS = {"compensation": "none", "jitter": 0.2, "loss": 0.05, "burst": 4.0,
+            "duplicate": 0.0}
+"""The defaults every link command shares (link run, master, slave and sweep): what the
+tables in docs/link.md were made with."""
+
+
 def _common(p: argparse.ArgumentParser) -> None:
     p.add_argument("--case", type=options.case_key, default="3", metavar="K",
                    help="the case whose curve, trainer and trainee the link runs (default 3)")
-    p.add_argument("--compensation", choices=("none", "rls", "case"), default="case",
-                   help="the slave's compensation: the case's (default; RLS for case 3), "
-                        "none, or rls")
+    p.add_argument("--compensation", choices=("none", "rls", "case"),
+                   default=DEFAULTS["compensation"],
+                   help="the slave's compensation: none (default, as link sweep), rls, or "
+                        "the case's (RLS for case 3)")
     p.add_argument("--duration", type=options.duration, default=12.0, metavar="S",
                    help=options.DURATION_HELP)
     p.add_argument("--seed", type=options.seed, default=0, metavar="N",
@@ -110,14 +117,9 @@ def add_link_options(p: argparse._ActionsContainer, delay: str = "--delay") -> N
                    help="round-trip delay [ms], half each way (default 0)")
     p.add_argument("--clock", choices=("lockstep", "paced"), default="lockstep",
                    help="simulated time in step with the peer, or the wall clock at 1 kHz")
-    p.add_argument("--jitter", type=_fraction("jitter"), default=0.0, metavar="F",
-                   help="each packet's delay spread uniformly by +- F of it (default 0)")
-    p.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.0, metavar="F",
-                   help="share of packets lost (default 0)")
-    p.add_argument("--burst", type=_burst, default=0.0,
-                   metavar="N", help="mean burst of lost packets (> 1; 0: independent)")
-    p.add_argument("--duplicate", type=_fraction("duplicate"), default=0.0, metavar="F",
-                   help="share of packets sent twice (default 0)")
+    _channel_options(p)
+    p.add_argument("--duplicate", type=_fraction("duplicate"), default=DEFAULTS["duplicate"],
+                   metavar="F", help="share of packets sent twice (default 0)")
     p.add_argument("--no-jitter-buffer", action="store_true",
                    help="use the newest packet as it arrives (no playout delay)")
     p.add_argument("--wave-b", default=10.0,
@@ -128,11 +130,36 @@ def add_link_options(p: argparse._ActionsContainer, delay: str = "--delay") -> N
                    metavar="MS", help="no packet for this long: the peer is silent (100)")
     p.add_argument("--ramp", type=_ms("ramp"), default=100.0, metavar="MS",
                    help="the link force's ramp to zero when the peer is silent (100)")
+    _key_option(p)
     p.add_argument("--predict", choices=("none", "model"), default="none",
                    help="what the master feels of the slave: its force as the packets say "
                         "(none, default), or the force of the slave the master predicts "
                         "across the delay with the slave's RLS model (model; for "
                         "position-force, tdpa, tdpa-ref; needs the jitter buffer)")
+
+
+def _key_option(p: argparse._ActionsContainer) -> None:
+    p.add_argument("--key-file", type=options.path, metavar="PATH",
+                   help="a file of at least 16 bytes both sides share: every packet is then "
+                        "sealed with HMAC-SHA256 under it (a forged packet is dropped); "
+                        "without it, a CRC-32 that anyone on the path can recompute")
+
+
+def _read_key(path: Path | None) -> bytes | None:
+    """The shared key's bytes (None: no key); a missing, unreadable or short file is
+    refused in one line."""
+    from telehaptic_mj.net.packet import MIN_KEY
+
+    if path is None:
+        return None
+    try:
+        key = Path(path).read_bytes()
+    except OSError as exc:
+        raise OptionError(f"--key-file {path}: cannot read it ({exc.strerror})") from None
+    if len(key) < MIN_KEY:
+        raise OptionError(f"--key-file {path}: {len(key)} bytes; a key needs at least "
+                          f"{MIN_KEY} (for example: head -c 32 /dev/urandom > {path})")
+    return key
 
 
 def _side_options(p: argparse.ArgumentParser) -> None:
@@ -144,6 +171,18 @@ def _side_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--trace", type=options.path, metavar="PATH",
                    help="write this side's per-step tip, link force, reference, torques "
                         "and ramp as .npz")
+
+
+def _channel_options(p: argparse._ActionsContainer) -> None:
+    """--jitter, --loss, --burst: every link command's, with the shared :data:`DEFAULTS`."""
+    p.add_argument("--jitter", type=_fraction("jitter"), default=DEFAULTS["jitter"],
+                   metavar="F", help="each packet's delay spread uniformly by +- F of it "
+                                     f"(default {DEFAULTS['jitter']:g})")
+    p.add_argument("--loss", type=_fraction("loss", below_one=True), default=DEFAULTS["loss"],
+                   metavar="F", help=f"share of packets lost (default {DEFAULTS['loss']:g})")
+    p.add_argument("--burst", type=_burst, default=DEFAULTS["burst"], metavar="N",
+                   help="mean burst of lost packets (> 1; 0: independent; default "
+                        f"{DEFAULTS['burst']:g})")
 
 
 MAX_DELAY = 10.0
@@ -242,17 +281,13 @@ def register(sub: argparse._SubParsersAction) -> None:
                             "and the worst seed, stable only if every seed is")
     seeds.add_argument("--seed", type=lambda t: (options.seed(t),), dest="seeds",
                        metavar="N", help="one seed (the same as --seeds N)")
-    w.add_argument("--compensation", choices=("none", "rls"), default="none",
+    w.add_argument("--compensation", choices=("none", "rls"), default=DEFAULTS["compensation"],
                    help="the slave's compensation in every run (default none)")
     w.add_argument("--delays", default="0,50,100,200,400,700,1000", metavar="MS,...",
                    help="round-trip delays [ms] (default 0,50,100,200,400,700,1000)")
     w.add_argument("--couplings", default="position,position-force,wave,tdpa,tdpa-ref",
                    metavar="NAME,...", help="couplings to sweep (default: all five)")
-    w.add_argument("--jitter", type=_fraction("jitter"), default=0.2, metavar="F")
-    w.add_argument("--loss", type=_fraction("loss", below_one=True), default=0.05,
-                   metavar="F")
-    w.add_argument("--burst", type=_burst, default=4.0,
-                   metavar="N")
+    _channel_options(w)
     w.add_argument("--json", type=options.path, metavar="PATH", help="write the rows as JSON")
     w.add_argument("--out", type=options.path, metavar="DIR",
                    help="draw the figure: DIR/link_delay.png and DIR/link.md")
@@ -334,6 +369,7 @@ def main_side(args: argparse.Namespace) -> int:
     peer = _resolve(parse_hostport(args.peer)) if args.role == "master" else None
     config, settings, channel = _config(args)
     digest = _digest(args, config, settings, channel)
+    key = _read_key(args.key_file)
     sock = socket.socket(socket.AF_INET, socket.SOCK_DGRAM)
     try:
         if args.role == "slave":
@@ -351,7 +387,8 @@ def main_side(args: argparse.Namespace) -> int:
             print(f"telehaptic link {args.role}: {line}", file=sys.stderr, flush=True)
 
         rep = run_side(args.role, actors, settings, channel, digest, sock, peer,
-                       clock=args.clock, peer_timeout=args.peer_timeout, say=say)
+                       clock=args.clock, peer_timeout=args.peer_timeout, say=say, key=key,
+                       options=_named_options(args))
     finally:
         sock.close()
     out = rep.summary()
@@ -406,7 +443,7 @@ def _resolve(peer: tuple[str, int]) -> tuple[str, int]:
 
 
 _DROPS = ("malformed", "wrong_version", "non_finite", "duplicate", "out_of_order", "stale",
-          "wrong_kind")
+          "wrong_kind", "wrong_session", "unauthenticated", "out_of_window", "implausible")
 
 
 def _forwarded(args: argparse.Namespace) -> list[str]:
@@ -419,7 +456,27 @@ def _forwarded(args: argparse.Namespace) -> list[str]:
            repr(args.ramp), "--clock", args.clock, "--predict", args.predict]
     if args.no_jitter_buffer:
         out.append("--no-jitter-buffer")
+    if args.key_file is not None:
+        out += ["--key-file", str(args.key_file)]
     return out
+
+
+def _named_options(args: argparse.Namespace) -> dict[str, Any]:
+    """The options both sides must share, by flag, as :func:`_forwarded` passes them (a
+    refused handshake names the ones that differ)."""
+    flags = _forwarded(args)
+    named: dict[str, Any] = {}
+    i = 0
+    while i < len(flags):
+        if i + 1 < len(flags) and not flags[i + 1].startswith("--"):
+            if flags[i] != "--key-file":
+                named[flags[i]] = flags[i + 1]
+            i += 2
+        else:
+            named[flags[i]] = True
+            i += 1
+    named.setdefault("--no-jitter-buffer", False)
+    return named
 
 
 def _free_port() -> int:
@@ -434,6 +491,7 @@ def main_run(args: argparse.Namespace) -> int:
     if args.json is not None:
         check_output_path("--json", args.json)
     _config(args)  # bad options fail here, before any process starts
+    _read_key(args.key_file)
     port = args.port or _free_port()
     common = _forwarded(args)
     exe = [sys.executable, "-m", "telehaptic_mj", "link"]

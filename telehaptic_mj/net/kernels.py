@@ -18,7 +18,8 @@ The arithmetic is that of the one-process loop's kernels, which these call.
 
 from __future__ import annotations
 
-from typing import NamedTuple
+from collections.abc import Callable
+from typing import Any, NamedTuple
 
 import numpy as np
 
@@ -157,7 +158,6 @@ def slave_torque_kernel(c2: float, c3: float, jac: np.ndarray, servo_force: np.n
                 tau[a, j] = tau_servo[a, j]
 
 
-@njit(cache=True)
 def master_hand_kernel(
     step: int, trainer: NamedTuple, tip: np.ndarray, vtip: np.ndarray, hand_force: np.ndarray,
     seq: np.ndarray, limit: int, rate: float, seq_seen: np.ndarray, last_new: np.ndarray,
@@ -171,7 +171,6 @@ def master_hand_kernel(
     return silence_kernel(step, seq, limit, rate, seq_seen, last_new, silent, factor, event)
 
 
-@njit(cache=True)
 def slave_hand_inbox_kernel(
     step: int, trainee: NamedTuple, tip: np.ndarray, vtip: np.ndarray, f_env: np.ndarray,
     hand_force: np.ndarray, seq: np.ndarray, limit: int, rate: float, seq_seen: np.ndarray,
@@ -205,7 +204,6 @@ def master_apply_kernel(c2: float, c3: float, jac: np.ndarray, force: np.ndarray
     master_torque_kernel(c2, c3, jac, link_force, theta, limit, quantum, jtf, tau)
 
 
-@njit(cache=True)
 def slave_servo_kernel(
     step: int, h: float, l1: float, l2: float, c2: float, c3: float, alpha: float,
     reference_rate: bool, x_ref: np.ndarray, theta_ref: np.ndarray,
@@ -333,3 +331,23 @@ def port_kernel(force: np.ndarray, v: np.ndarray, h: float, e_in: np.ndarray,
         p = -(force[a, 0] * v[a, 0] + force[a, 1] * v[a, 1] + force[a, 2] * v[a, 2])
         power_add(p, h, e_in, e_out, a)
         out_e_port[a] = e_in[a]
+
+
+def _twice(func: Callable) -> tuple[Any, Any]:
+    """``func`` compiled twice: cached on disk, and not."""
+    return njit(cache=True)(func), njit(func)
+
+
+MASTER_HAND = _twice(master_hand_kernel)
+SLAVE_HAND_INBOX = _twice(slave_hand_inbox_kernel)
+SLAVE_SERVO = _twice(slave_servo_kernel)
+"""The kernels that take component records, each (cached, not cached): :func:`pick`."""
+
+
+def pick(kernels: tuple[Any, Any], *records: NamedTuple) -> Any:
+    """The cached kernel if every record's class is the package's own, else the uncached
+    one. numba's cache index of a function holds the types of every compilation; one
+    compiled for a class another process cannot import (a user's compensator or hand in
+    a script or a test) would make the index unreadable there."""
+    own = all(type(r).__module__.startswith("telehaptic_mj.") for r in records)
+    return kernels[0] if own else kernels[1]

@@ -218,12 +218,13 @@ class MasterSide(_Side):
         check_predict(settings)
         if settings.predict == "model":
             self.coupling.predictor = SlavePredictor(actors, settings)
+        self._hand_kernel = k.pick(k.MASTER_HAND, self._hand_args(0))
 
     def compute(self, step: int) -> None:
         """Step 2: the trainer's hand and the master's torques, from the inbox."""
         sl = self.silence
         # The trainer's hand and the silence ramp (Silence.update), fused.
-        if k.master_hand_kernel(step, self._hand_args(step), self.tip, self.vtip,
+        if self._hand_kernel(step, self._hand_args(step), self.tip, self.vtip,
                                 self.hand_force, self.inbox.seq, sl.limit, sl.rate,
                                 sl.seq_seen, sl.last_new, sl.silent, sl.factor, sl.event):
             sl.record(step)
@@ -247,6 +248,8 @@ class SlaveSide(_Side):
         super().__init__(actors, settings)
         self.controller = actors.make_controller()
         self._controller = (self.controller.state, self.controller.compensator.state)
+        self._servo_kernel = k.pick(k.SLAVE_SERVO, *self._controller)
+        self._hand_kernel = k.pick(k.SLAVE_HAND_INBOX, self._hand_args(0))
         self.theta_ref = np.zeros((self.n, 3))
         self.theta_ref_prev = closedform.ik(self.params, np.broadcast_to(actors.start,
                                                                           (self.n, 3)))
@@ -276,7 +279,7 @@ class SlaveSide(_Side):
         sl, box = self.silence, self.inbox
         # The trainee's hand, the silence ramp (Silence.update) and the inbox's age
         # (Inbox.update_age), fused.
-        if k.slave_hand_inbox_kernel(step, self._hand_args(step), self.tip, self.vtip,
+        if self._hand_kernel(step, self._hand_args(step), self.tip, self.vtip,
                                      self.f_env, self.hand_force, box.seq, sl.limit, sl.rate,
                                      sl.seq_seen, sl.last_new, sl.silent, sl.factor, sl.event,
                                      step * self.h, self.settings.playout, box.timestamp,
@@ -290,7 +293,7 @@ class SlaveSide(_Side):
         # force at the tip, F = J^-T (tau - N); a singular pose gives none.
         ch = self.chain
         f = self._servo_force
-        tau = k.slave_servo_kernel(step, self.h, self.l1, self.l2, self.c2, self.c3,
+        tau = self._servo_kernel(step, self.h, self.l1, self.l2, self.c2, self.c3,
                                    self.alpha, c.reference_rate, x_ref, self.theta_ref,
                                    self.theta_ref_prev, self.dtheta_ref,
                                    *self._controller, ch.theta, ch.dtheta, ch.tau_env,

@@ -43,8 +43,14 @@ class Outbox:
                                                   codec.body_offset + pk.STATE_BODY.size]
         self.body = fields.view("<f8")
         """(capacity, 15) float64: timestamp, x, v, f, w, e_port, e_wave (packet's order)."""
+        self.kind = kind
+        self.rekey(codec)
+
+    def rekey(self, codec: pk.Codec) -> None:
+        """Write every slot's header for ``codec``'s session (a new handshake)."""
+        self.codec = codec
         for row in self.rows:
-            codec.head_into(row, kind, pk.STATE_BODY.size, 0)
+            codec.head_into(row, self.kind, pk.STATE_BODY.size, 0)
 
     def write(self, seq: int, timestamp: float, x: np.ndarray, v: np.ndarray, f: np.ndarray,
               w: np.ndarray, e_port: float, e_wave: float) -> memoryview:
@@ -161,8 +167,10 @@ class Stream:
 
     def _room(self, n: int) -> None:
         if self._fill + n > len(self.frame):  # a longer frame than any before: grow once
-            self.frame.extend(bytes(max(n, len(self.frame))))
-            self._fview = memoryview(self.frame)
+            # A new buffer, not a resized one: views of the old one may still be alive.
+            bigger = bytearray(2 * len(self.frame) + n)
+            bigger[:self._fill] = self._fview[:self._fill]
+            self.frame, self._fview = bigger, memoryview(bigger)
 
     def add(self, data: memoryview | bytes) -> None:
         """Append one packet to the frame being built."""
@@ -226,9 +234,10 @@ class Stream:
             self._recv()
 
     def _recv(self) -> None:
-        if self._have == len(self.inbuf):
-            self.inbuf.extend(bytes(len(self.inbuf)))
-            self._iview = memoryview(self.inbuf)
+        if self._have == len(self.inbuf):  # the peer is far ahead: a bigger buffer
+            bigger = bytearray(2 * len(self.inbuf))
+            bigger[:self._have] = self._iview[:self._have]
+            self.inbuf, self._iview = bigger, memoryview(bigger)
         try:
             n = self.sock.recv_into(self._iview[self._have:])
         except (BlockingIOError, InterruptedError):

@@ -210,8 +210,10 @@ def delay_sweep(
                                 strict=True):
                     r.update(_felt_columns(k))
             row = combine_seeds(per_seed)
+            # The delay the loop closes through: each side plays its peer's packets out at
+            # the longest one-way delay, so a round trip of d is d (1 + jitter) of loop.
             row.update(predict=predict, jitter=jitter, loss=loss, burst=burst,
-                       playout_s=playout)
+                       playout_s=playout, loop_delay_s=2.0 * playout if playout > 0 else rtt)
             rows.append(row)
             if progress is not None:
                 progress(name, rtt, row)
