@@ -81,6 +81,9 @@ def test_a_record_the_package_does_not_own_takes_the_kernels_not_cached_on_disk(
 
     m, s = _sides(0.01)
     assert s._servo_kernel is k.SLAVE_SERVO[0] and m._hand_kernel is k.MASTER_HAND[0]
-    assert k.SLAVE_SERVO[0].options == {"cache": True} and k.SLAVE_SERVO[1].options == {}
+    # numba's dispatcher: a disk cache for the first, its null cache for the second.
+    for cached, uncached in (k.SLAVE_SERVO, k.MASTER_HAND, k.SLAVE_HAND_INBOX):
+        assert type(cached._cache).__name__ == "FunctionCache"
+        assert type(uncached._cache).__name__ == "NullCache"
     assert k.pick(k.SLAVE_SERVO, s._controller[0], Mine(1.0)) is k.SLAVE_SERVO[1]
     assert k.pick(k.MASTER_HAND, Mine(1.0)) is k.MASTER_HAND[1]
