@@ -10,14 +10,15 @@
   to the DAC's step and tau_c a :class:`telehaptic_mj.control.compensators.Compensator`'s
   correction; its record :class:`CouplingState`, stepped by :func:`servo_kernel` and
   :func:`finish_kernel` around the compensator's step;
-* :func:`saturate_quantise` — one torque through the limits and the DAC.
+* :func:`saturate_quantise` — one torque through the limits and the DAC
+  (:mod:`telehaptic_mj.devices.dac`).
 """
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from typing import NamedTuple
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
@@ -25,6 +26,7 @@ from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import ROW, SHARED, hook, run
 from telehaptic_mj.control.compensators import Compensator, run_applied
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.dac import saturate_quantise
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
 
@@ -44,7 +46,13 @@ class CouplingGains:
 
 
 class SlaveController:
-    """Computes the slave's joint torques for a batch of simulations (allocation-free)."""
+    """Computes the slave's joint torques for a batch of simulations (allocation-free).
+
+    Its record's class (:attr:`state_class`) names the kernels the compiled loop steps; a
+    coupling of another law is a subclass with a record class of its own (the same fields,
+    other ``servo`` and ``finish`` kernels) and an entry in :data:`COUPLINGS`."""
+
+    state_class: ClassVar[type]  # CouplingState, set below its definition
 
     def __init__(
         self,
@@ -76,7 +84,7 @@ class SlaveController:
         """The command before saturation and the DAC's rounding [N m]."""
         self.quantum = np.zeros(3) if torque_quantum is None else np.asarray(torque_quantum)
 
-        self.state = CouplingState(
+        self.state = self.state_class(
             self.kp, self.kd, self.error, self.tau_servo, float(self.c2), float(self.c3),
             np.ascontiguousarray(self.limit, dtype=float),
             np.ascontiguousarray(self.quantum, dtype=float), self.tau, self.tau_c, self.tau_cmd)
@@ -95,9 +103,9 @@ class SlaveController:
         (:func:`servo_kernel`, :func:`finish_kernel`) around the compensator's, as the
         compiled loop takes them."""
         st = self.state
-        servo_kernel(st, theta_ref, dtheta_ref, theta, dtheta)
+        run_servo(st, theta_ref, dtheta_ref, theta, dtheta)
         tau_c = self.compensator.update(st.error, tau_env, st.tau_servo)
-        finish_kernel(st, theta, tau_c)
+        run_finish(st, theta, tau_c)
         self.compensator.applied(st.tau_c, st.tau_servo)
         return st.tau
 
@@ -183,6 +191,20 @@ class CouplingState(NamedTuple):
     finish = finish_kernel
 
 
+SlaveController.state_class = CouplingState
+
+COUPLINGS: dict[str, type[SlaveController]] = {"pd": SlaveController}
+"""The slave's couplings by ``RunConfig.coupling``: adding one is a module with its
+controller class (a :class:`SlaveController` with its own record class and kernels) and an
+entry here (:func:`register_coupling`)."""
+
+
+def register_coupling(name: str, cls: type[SlaveController]) -> type[SlaveController]:
+    """Add ``cls`` to :data:`COUPLINGS` under ``name``; returns ``cls``."""
+    COUPLINGS[name] = cls
+    return cls
+
+
 @njit(cache=True)
 def _servo_kernel(
     kp: np.ndarray,
@@ -228,17 +250,3 @@ def _finish_kernel(
             t = saturate_quantise(t, limit[j], quantum[j])
             tau[a, j] = t
             tau_c_applied[a, j] = t - tau_servo[a, j] - g
-
-
-@njit(cache=True)
-def saturate_quantise(t: float, limit: float, quantum: float) -> float:
-    """A torque [N m] clipped to +-``limit`` and rounded to the DAC's ``quantum`` (0: exact);
-    the rounding never leaves the limits."""
-    if t > limit:
-        t = limit
-    elif t < -limit:
-        t = -limit
-    if quantum > 0.0:
-        r = np.floor(t / quantum + 0.5) * quantum
-        t = r if abs(r) <= limit else t
-    return t
