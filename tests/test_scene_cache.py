@@ -77,7 +77,7 @@ def test_the_scene_key_follows_the_curve_the_devices_and_the_hands():
             scene_key(curve, PARAMS, heavier, ("master", "slave")),
             scene_key(curve, other, HANDS, ("master", "slave")),
             scene_key(curve, PARAMS, HANDS, ("slave",)),
-            scene_key(curve, PARAMS, HANDS, ("master", "slave"), objects=False),
+            scene_key(None, PARAMS, HANDS, ("master", "slave")),
             scene_key(case_config("4").curve, PARAMS, HANDS, ("master", "slave"))}
     assert key not in keys and len(keys) == 6
 

@@ -78,13 +78,10 @@ class RunConfig:
                 raise OptionError(f"{name} must be finite and >= 0 s, got {v!r}")
         self.plan()  # checks the speed
         for name, table in (("compensation", COMPENSATORS), ("coupling", COUPLINGS),
-                            ("trainee_hand", TRAINEE_HANDS)):
+                            ("trainee_hand", TRAINEE_HANDS), ("render", RENDERINGS)):
             if getattr(self, name) not in table:
                 raise OptionError(f"unknown {name} {getattr(self, name)!r}; choose one of "
                                   f"{sorted(table)}")
-        if self.render not in RENDERINGS:
-            raise OptionError(f"unknown render {self.render!r}; choose one of "
-                              f"{', '.join(RENDERINGS)}")
         if not self.seeds:
             raise OptionError("at least one seed is needed")
         if not np.isfinite(self.press_depth) or not (0 <= self.press_depth < 0.01):

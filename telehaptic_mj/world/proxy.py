@@ -55,10 +55,10 @@ import numpy as np
 from telehaptic_mj.backend.jit import njit
 from telehaptic_mj.backend.records import COPY, ROW, SHARED
 from telehaptic_mj.devices import closedform
+from telehaptic_mj.devices.dac import saturate_quantise
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
 from telehaptic_mj.devices.params import DeviceParams
 from telehaptic_mj.errors import OptionError
-from telehaptic_mj.world.field import _add_torque_kernel
 
 RENDERINGS = ("contact", "servo")
 """How the curve's objects push on the tips: MuJoCo's implicit contacts, or the devices'
@@ -335,13 +335,9 @@ def proxy_kernel(render: ProxyState, theta_m: np.ndarray, dtheta_m: np.ndarray,
                 r.tau[a, 3 * d + c] = j[c] * f0 + j[3 + c] * f1 + j[6 + c] * f2
         for c in range(3):
             tau_master[a, c] = r.tau[a, c]
-            tau_slave[a, c] = tau_cmd[a, c]
-    # The slave's J^T F (again, in the same order) into its columns of r.tau, then added.
-    _add_torque_kernel(r.lengths[1, 0], r.lengths[1, 1], theta_s, r.force[:, 1], r.limit,
-                       r.quantum, r.tau[:, 3:6], tau_slave)
-    for a in range(theta_s.shape[0]):
-        for c in range(3):
-            tau_cmd[a, c] += r.tau[a, 3 + c]
+            t = tau_cmd[a, c] + r.tau[a, 3 + c]
+            tau_cmd[a, c] = t
+            tau_slave[a, c] = saturate_quantise(t, r.limit[c], r.quantum[c])
 
 
 @njit(cache=True)

@@ -151,8 +151,7 @@ def _index(model: mujoco.MjModel, role: str, params: DeviceParams) -> DeviceInde
 
 
 def compose_scene(curve: object | None, params: dict[str, DeviceParams],
-                  hands: dict[str, HandMass | None], roles: tuple[str, ...],
-                  objects: bool = True) -> str:
+                  hands: dict[str, HandMass | None], roles: tuple[str, ...]) -> str:
     """The scene's MJCF text, composed with ``dm_control.mjcf`` (:func:`build_scene`'s
     arguments: ``params`` and ``hands`` by role)."""
     from dm_control import mjcf
@@ -172,7 +171,7 @@ def compose_scene(curve: object | None, params: dict[str, DeviceParams],
     for role in ROLES:
         if role in roles:
             _attach_device(root, role, params[role], hands[role])
-    if curve is not None and objects:
+    if curve is not None:
         add_curve_geoms(root.worldbody, curve)
     for role in roles:
         # The net contact force on each tip [N] in the world frame, from the contacts alone
@@ -208,14 +207,12 @@ def _fingerprint(value: Any) -> Any:
 
 
 def scene_key(curve: object | None, params: dict[str, DeviceParams],
-              hands: dict[str, HandMass | None], roles: tuple[str, ...],
-              objects: bool = True) -> str:
+              hands: dict[str, HandMass | None], roles: tuple[str, ...]) -> str:
     """The key of :func:`compose_scene`'s text for these arguments: a hash of them (every
-    field of the curve, the devices and the hands, arrays bit for bit, and whether the
-    objects are geoms), of the sources of the modules that compose it
-    (:data:`_SCENE_SOURCES`), of the device files and of the MuJoCo and dm_control
-    versions."""
-    h = hashlib.sha256(repr(_fingerprint((curve, params, hands, roles, objects))).encode())
+    field of the curve, the devices and the hands, arrays bit for bit), of the sources of
+    the modules that compose it (:data:`_SCENE_SOURCES`), of the device files and of the
+    MuJoCo and dm_control versions."""
+    h = hashlib.sha256(repr(_fingerprint((curve, params, hands, roles))).encode())
     package = Path(__file__).resolve().parent.parent
     files = [package / folder / name for folder in _SCENE_SOURCES
              for name in sorted(os.listdir(package / folder)) if name.endswith(".py")]
@@ -252,7 +249,9 @@ def build_scene(
         raise ValueError(f"roles must be a non-empty subset of {ROLES}, got {roles!r}")
     hands = {"master": trainer_hand, "slave": trainee_hand}
     params = {"master": master, "slave": slave}
-    key = scene_key(curve, params, hands, roles, objects)
+    # Without its objects as geoms the scene's MJCF is free space's (and cached as it).
+    geoms = curve if objects else None
+    key = scene_key(geoms, params, hands, roles)
     path = cache_folder() / "scene" / f"{key}.xml"
     model = None
     try:
@@ -260,13 +259,13 @@ def build_scene(
     except (OSError, UnicodeDecodeError, ValueError):
         pass  # not composed yet (or a damaged file): compose it
     if model is None:
-        xml = compose_scene(curve, params, hands, roles, objects)
+        xml = compose_scene(geoms, params, hands, roles)
         model = mujoco.MjModel.from_xml_string(xml)
         try:
             atomic_write_bytes(path, xml.encode())
         except OSError:
             pass  # a read-only cache: composed again next time
-    n_curve = 0 if curve is None or not objects else curve_geom_count(curve)
+    n_curve = 0 if geoms is None else curve_geom_count(curve)
     m_idx = _index(model, "master", master) if "master" in roles else None
     s_idx = _index(model, "slave", slave) if "slave" in roles else None
     present = [i for i in (m_idx, s_idx) if i is not None]
