@@ -13,6 +13,7 @@ import pytest
 
 from telehaptic_mj.cli import main
 from telehaptic_mj.devices.mjcf import TIP_RADIUS
+from telehaptic_mj.devices.params import asset_path
 from telehaptic_mj.errors import CurveFileError, InputError
 from telehaptic_mj.world import authoring
 from telehaptic_mj.world.curve_files import load_curve
@@ -305,8 +306,7 @@ def test_a_corner_sharper_than_the_bumps_is_warned_about(tmp_path: Path, capsys)
 
 
 def test_one_sphere_on_a_long_path_is_refused_by_run(tmp_path: Path, capsys) -> None:
-    data = json.loads((Path(authoring.__file__).parents[2] / "assets/curves/sine_spheres.json")
-                      .read_text())
+    data = json.loads(asset_path("curves/sine_spheres.json").read_text())
     data["count"] = 1
     one = tmp_path / "one.json"
     one.write_text(json.dumps(data))

@@ -87,8 +87,11 @@ def test_a_large_run_says_its_estimate_before_it_starts(tmp_path, monkeypatch, c
                  "--trace", str(tmp_path / "t.npz")])
     assert code == 130 and started
     line = next(x for x in started[0].splitlines() if "a large run" in x)
-    # 9 cases x 1.8e6 steps x (the trace's and the file's bytes per step).
-    assert "GB of memory" in line and " h (9 simulations of 1800 s" in line
+    # Every case of --all x 1.8e6 steps x (the trace's and the file's bytes per step).
+    from telehaptic_mj.cli.options import all_cases
+
+    n_cases = len(all_cases())
+    assert "GB of memory" in line and f" h ({n_cases} simulations of 1800 s" in line
 
 
 @pytest.mark.parametrize(("held", "seconds", "said"), [(1e9, 100.0, False), (3e9, 1.0, True),

@@ -141,12 +141,14 @@ def test_a_fresh_install_lists_the_loop_as_left_to_compile(tmp_path: Path) -> No
     import subprocess
     import sys
 
-    # A fresh build folder (a fresh install): the loop's step and IK are still to compile
-    # (tests/test_aot.py builds them and checks that none is left).
+    # A fresh build folder (a fresh install): the loop's step, the IK and the trainee's
+    # wander are still to compile (tests/test_aot.py builds them and checks that none is
+    # left).
     code = ("from telehaptic_mj.experiments.ahead import kernels_to_compile\n"
             "print('\\n'.join(kernels_to_compile()))\n")
     env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(tmp_path / "aot")}
     fresh = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
                            text=True, check=True).stdout.split()
     assert fresh == ["telehaptic_mj.engine.drive._drive",
-                     "telehaptic_mj.devices.closedform._ik_kernel"]
+                     "telehaptic_mj.devices.closedform._ik_kernel",
+                     "telehaptic_mj.world.trainee.wander_kernel"]

@@ -150,7 +150,10 @@ def test_a_batch_gives_each_row_bit_for_bit_as_its_point_run_alone() -> None:
     # a batch of one, so not one bit may differ (timing columns aside).
     assert _untimed(csv_text(batched)) == _untimed(csv_text(alone))
     status = [r["status"] for r in batched]
-    assert status == ["ok", "ok", "ok", "ok", "failed", "ok"]
+    # Row 3's trainee pushes 3 N and wanders twice as far: the slave strays from the curve
+    # by more than a sphere's radius, which the run judges suspect (plausibility).
+    assert status == ["ok", "ok", "ok", "suspect", "failed", "ok"]
+    assert "exceeds the curve's primitive" in batched[3]["error"]
     assert "unstable at step" in batched[4]["error"] and batched[4]["steps"] < 1100
     assert all(r["steps"] == 1100 for k, r in enumerate(batched) if k != 4)
     # The rows really differ (the parameters reach their simulations).

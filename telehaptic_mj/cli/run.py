@@ -308,14 +308,16 @@ def _estimate(args: argparse.Namespace, keys: tuple[str, ...], n_seeds: int,
     with --trace or --rrd every step of every case is held until the end."""
     from telehaptic_mj.devices.mjcf import JOINTS
     from telehaptic_mj.engine.trace import bytes_per_step
-    from telehaptic_mj.outputs.tracefile import SERIES
+    from telehaptic_mj.outputs.tracefile import PROXY_SERIES, SERIES
 
     steps = args.duration / 1e-3  # the loop's 1 kHz
     held = 0.0
+    servo = getattr(args, "render", "contact") == "servo"
     if trace_path is not None or args.rrd is not None:
-        per_step = bytes_per_step(2 * len(JOINTS))
+        per_step = bytes_per_step(2 * len(JOINTS), servo=servo)
         if trace_path is not None:
-            per_step += 8 * 3 * len(SERIES) + 2  # the file's stacked copy
+            series = len(SERIES) + (len(PROXY_SERIES) if servo else 0)
+            per_step += 8 * 3 * series + 2  # the file's stacked copy
         held = per_step * steps * n_seeds * len(keys)
     warn_if_large("run", args.duration, n_seeds * len(keys), held)
 

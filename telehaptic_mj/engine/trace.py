@@ -85,15 +85,19 @@ class Trace:
 
 
 _NOT_SERIES = frozenset({"time", "rls_coefficients", "qpos", "steps_done", "every"})
+_SERVO_SERIES = frozenset({"proxy_master", "proxy_slave", "f_object_master", "f_object_slave"})
+"""The series a trace holds only when the servos render the objects."""
 RLS_COEFFICIENTS = 12
 """Numbers per step in ``rls_coefficients``: 3 filters x [a1, a2, b1, b2]."""
 
 
-def bytes_per_step(nq: int, rls: bool = True) -> int:
+def bytes_per_step(nq: int, rls: bool = True, servo: bool = False) -> int:
     """[B] What one step of one simulation takes in a :class:`Trace` (float64): every
-    (n_steps, n_sim, 3) series, the RLS coefficients when the case has filters, and
-    ``qpos`` (``nq``); the time, shared by the simulations, adds 8 B a step."""
-    n3 = sum(1 for f in fields(Trace) if f.name not in _NOT_SERIES)
+    (n_steps, n_sim, 3) series (the proxies' and the objects' forces only when ``servo``),
+    the RLS coefficients when the case has filters, and ``qpos`` (``nq``); the time, shared
+    by the simulations, adds 8 B a step."""
+    skip = _NOT_SERIES if servo else _NOT_SERIES | _SERVO_SERIES
+    n3 = sum(1 for f in fields(Trace) if f.name not in skip)
     return 8 * (3 * n3 + (RLS_COEFFICIENTS if rls else 0) + nq)
 
 
