@@ -30,6 +30,7 @@ from pathlib import Path
 import matplotlib.image as mpimg
 import numpy as np
 import pytest
+from procs import processes_naming
 from rerun.chunk import RrdReader
 
 from telehaptic_mj.engine.loop import simulate
@@ -95,22 +96,6 @@ def _group_members(pgid: int) -> list[int]:
         # Fields after the command name (which may hold spaces): state, ppid, pgrp, ...
         fields = stat.rsplit(")", 1)[1].split()
         if int(fields[2]) == pgid and fields[0] != "Z":
-            out.append(int(entry.name))
-    return out
-
-
-def _chromium_with(profile: Path) -> list[int]:
-    """Running processes whose command line names the browser profile ``profile``."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes()
-            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if str(profile).encode() in cmd and state != "Z":
             out.append(int(entry.name))
     return out
 
@@ -369,6 +354,6 @@ def test_servers_stop_and_leave_no_process(served, page_seen) -> None:
     while _group_members(proc.pid) and time.monotonic() < deadline:
         time.sleep(0.2)
     assert _group_members(proc.pid) == []
-    assert _chromium_with(profile) == []
+    assert processes_naming(profile) == []
     with socket.socket() as s:
         assert s.connect_ex(("127.0.0.1", port)) != 0

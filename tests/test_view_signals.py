@@ -12,6 +12,7 @@ import time
 from pathlib import Path
 
 import pytest
+from procs import processes_naming
 
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.experiments.cases import case_config
@@ -42,22 +43,6 @@ def _bindable(port: int) -> bool:
         except OSError:
             return False
         return True
-
-
-def _holding(path: Path) -> list[int]:
-    """Running processes whose command line names ``path`` (the viewer's file)."""
-    out = []
-    for entry in Path("/proc").iterdir():
-        if not entry.name.isdigit():
-            continue
-        try:
-            cmd = (entry / "cmdline").read_bytes()
-            state = (entry / "stat").read_text().rsplit(")", 1)[1].split()[0]
-        except OSError:
-            continue
-        if str(path).encode() in cmd and state != "Z":
-            out.append(int(entry.name))
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -93,11 +78,11 @@ def test_a_signal_to_view_alone_stops_the_servers_and_frees_both_ports(
         while not (_bindable(port) and _bindable(grpc)) and time.monotonic() < end:
             time.sleep(0.2)
         assert _bindable(port) and _bindable(grpc)
-        assert _holding(rrd) == []  # no viewer left running on the file
+        assert processes_naming(rrd) == []  # no viewer left running on the file
     finally:
         if proc.poll() is None:
             proc.kill()
-        for pid in _holding(rrd):
+        for pid in processes_naming(rrd):
             os.kill(pid, signal.SIGKILL)
         proc.communicate()
 

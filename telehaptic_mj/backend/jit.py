@@ -78,7 +78,7 @@ def drop_unreadable_cache_index(dispatcher: Any) -> bool:
     of compiling afresh. An index written by an earlier version of the package whose record
     classes have since been renamed or removed cannot be unpickled (its types name them): a
     stale ``__pycache__`` after an upgrade would stop every run. Removed, the index is
-    rebuilt on the next compilation. numba has no public way to this check: it reads the
+    rebuilt on the next compilation. numba has no public way to make this check: it reads the
     dispatcher's ``_cache._cache_file`` (tests/test_jit.py checks the assumption)."""
     index = getattr(getattr(dispatcher, "_cache", None), "_cache_file", None)
     if index is None or not hasattr(index, "_load_index"):
