@@ -12,6 +12,7 @@ RMS(theta_ref - theta_slave) / RMS(theta_ref) per joint.
 from __future__ import annotations
 
 import functools
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -64,68 +65,141 @@ def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     return out
 
 
-NEAREST_TORI = 16
-"""Tori per tip that :func:`_torus_penetration` evaluates: the nearest by centre."""
-
-
 def _torus_penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
-    """:func:`penetration` for a tube: the depth TIP_RADIUS - :func:`torus_sdf` of each tip
-    in its :data:`NEAREST_TORI` nearest tori (by centre, a k-d tree), (n_sim,) [m].
+    """:func:`penetration` for a tube, (n_sim,) [m]: the largest over the steps of
+    :func:`_torus_depth` (by :func:`largest_over_steps`), floored at 0."""
+    return np.maximum(largest_over_steps(lambda p: _torus_depth(curve, p), tips), 0.0)
+
+
+def _torus_depth(curve: Any, pts: np.ndarray) -> np.ndarray:
+    """How deep [m] a tip centred at each point (k, 3) [m] sits in the deepest torus it
+    penetrates, (k,); -inf where it penetrates none.
 
     A torus (ring radius R, tube r) is at least |p - c| - R - r from a point p at distance
-    |p - c| from its centre, so a tip penetrates it only if |p - c| < R + r + tip radius. A
-    tip whose NEAREST_TORI-th nearest centre is no closer than that meets every torus it
-    penetrates among them; any other tip (a dense tube) is evaluated against all. Each
-    (tip, torus) depth is the same arithmetic as :meth:`Curve.penetration`'s."""
-    n_steps, n_sim, _ = tips.shape
-    pts = np.asarray(tips, dtype=float).reshape(-1, 3)
-    k = min(NEAREST_TORI, curve.count)
-    distance, nearest = _centre_tree(curve).query(pts, k=k)
-    distance, nearest = distance.reshape(-1, k), nearest.reshape(-1, k)
+    |p - c| from its centre (the ring circle lies at R from c), so a tip penetrates it only
+    if |p - c| < R + r + tip radius; only those pairs (with a relative margin for rounding)
+    are evaluated. Each (tip, torus) depth TIP_RADIUS - :func:`torus_sdf` is the same
+    arithmetic as :meth:`Curve.penetration`'s."""
     reach = float(curve.major_radius) + float(curve.minor_radius) + TIP_RADIUS
-    dense = distance[:, -1] < reach * (1.0 + 1e-9) if k < curve.count else np.zeros(len(pts), bool)
-    rel = pts[:, None, :] - curve.centres[nearest]
-    depth = TIP_RADIUS - torus_sdf(rel, curve.tangents[nearest], curve.major_radius,
-                                   curve.minor_radius)
-    deepest = depth.max(axis=1)
-    if dense.any():
-        deepest[dense] = curve.penetration(pts[dense]).max(axis=1)
-    return np.maximum(deepest.reshape(n_steps, n_sim).max(axis=0, initial=0.0), 0.0)
+    point, torus = np.nonzero(_squared_distances(pts, curve.centres)
+                              < (reach * (1.0 + 1e-9)) ** 2)
+    out = np.full(len(pts), -np.inf)
+    if point.size:
+        depth = TIP_RADIUS - torus_sdf(pts[point] - curve.centres[torus], curve.tangents[torus],
+                                       curve.major_radius, curve.minor_radius)
+        np.maximum.at(out, point, depth)
+    return out
 
 
-@functools.lru_cache(maxsize=8)
-def _centre_tree(curve: Any) -> Any:
-    """A k-d tree of the curve's primitive centres (a curve is immutable)."""
-    from scipy.spatial import cKDTree  # a metric's import, paid once per process
+LIPSCHITZ_STRIDE = 16
+"""Steps between the points at which :func:`largest_over_steps` evaluates every tip."""
 
-    return cKDTree(curve.centres)
+
+def largest_over_steps(f: Callable[[np.ndarray], np.ndarray], tips: np.ndarray) -> np.ndarray:
+    """max over the steps of f(tip) per simulation, (n_sim,), for a 1-Lipschitz ``f`` of
+    points (k, 3) [m] -> (k,) (a distance, a penetration depth) and ``tips``
+    (n_steps, n_sim, 3) [m]; exactly the maximum of ``f`` over every tip.
+
+    ``f`` is evaluated at every :data:`LIPSCHITZ_STRIDE`-th step; every other tip p_i is
+    within |p_i - p_j| of the value at its nearest evaluated step j (f(p_i) <= f(p_j) +
+    |p_i - p_j|), and only the tips whose bound reaches the largest value so far (with a
+    relative margin of 1e-9 and 1 fm against rounding) are evaluated too. A tip's path is
+    smooth at 1 kHz, so those are the few steps around each maximum."""
+    n_steps, n_sim, _ = tips.shape
+    if n_steps == 0:
+        return np.full(n_sim, -np.inf)
+    tips = np.asarray(tips, dtype=float)
+    coarse = np.unique(np.r_[np.arange(0, n_steps, LIPSCHITZ_STRIDE), n_steps - 1])
+    value = f(tips[coarse].reshape(-1, 3)).reshape(len(coarse), n_sim)
+    best = value.max(axis=0)
+    step = np.arange(n_steps)
+    j = np.searchsorted(coarse, step)  # the evaluated step at or after each step ...
+    before = np.maximum(j - 1, 0)
+    j = np.where(np.abs(coarse[before] - step) < np.abs(coarse[np.minimum(j, len(coarse) - 1)]
+                                                       - step), before,
+                 np.minimum(j, len(coarse) - 1))  # ... or before it, whichever is nearer
+    bound = value[j] + np.linalg.norm(tips - tips[coarse[j]], axis=-1)  # (n_steps, n_sim)
+    rows, sims = np.nonzero(bound * (1.0 + 1e-9) + 1e-15 >= best)
+    keep = ~np.isin(rows, coarse)
+    rows, sims = rows[keep], sims[keep]
+    if rows.size:
+        np.maximum.at(best, sims, f(tips[rows, sims]))
+    return best
 
 
 PATH_SAMPLES = 4000
 """Points at equal arc length on which :func:`path_distance` measures the distance to a path."""
 
+PATH_BLOCK = 64
+"""Consecutive path samples per bounding sphere in :func:`path_distance`'s search."""
 
-def path_distance(curve: Any, tips: np.ndarray) -> np.ndarray:
-    """Distance of each tip centre from the nearest of :data:`PATH_SAMPLES` points of the
-    curve's path, shape (n_steps, n_sim) [m] for ``tips`` (n_steps, n_sim, 3) [m].
 
-    The nearest sample comes from a k-d tree (``scipy.spatial.cKDTree``, exact nearest
-    neighbour); the distance is then |tip - sample| as numpy computes it, so the result is
-    the minimum over all samples without an (n_steps, PATH_SAMPLES) distance matrix."""
-    path, tree = _path_tree(curve)
-    pts = np.asarray(tips, dtype=float).reshape(-1, 3)
-    _, nearest = tree.query(pts)
-    return np.linalg.norm(pts - path[nearest], axis=-1).reshape(tips.shape[:-1])
+def path_distance(curve: Any, pts: np.ndarray) -> np.ndarray:
+    """Distance of each point (k, 3) [m] from the nearest of :data:`PATH_SAMPLES` points of
+    the curve's path, (k,) [m].
+
+    An exact nearest-neighbour search by bounding spheres: the samples, in blocks of
+    :data:`PATH_BLOCK` consecutive ones, each lie within their block's sphere (centre c_b,
+    radius rho_b), so no sample of block b is nearer a point p than |p - c_b| - rho_b. Each
+    point is first compared with every sample of the block whose centre is nearest, which
+    bounds its distance d from above; then only the blocks with |p - c_b| - rho_b <= d can
+    hold a nearer sample, and only their samples are compared (squared distances). The
+    distance is then |p - sample| as numpy computes it: the minimum over all samples,
+    without a (k, PATH_SAMPLES) distance matrix."""
+    blocks, centre, rho = _path_blocks(curve)
+    pts = np.asarray(pts, dtype=float).reshape(-1, 3)
+    to_centre = np.sqrt(_squared_distances(pts, centre))  # (k, blocks)
+    first = to_centre.argmin(axis=1)
+    d2 = _block_distances(pts, blocks[first])  # (k, PATH_BLOCK)
+    within = d2.argmin(axis=1)
+    best = d2[np.arange(len(pts)), within]
+    nearest = np.stack([first, within], axis=1)
+    candidate = to_centre - rho <= np.sqrt(best)[:, None] * (1.0 + 1e-9)
+    candidate[np.arange(len(pts)), first] = False
+    for block in np.flatnonzero(candidate.any(axis=0)):
+        rows = np.flatnonzero(candidate[:, block])
+        d2 = _squared_distances(pts[rows], blocks[block])
+        k = d2.argmin(axis=1)
+        d2k = d2[np.arange(rows.size), k]
+        closer = d2k < best[rows]
+        best[rows[closer]] = d2k[closer]
+        nearest[rows[closer], 0] = block
+        nearest[rows[closer], 1] = k[closer]
+    return np.linalg.norm(pts - blocks[nearest[:, 0], nearest[:, 1]], axis=-1)
+
+
+def _squared_distances(pts: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    """Squared distances (k, m) [m^2] between points (k, 3) and centres (m, 3) [m], summed
+    over the axes in order (x, then y, then z)."""
+    d2 = np.subtract.outer(pts[:, 0], centres[:, 0]) ** 2
+    for axis in (1, 2):
+        d2 += np.subtract.outer(pts[:, axis], centres[:, axis]) ** 2
+    return d2
+
+
+def _block_distances(pts: np.ndarray, samples: np.ndarray) -> np.ndarray:
+    """Squared distances (k, m) [m^2] from each point (k, 3) to its own samples (k, m, 3)
+    [m], in :func:`_squared_distances`'s order of operations."""
+    d2 = (pts[:, 0, None] - samples[:, :, 0]) ** 2
+    for axis in (1, 2):
+        d2 += (pts[:, axis, None] - samples[:, :, axis]) ** 2
+    return d2
 
 
 @functools.lru_cache(maxsize=8)
-def _path_tree(curve: Any) -> tuple[np.ndarray, Any]:
-    """:func:`path_distance`'s samples (PATH_SAMPLES, 3) [m] of a curve and their k-d tree,
-    made once per curve (a curve is immutable; a run's metrics use it at every chunk)."""
-    from scipy.spatial import cKDTree  # a metric's import, paid once per process
-
+def _path_blocks(curve: Any) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """:func:`path_distance`'s :data:`PATH_SAMPLES` samples of a curve's path in blocks of
+    :data:`PATH_BLOCK`, (blocks, PATH_BLOCK, 3) [m] (the last block padded with its last
+    sample), and the centres (blocks, 3) [m] and radii (blocks,) [m] of the spheres that
+    hold each block, with a relative margin of 1e-9 against rounding. Made once per curve
+    (a curve is immutable; a run's metrics use it at every chunk)."""
     path = curve.point_at(np.linspace(0.0, curve.length, PATH_SAMPLES))
-    return path, cKDTree(path)
+    n_blocks = -(-len(path) // PATH_BLOCK)
+    padded = np.concatenate([path, np.repeat(path[-1:], n_blocks * PATH_BLOCK - len(path), 0)])
+    blocks = padded.reshape(n_blocks, PATH_BLOCK, 3)
+    centre = blocks.mean(axis=1)
+    rho = np.linalg.norm(blocks - centre[:, None, :], axis=-1).max(axis=1) * (1.0 + 1e-9)
+    return blocks, centre, rho
 
 
 def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
@@ -136,7 +210,7 @@ def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
     if curve is None or curve.primitive != "torus":
         return np.full(tips.shape[1], np.nan)
     bore = curve.major_radius - curve.minor_radius
-    return path_distance(curve, tips).max(axis=0) - bore
+    return largest_over_steps(lambda p: path_distance(curve, p), tips) - bore
 
 
 def saturated_fraction(tau_cmd: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -196,7 +270,7 @@ def limit_cycle_time(tau: np.ndarray, limit: np.ndarray, timestep: float) -> np.
 def path_deviation(curve: Any, tips: np.ndarray) -> np.ndarray:
     """Largest distance of the tip centre from the curve's path (its centre line),
     (n_sim,) [m]."""
-    return path_distance(curve, tips).max(axis=0)
+    return largest_over_steps(lambda p: path_distance(curve, p), tips)
 
 
 def tube_slack(curve: Any, tip_radius: float) -> float:
