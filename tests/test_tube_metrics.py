@@ -1,6 +1,7 @@
-"""The tube's metrics (the tip's distance from the path, its escape from the bore and its
-penetration into the tori) are exact maxima over every step, found without k-d trees and
-without scipy, which a run would otherwise import inside its timed loop."""
+"""The curves' metrics (a tube's distance from the path, escape from the bore and
+penetration into the tori; the penetration into spheres) are exact maxima over every step,
+found by bounds without k-d trees and without scipy, which a run would otherwise import
+inside its timed loop."""
 
 from __future__ import annotations
 
@@ -85,3 +86,13 @@ def test_a_bounded_case_4_run_imports_no_scipy() -> None:
     out = subprocess.run([sys.executable, "-c", code], env=dict(os.environ),
                          capture_output=True, text=True, timeout=600)
     assert out.stdout.split() == ["True", "False"], out.stderr
+
+
+def test_a_sphere_curves_penetration_is_the_deepest_over_every_step() -> None:
+    # The same pruned maximum on spheres: Curve.penetration at every step, floored at 0.
+    curve = load_curve(CURVES / "cubic_spheres.json")
+    tips = _walk(curve) + curve.ride_offset() * np.asarray(curve.touch_normal)
+    want = np.maximum(curve.penetration(tips.reshape(-1, 3)).max(axis=1)
+                      .reshape(tips.shape[:2]).max(axis=0), 0.0)
+    assert (want > 0).all()
+    np.testing.assert_array_equal(metrics.penetration(curve, tips), want)

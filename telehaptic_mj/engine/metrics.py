@@ -48,21 +48,14 @@ def touching(tau_env: np.ndarray) -> np.ndarray:
 
 def penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
     """Deepest penetration of the tips into the curve's primitives per simulation, (n_sim,)
-    [m] (analytic geometry; 0 in free space)."""
+    [m] (analytic geometry, :meth:`Curve.penetration`; 0 in free space), the largest over
+    the steps by :func:`largest_over_steps` (a tip's depth in its deepest sphere or torus is
+    1-Lipschitz in its position)."""
     if curve is None:
         return np.zeros(tips.shape[1])
     if curve.primitive == "torus":
         return _torus_penetration(curve, tips)
-    n_steps, n_sim, _ = tips.shape
-    out = np.zeros(n_sim)
-    # In chunks: penetration() is (k, count) per call.
-    for sim in range(n_sim):
-        pts = tips[:, sim]
-        depth = 0.0
-        for start in range(0, n_steps, 2000):
-            depth = max(depth, float(curve.penetration(pts[start : start + 2000]).max()))
-        out[sim] = max(depth, 0.0)
-    return out
+    return np.maximum(largest_over_steps(lambda p: curve.penetration(p).max(axis=1), tips), 0.0)
 
 
 def _torus_penetration(curve: Any, tips: np.ndarray) -> np.ndarray:
