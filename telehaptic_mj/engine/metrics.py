@@ -103,7 +103,7 @@ def largest_over_steps(f: Callable[[np.ndarray], np.ndarray], tips: np.ndarray) 
         return np.full(n_sim, -np.inf)
     tips = np.asarray(tips, dtype=float)
     coarse = np.unique(np.r_[np.arange(0, n_steps, LIPSCHITZ_STRIDE), n_steps - 1])
-    value = f(tips[coarse].reshape(-1, 3)).reshape(len(coarse), n_sim)
+    value = _in_blocks(f, tips[coarse].reshape(-1, 3)).reshape(len(coarse), n_sim)
     best = value.max(axis=0)
     step = np.arange(n_steps)
     j = np.searchsorted(coarse, step)  # the evaluated step at or after each step ...
@@ -116,8 +116,23 @@ def largest_over_steps(f: Callable[[np.ndarray], np.ndarray], tips: np.ndarray) 
     keep = ~np.isin(rows, coarse)
     rows, sims = rows[keep], sims[keep]
     if rows.size:
-        np.maximum.at(best, sims, f(tips[rows, sims]))
+        np.maximum.at(best, sims, _in_blocks(f, tips[rows, sims]))
     return best
+
+
+EVALUATION_BLOCK = 256
+"""Points per call of a metric's point function (:func:`_in_blocks`)."""
+
+
+def _in_blocks(f: Callable[[np.ndarray], np.ndarray], pts: np.ndarray) -> np.ndarray:
+    """f over points (k, 3) [m], :data:`EVALUATION_BLOCK` at a time, (k,): a point
+    function's temporaries (a tip against every primitive, (k, count, 3)) stay the size of
+    one block whatever the chunk, so a run's peak memory does not depend on how many of its
+    steps the bounds leave to evaluate."""
+    out = np.empty(len(pts))
+    for a in range(0, len(pts), EVALUATION_BLOCK):
+        out[a : a + EVALUATION_BLOCK] = f(pts[a : a + EVALUATION_BLOCK])
+    return out
 
 
 PATH_SAMPLES = 4000
