@@ -110,3 +110,19 @@ def test_building_a_run_does_not_import_scipys_subpackages() -> None:
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
                          check=True).stdout.strip()
     assert out == "[]"
+
+
+@pytest.mark.parametrize("shape", [(5000,), (3808, 10)])
+def test_the_splines_speed_is_the_norm_of_its_derivative_bit_for_bit(shape: tuple) -> None:
+    # world/curves.py's _speed, a component at a time, against numpy's norm of the
+    # derivative's (…, 3) vectors: the arc-length inversion (the hands' plans, the golden
+    # runs) depends on every bit of it. Magnitudes from 1e-3 to 10 per piece, offsets of up
+    # to a piece's length.
+    from telehaptic_mj.world.curves import _cubic, _rate_planes, _speed
+
+    rng = np.random.default_rng(3)
+    k = shape[0]
+    c = rng.normal(size=(4, k, 3)) * rng.uniform(1e-3, 10.0, (1, k, 1))
+    dt = rng.uniform(0.0, 0.05, shape)
+    want = np.linalg.norm(_cubic(c[:, :, None, :] if len(shape) == 2 else c, dt, 1), axis=-1)
+    np.testing.assert_array_equal(_speed(_rate_planes(c), dt), want)

@@ -102,9 +102,9 @@ class Curve:
             [np.linspace(a, b, _SUBDIV, endpoint=False) for a, b in zip(u[:-1], u[1:], strict=True)]
             + [u[-1:]]
         )
-        piece = np.arange(len(t_table) - 1) // _SUBDIV
+        interval = np.arange(len(t_table) - 1) // _SUBDIV
         s_table = np.concatenate(
-            [[0.0], np.cumsum(self._length_between(t_table[:-1], t_table[1:], piece))]
+            [[0.0], np.cumsum(self._length_between(t_table[:-1], t_table[1:], interval))]
         )
         for name, value in (
             ("control_points", pts),
@@ -250,12 +250,11 @@ class Curve:
         """Arc length [m] from parameter ``a`` to ``b`` (both (k,), inside interval ``i``),
         by Gauss-Legendre quadrature of the speed; ``piece``: interval ``i``'s coefficients
         (4, k, 3) and knots (k,), when the caller has them already."""
-        c, knot = piece if piece is not None else (self._coef[:, i], self._knots[i])
+        rate, knot = piece if piece is not None else (_rate_planes(self._coef[:, i]),
+                                                      self._knots[i])
         half = 0.5 * (b - a)
         nodes = (0.5 * (a + b))[:, None] + half[:, None] * _GL_NODES[None, :]
-        # Each interval's coefficients broadcast over its nodes, not gathered once per node.
-        speed = np.linalg.norm(_cubic(c[:, :, None, :], nodes - knot[:, None], 1), axis=-1)
-        return half * (speed @ _GL_WEIGHTS)
+        return half * (_speed(rate, nodes - knot[:, None]) @ _GL_WEIGHTS)
 
     def _t_of_s(self, s: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Spline parameter (chord length) and interval index at arc lengths ``s`` (k,) [m]."""
@@ -265,13 +264,38 @@ class Curve:
         t0, t1 = self._t_table[j], self._t_table[j + 1]
         s0, s1 = self._s_table[j], self._s_table[j + 1]
         t = t0 + (s - s0) / (s1 - s0) * (t1 - t0)
-        piece = (self._coef[:, i], self._knots[i])  # the Newton steps stay in interval i
+        # The Newton steps stay in interval i: its derivative's coefficients, once.
+        piece = (_rate_planes(self._coef[:, i]), self._knots[i])
         for _ in range(_NEWTON_STEPS):
             # The floor keeps a (pathological) stationary point of the spline finite.
-            speed = np.maximum(np.linalg.norm(_cubic(piece[0], t - piece[1], 1), axis=-1),
-                               1e-300)
+            speed = np.maximum(_speed(piece[0], t - piece[1]), 1e-300)
             t = np.clip(t - (s0 + self._length_between(t0, t, i, piece) - s) / speed, t0, t1)
         return t, i
+
+
+def _rate_planes(c: np.ndarray) -> np.ndarray:
+    """The derivative's coefficients (3 c_3, 2 c_2, c_1) of cubic pieces ``c`` (4, k, 3),
+    highest power first, as (3 powers, 3 components, k) contiguous planes for
+    :func:`_speed`."""
+    return np.ascontiguousarray(np.stack([3.0 * c[0], 2.0 * c[1], c[2]]).transpose(0, 2, 1))
+
+
+def _speed(rate: np.ndarray, dt: np.ndarray) -> np.ndarray:
+    """|d/dt| of cubic pieces, (k,) or (k, n) [1]: their derivative's coefficients ``rate``
+    (3, 3, k) (:func:`_rate_planes`), at offsets ``dt`` (k,) or (k, n) from their knots.
+
+    The same arithmetic per element as ``np.linalg.norm(_cubic(c, dt, 1), axis=-1)``
+    (Horner's rule per component, then sqrt((x^2 + y^2) + z^2), the order of numpy's
+    reduction over three elements; ``tests/test_spline.py`` holds the two bit for bit), a
+    component at a time on (k, n) arrays instead of (k, n, 3) ones, whose broadcasting
+    over a trailing axis of three is several times slower."""
+    if dt.ndim == 2:
+        rate = rate[..., None]
+    sq = None
+    for j in range(3):
+        d = (rate[0, j] * dt + rate[1, j]) * dt + rate[2, j]
+        sq = d * d if sq is None else sq + d * d
+    return np.sqrt(sq)
 
 
 def _cubic(c: np.ndarray, dt: np.ndarray, deriv: int) -> np.ndarray:
