@@ -217,8 +217,12 @@ def tube_escape(curve: Any, tips: np.ndarray) -> np.ndarray:
     wall is :func:`penetration`'s. ``nan`` for other curves."""
     if curve is None or curve.primitive != "torus":
         return np.full(tips.shape[1], np.nan)
-    bore = curve.major_radius - curve.minor_radius
-    return largest_over_steps(lambda p: path_distance(curve, p), tips) - bore
+    return path_deviation(curve, tips) - bore_radius(curve)
+
+
+def bore_radius(curve: Any) -> float:
+    """A tube's bore [m]: the radius of its rings' inner circle, R - r."""
+    return float(curve.major_radius - curve.minor_radius)
 
 
 def saturated_fraction(tau_cmd: np.ndarray, limit: np.ndarray) -> np.ndarray:
@@ -412,8 +416,10 @@ class StreamingMetrics:
             self.depth = np.maximum(self.depth, np.maximum(penetration(self.curve, tr.tip_master),
                                                            penetration(self.curve, tr.tip_slave)))
         if self.tube:
-            self.escape = np.maximum(self.escape, tube_escape(self.curve, tr.tip_slave))
-            self.deviation = np.maximum(self.deviation, path_deviation(self.curve, tr.tip_slave))
+            # One search for both: the escape is the deviation beyond the bore.
+            deviation = path_deviation(self.curve, tr.tip_slave)
+            self.deviation = np.maximum(self.deviation, deviation)
+            self.escape = np.maximum(self.escape, deviation - bore_radius(self.curve))
         if tr.rls_coefficients is not None:
             self.rls_last = np.array(tr.rls_coefficients[-1])
         self.n += k_rows
