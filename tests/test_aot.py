@@ -120,6 +120,25 @@ def test_a_whole_default_run_never_imports_numba(built: Path, tmp_path: Path) ->
     assert last == "0 False", runs[1].stderr  # the caches filled by run 1
 
 
+def test_servo_rendered_and_identified_runs_never_import_numba(built: Path,
+                                                              tmp_path: Path) -> None:
+    # The build holds the servo-rendered cases (their chatter reference, case 2, servo
+    # too) and 3id's identified feedforward, so those runs start as fast as case 3's.
+    code = (
+        "import sys\n"
+        "from telehaptic_mj.cli import main\n"
+        "for argv in (['--case', '4', '--render', 'servo'], ['--case', '3', '--render', "
+        "'servo'], ['--case', '3id']):\n"
+        "    assert main(['run', *argv, '--no-probe', '--duration', '0.05', '--quiet']) == 0\n"
+        "print('numba' in sys.modules, flush=True)\n"
+    )
+    env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(built),
+           "TELEHAPTIC_CACHE_DIR": str(tmp_path / "cache")}
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                         text=True, timeout=600, cwd=built)
+    assert out.stdout.strip().splitlines()[-1] == "False", out.stderr
+
+
 def test_a_build_for_other_sources_is_not_used(built: Path, tmp_path: Path,
                                                monkeypatch: pytest.MonkeyPatch) -> None:
     # The build's name holds its sources' key: a changed source finds nothing.
