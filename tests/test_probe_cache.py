@@ -130,3 +130,29 @@ def test_a_cached_released_check_equals_a_fresh_one_and_friction_keys_it(
     probe_cache.cached_released(config, False, **RELEASED)
     assert calls == [True, False]  # friction off is another check
     assert len(list((cache.parent / "released").glob("*.json"))) == 2
+
+
+def test_a_cached_torque_step_equals_a_fresh_runs_and_the_seeds_key_it(
+    cache: Path, monkeypatch: pytest.MonkeyPatch
+) -> None:
+    # The chatter verdict's reference (case 2's RMS torque step), kept as the probe is.
+    from telehaptic_mj.engine.loop import simulate
+    from telehaptic_mj.engine.metrics import case_metrics, summarize
+
+    config = case_config("2", duration=0.3)
+    fresh = summarize(case_metrics(simulate(config, None, bounded=False)))["rms_torque_step_n_m"]
+    calls: list[object] = []
+    real = probe_cache.simulate
+
+    def counted(config: object, *args: object, **kwargs: object) -> object:
+        calls.append(config)
+        return real(config, *args, **kwargs)
+
+    monkeypatch.setattr(probe_cache, "simulate", counted)
+    stored = probe_cache.cached_torque_step(config, False)
+    read = probe_cache.cached_torque_step(config, False)
+    assert len(calls) == 1  # computed once, then read
+    assert repr(read) == repr(stored) == repr(fresh)
+    probe_cache.cached_torque_step(dataclasses.replace(config, seeds=(1,)), False)
+    assert len(calls) == 2  # other seeds are another run
+    assert len(list((cache.parent / "torque_step").glob("*.json"))) == 2

@@ -26,7 +26,11 @@ from telehaptic_mj.experiments.cases import (
 )
 from telehaptic_mj.experiments.plausibility import check_run
 from telehaptic_mj.experiments.probe import POSES, ProbeResult, config_at, stiffest_push
-from telehaptic_mj.experiments.probe_cache import cached_probe, cached_released
+from telehaptic_mj.experiments.probe_cache import (
+    cached_probe,
+    cached_released,
+    cached_torque_step,
+)
 from telehaptic_mj.experiments.released import ReleasedResult
 from telehaptic_mj.world.curves import Curve
 
@@ -121,8 +125,7 @@ def run_cases(
             (spheres, _), _ = curves_for(("2",), curves[1])
             ref_curves = None if spheres is None else (spheres, curves[1])
         if curves is None or ref_curves is not None:
-            ref = simulate(case_config("2", ref_curves, **overrides), None, bounded=bounded)
-            step = summarize(case_metrics(ref))["rms_torque_step_n_m"]
+            step = cached_torque_step(case_config("2", ref_curves, **overrides), bounded)
             for o in out:
                 o.reference_torque_step = step
     return out

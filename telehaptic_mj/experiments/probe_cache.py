@@ -5,6 +5,8 @@ its controller again (``telehaptic run``'s default) reads the numbers instead of
   for these inputs from the cache, or computed and stored;
 * :func:`cached_released` — :func:`telehaptic_mj.experiments.released.released_check`'s
   result, kept the same way;
+* :func:`cached_torque_step` — a reference run's RMS torque step (the chatter verdict's
+  case 2, :func:`telehaptic_mj.experiments.experiment.run_cases`), kept the same way;
 * :func:`probe_key`, :func:`released_key` — the keys results are stored under;
 * :func:`cache_folder` — where.
 
@@ -36,6 +38,8 @@ import numpy as np
 
 from telehaptic_mj.backend.aot import installed_version
 from telehaptic_mj.engine.config import RunConfig
+from telehaptic_mj.engine.loop import simulate
+from telehaptic_mj.engine.metrics import case_metrics, summarize
 from telehaptic_mj.errors import TelehapticError
 from telehaptic_mj.experiments import probe, released
 from telehaptic_mj.io import cache_folder
@@ -169,6 +173,20 @@ def cached_released(config: RunConfig, friction: bool = True,
                    lambda: released.released_check(config, friction, **params),
                    lambda r: json.dumps(dataclasses.asdict(r), indent=0),
                    lambda text: released.ReleasedResult(**json.loads(text)))
+
+
+def cached_torque_step(config: RunConfig, bounded: bool) -> float | None:
+    """The RMS step-to-step torque change [N m] of a run of ``config`` (averaged over its
+    seeds, as :func:`summarize` gives it; ``bounded`` as :func:`simulate`'s), as
+    :func:`cached_probe` keeps the probe's (in the cache's ``torque_step`` folder): keyed
+    on the whole configuration, the sources, the versions and the machine."""
+    def run() -> float | None:
+        return summarize(case_metrics(simulate(config, None, bounded=bounded)))[
+            "rms_torque_step_n_m"]
+
+    return _cached("torque_step", lambda: _key(["torque_step", bool(bounded),
+                                                fingerprint(config)], _read),
+                   run, json.dumps, json.loads)
 
 
 def _cached(folder: str, key: Callable[[], str], compute: Callable[[], Any],
