@@ -112,10 +112,7 @@ def test_a_whole_default_run_never_imports_numba(built: Path, tmp_path: Path) ->
         "code = main(['run', '--case', '3', '--duration', '0.05', '--quiet'])\n"
         "print(code, 'numba' in sys.modules, flush=True)\n"
     )
-    env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(built),
-           "TELEHAPTIC_CACHE_DIR": str(tmp_path / "cache")}
-    runs = [subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                           text=True, timeout=600, cwd=built) for _ in range(2)]
+    runs = [_in_child(code, built, tmp_path / "cache") for _ in range(2)]
     last = runs[1].stdout.strip().splitlines()[-1]  # after the table
     assert last == "0 False", runs[1].stderr  # the caches filled by run 1
 
@@ -132,11 +129,15 @@ def test_servo_rendered_and_identified_runs_never_import_numba(built: Path,
         "    assert main(['run', *argv, '--no-probe', '--duration', '0.05', '--quiet']) == 0\n"
         "print('numba' in sys.modules, flush=True)\n"
     )
-    env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(built),
-           "TELEHAPTIC_CACHE_DIR": str(tmp_path / "cache")}
-    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
-                         text=True, timeout=600, cwd=built)
+    out = _in_child(code, built, tmp_path / "cache")
     assert out.stdout.strip().splitlines()[-1] == "False", out.stderr
+
+
+def _in_child(code: str, built: Path, cache: Path) -> subprocess.CompletedProcess:
+    """``code`` run by a fresh Python with the session's build and its own user cache."""
+    env = {**os.environ, "TELEHAPTIC_AOT_DIR": str(built), "TELEHAPTIC_CACHE_DIR": str(cache)}
+    return subprocess.run([sys.executable, "-c", code], env=env, capture_output=True,
+                          text=True, timeout=600, cwd=built)
 
 
 def test_a_build_for_other_sources_is_not_used(built: Path, tmp_path: Path,
