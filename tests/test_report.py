@@ -2,8 +2,8 @@
 that exist, its tables carrying the thesis's values beside ours.
 
 One short report (1.5 s cases, 1 s open-loop runs, a study of 1 user per group censored at
-3 s) is made through the real command in
-process; a spy keeps the data it computed so other tests can redraw from it.
+3 s) is made through the real command in process, over a previous report in its folder; a
+spy keeps the data it computed so other tests can redraw from it.
 """
 
 from __future__ import annotations
@@ -35,8 +35,14 @@ LINK = re.compile(r"(?<!!)\[[^\]]*\]\(([^)\s]+)\)")
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
-    """Run ``telehaptic report`` once; keep its folder, output, data and progress calls."""
-    out = tmp_path_factory.mktemp("report")
+    """Run ``telehaptic report`` once, into a folder that holds a previous report (its
+    report.md and a figure the new report does not make); keep its folder, the folder it
+    sits in, its output, data and progress calls."""
+    parent = tmp_path_factory.mktemp("report")
+    out = parent / "rep"
+    out.mkdir()
+    (out / "report.md").write_text("old report\n")
+    (out / "fig_stale.png").write_bytes(b"old")
     kept: dict = {}
     calls: list[tuple[str, int, int]] = []
     real_compute = runs.compute
@@ -54,7 +60,7 @@ def made(tmp_path_factory):
         rc = main(["report", "--out", str(out), "--duration", "1.5", "--seed", "1",
                    "--open-loop-duration", "1", "--study-users", "1", "--study-time-limit", "3",
                    "--quiet"])
-    return {"rc": rc, "out": out, "data": kept["data"], "calls": calls,
+    return {"rc": rc, "out": out, "parent": parent, "data": kept["data"], "calls": calls,
             "md": (out / "report.md").read_text(encoding="utf-8")}
 
 
@@ -398,16 +404,14 @@ def test_the_tick_label_check_finds_an_overlap():
     assert any(a.overlaps(b) for i, a in enumerate(boxes) for b in boxes[i + 1:])
 
 
-def test_a_report_replaces_the_previous_one_whole(made, tmp_path, monkeypatch):
-    out = tmp_path / "rep"
-    out.mkdir()
-    (out / "report.md").write_text("old report\n")
-    (out / "fig_stale.png").write_bytes(b"old")
-    monkeypatch.setattr(runs, "compute", lambda settings=None, progress=None: made["data"])
-    assert main(["report", "--out", str(out), "--quiet"]) == made["rc"]
+def test_a_report_replaces_the_previous_one_whole(made):
+    # The module's report was written over a previous one (see ``made``): drawing every
+    # figure a second time here would show nothing more.
+    out = made["out"]
+    assert made["rc"] == 0
     assert not (out / "fig_stale.png").exists()  # no figure of the previous report remains
-    assert (out / "report.md").read_text() != "old report\n"
-    assert sorted(p.name for p in tmp_path.iterdir()) == ["rep"]  # no temporary folder left
+    assert made["md"] != "old report\n" and made["md"].startswith("#")
+    assert sorted(p.name for p in made["parent"].iterdir()) == ["rep"]  # no temporary folder
 
 
 def test_an_interrupted_report_leaves_the_previous_one_untouched(made, tmp_path, monkeypatch,
