@@ -25,6 +25,7 @@ import socket
 import subprocess
 import sys
 import time
+from collections import Counter
 from pathlib import Path
 
 import matplotlib.image as mpimg
@@ -67,10 +68,11 @@ viewer's WebAssembly and Chromium's software WebGL share the cores with whatever
 (the suite's other worker, at least), and took more than 40 s beside it; longer still in
 proportion to the load per core. A deadline, not a claim about the viewer's speed: on an
 idle machine the page loads in a few seconds."""
-STABLE_POLLS = 3
-"""Polls (1 s apart) the recording's size must hold before it counts as loaded: a loaded
-machine pauses the stream for longer than one poll."""
-"""[s] Longest wait for the page and the recording (seen: about 5 s on 2 loaded cores)."""
+SERVER_NICE = 19
+"""The niceness ``telehaptic view --web`` runs at here (the lowest priority; see ``served``)."""
+POLL_MS = 1000
+"""[ms] Pause between two looks at what the viewer holds: each look has the viewer write its
+whole store out (``save_recording``), work its one thread does instead of loading."""
 DURATION = 2.0
 """[s] Length of the recorded run: the trainer in contact with the curve, about 150 mm of
 path traced."""
@@ -157,23 +159,27 @@ def _hue_mask(img: np.ndarray, rgb: tuple[int, int, int], tol_deg: float = 14.0,
 
 @pytest.fixture(scope="module")
 def served(tmp_path_factory: pytest.TempPathFactory):
-    """A case 3 recording served by ``telehaptic view --web`` on free ports: (url, process,
-    recording path). The servers are stopped afterwards."""
+    """A case 3 recording served by ``telehaptic view --web`` on free ports: (the line the
+    command prints first, process, recording path, its rows per entity). The servers are
+    stopped afterwards."""
     folder = tmp_path_factory.mktemp("browser")
     path = folder / "case3.rrd"
     recording.record_run(simulate(case_config("3", duration=DURATION)), path, "3", strict=True)
     port, grpc = _free_port(), _free_port()
     # BROWSER=true: Rerun would otherwise start the system browser itself.
     env = {**os.environ, "BROWSER": "true"}
-    cmd = [sys.executable, "-m", "telehaptic_mj", "view", str(path), "--web",
-           "--port", str(port), "--grpc-port", str(grpc)]
+    # At the lowest priority: Rerun's server (rerun-sdk 0.41) keeps a core busy while it
+    # serves, idle or not, which the browser drawing the page and the suite's other worker
+    # need; it sends one recording of a few MB, and gets the CPU when nothing else wants it.
+    cmd = ["nice", "-n", str(SERVER_NICE), sys.executable, "-m", "telehaptic_mj", "view",
+           str(path), "--web", "--port", str(port), "--grpc-port", str(grpc)]
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True,
                             env=env, start_new_session=True)
     try:
         first = proc.stdout.readline()
         _wait_listening(port, proc, LOAD_TIMEOUT)
         _wait_listening(grpc, proc, LOAD_TIMEOUT)
-        yield first, proc, path
+        yield first, proc, path, _rows_by_entity(path)
     finally:
         if proc.poll() is None:
             os.killpg(proc.pid, signal.SIGINT)
@@ -190,7 +196,7 @@ def page_seen(served, tmp_path_factory: pytest.TempPathFactory):
     """The page opened in Chromium once the recording has loaded: (console lines,
     panicked, bytes of the recording the viewer shows, screenshot of the 3D view as
     (h, w, 3) uint8, profile folder)."""
-    first, proc, _ = served
+    first, proc, _, served_rows = served
     url = viewer.web_viewer_url(*_ports(first))
     profile = tmp_path_factory.mktemp("chromium-profile")
     console: list[str] = []
@@ -207,7 +213,7 @@ def page_seen(served, tmp_path_factory: pytest.TempPathFactory):
             page.goto(url)
             page.wait_for_function("() => window._handle !== undefined",
                                    timeout=1e3 * LOAD_TIMEOUT)
-            rrd = _wait_for_recording(page)
+            rrd = _wait_for_recording(page, served_rows, profile)
             if keep:
                 page.wait_for_timeout(1500)
                 page.screenshot(path=str(Path(keep) / "viewer.png"),
@@ -252,25 +258,45 @@ def _ports(first_line: str) -> tuple[int, int]:
     return int(u.port), int(data.port)
 
 
-def _wait_for_recording(page) -> bytes:
-    """The recording the viewer shows, once its size stops growing (it streams in)."""
+def _rows_by_entity(rrd: Path) -> Counter[str]:
+    """Rows logged on a timeline per entity path in the recording file ``rrd`` (its
+    recording, not its blueprint; static data left out: the viewer keeps only the last of
+    it)."""
+    rows: Counter[str] = Counter()
+    for chunk in RrdReader(rrd).stream().to_chunks():
+        if not chunk.is_static:
+            rows[str(chunk.entity_path)] += chunk.num_rows
+    return rows
+
+
+SAVE_RECORDING = """() => { try { const b = window._handle.save_recording();
+    let s = ''; for (let i = 0; i < b.length; i += 32768)
+      s += String.fromCharCode.apply(null, b.subarray(i, i + 32768));
+    return btoa(s); } catch (e) { return null; } }"""
+"""The recording the viewer holds, written out by the viewer (``WebHandle.save_recording``,
+which throws before a recording is open), as base64."""
+
+
+def _wait_for_recording(page, served: Counter[str], scratch: Path) -> bytes:
+    """The recording the viewer shows, once it holds every row of every entity of the
+    served file (``served``, :func:`_rows_by_entity`): the viewer's own store is the signal
+    that the stream is in, not a pause in its growth, which a loaded machine makes too."""
     end = time.monotonic() + LOAD_TIMEOUT
-    last, data, same = -1, b"", 0
+    held: Counter[str] = Counter()
+    saved = scratch / "held.rrd"
     while time.monotonic() < end:
-        b64 = page.evaluate(
-            """() => { try { const b = window._handle.save_recording();
-                 let s = ''; for (let i = 0; i < b.length; i += 32768)
-                   s += String.fromCharCode.apply(null, b.subarray(i, i + 32768));
-                 return btoa(s); } catch (e) { return null; } }"""
-        )
+        b64 = page.evaluate(SAVE_RECORDING)
         if b64:
             data = base64.b64decode(b64)
-            same = same + 1 if len(data) == last else 0
-            if same >= STABLE_POLLS:
+            saved.write_bytes(data)
+            held = _rows_by_entity(saved)
+            if held == served:
                 return data
-            last = len(data)
-        page.wait_for_timeout(1000)
-    raise AssertionError(f"the viewer did not finish loading the recording in {LOAD_TIMEOUT} s")
+            assert held <= served, f"the viewer holds rows the file has not: {held - served}"
+        page.wait_for_timeout(POLL_MS)
+    missing = served - held
+    raise AssertionError(f"the viewer did not finish loading the recording in {LOAD_TIMEOUT} s: "
+                         f"{sum(missing.values())} rows of {len(missing)} entities missing")
 
 
 def _scene_region(img: np.ndarray) -> np.ndarray:
@@ -286,7 +312,7 @@ def _scene_region(img: np.ndarray) -> np.ndarray:
 
 
 def test_view_web_prints_its_address_and_listens_on_localhost_only(served) -> None:
-    first, proc, _ = served
+    first, proc, *_ = served
     assert first.startswith("telehaptic view: serving "), first
     port, grpc = _ports(first)
     for p in (port, grpc):
@@ -447,7 +473,7 @@ def test_the_3d_scene_has_no_labels_and_its_force_arrows_are_seen(served) -> Non
 
 
 def test_servers_stop_and_leave_no_process(served, page_seen) -> None:
-    first, proc, _ = served
+    first, proc, *_ = served
     profile = page_seen[4]
     assert proc.poll() is None
     port, _ = _ports(first)
