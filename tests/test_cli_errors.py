@@ -384,7 +384,11 @@ def _option_sets(rng: np.random.Generator, tmp: Path, n: int) -> list[tuple[list
                     chosen[name] = str(rng.choice(BAD[name]))
         if chosen["contact-k"] in ("0", "-0") and chosen["contact-b"] == "0":
             wrong.add("both_zero")
-        argv = ["run", "--quiet"] + [f"--{k}={v}" for k, v in chosen.items()] + extra
+        # --no-probe: the options are what is fuzzed; a valid set's run would otherwise
+        # start with the probe's pushes (seconds each for a contact law the probe cache has
+        # not seen), which tests/test_probe.py and tests/test_budget.py hold.
+        argv = (["run", "--quiet", "--no-probe"] + [f"--{k}={v}" for k, v in chosen.items()]
+                + extra)
         if "json" not in wrong and rng.random() < 0.3:
             argv.append(f"--json={tmp / 'out' / 'ok.json'}")
         sets.append((argv, wrong))
