@@ -39,6 +39,27 @@ def pytest_configure(config: pytest.Config) -> None:
         compile_ahead()
 
 
+LONGEST_FIRST = (
+    "test_report.py", "test_docs_commands.py", "test_browser.py", "test_cases.py",
+    "test_cluster.py", "test_misuse.py", "test_study.py", "test_recording.py",
+    "test_components.py", "test_bench_sweep.py", "test_fuzz.py", "test_plausibility.py",
+    "test_trainee_family.py", "test_trainer_speed.py", "test_link_rejoin.py",
+    "test_cli_errors.py", "test_estimator.py", "test_results_unchanged.py", "test_link_cli.py",
+    "test_sweep_batch.py",
+)
+"""The test files that take longest, longest first (seconds of test time in a whole run on
+an idle two-core machine; ``--durations=0`` shows them)."""
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    # pytest-xdist (--dist loadfile) hands out whole files in the order they were collected,
+    # each to the worker that is free: with the long ones first, the last files handed out
+    # are short, and neither worker waits long for the other at the end. The order within a
+    # file, and of the files not named, stays as collected.
+    rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
+
+
 def _compile(params: DeviceParams) -> mujoco.MjModel:
     return mujoco.MjModel.from_xml_path(str(params.mjcf_path()))
 
