@@ -52,10 +52,11 @@ an idle two-core machine; ``--durations=0`` shows them)."""
 
 
 def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
-    # pytest-xdist (--dist loadfile) hands out whole files in the order they were collected,
-    # each to the worker that is free: with the long ones first, the last files handed out
-    # are short, and neither worker waits long for the other at the end. The order within a
-    # file, and of the files not named, stays as collected.
+    # pytest-xdist (--dist loadfile --no-loadscope-reorder, pyproject.toml) hands out whole
+    # files in the order they were collected, each to the worker that is free: with the long
+    # ones first, the last files handed out are short, and neither worker waits long for the
+    # other at the end. The order within a file, and of the files not named, stays as
+    # collected.
     rank = {name: k for k, name in enumerate(LONGEST_FIRST)}
     items.sort(key=lambda item: rank.get(item.path.name, len(rank)))
 
