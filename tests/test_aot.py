@@ -117,15 +117,18 @@ def test_a_whole_default_run_never_imports_numba(built: Path, tmp_path: Path) ->
     assert last == "0 False", runs[1].stderr  # the caches filled by run 1
 
 
-def test_servo_rendered_and_identified_runs_never_import_numba(built: Path,
-                                                              tmp_path: Path) -> None:
+def test_servo_rendered_identified_and_batched_runs_never_import_numba(
+        built: Path, tmp_path: Path) -> None:
     # The build holds the servo-rendered cases (their chatter reference, case 2, servo
-    # too) and 3id's identified feedforward, so those runs start as fast as case 3's.
+    # too), 3id's identified feedforward and batches of several seeds on one thread
+    # (conftest's TELEHAPTIC_THREADS=1; strided rows, another type than one row's), so
+    # those runs start as fast as case 3's.
+    assert os.environ.get("TELEHAPTIC_THREADS") == "1"
     code = (
         "import sys\n"
         "from telehaptic_mj.cli import main\n"
         "for argv in (['--case', '4', '--render', 'servo'], ['--case', '3', '--render', "
-        "'servo'], ['--case', '3id']):\n"
+        "'servo'], ['--case', '3id'], ['--case', '4', '--seed', '0', '--seed', '1']):\n"
         "    assert main(['run', *argv, '--no-probe', '--duration', '0.05', '--quiet']) == 0\n"
         "print('numba' in sys.modules, flush=True)\n"
     )

@@ -43,13 +43,14 @@ def wander_examples() -> list[tuple]:
 
 def compile_ahead() -> None:
     """Build the loop's step, the slave's IK and the trainee's wander ahead of time
-    (:func:`telehaptic_mj.backend.aot.build`) for the arguments of runs of one simulation:
-    short runs of cases 3, 2, 1, 4, 3ff, 3field and 3id (the compensators, free space, the
-    tube, the field, the identified feedforward), of cases 3, 2 and 4 with their objects
-    rendered by the servos and of case 3 with a felt curve (a lesson) with numba's kernels give the
-    step's (``simulate``'s ``drive_examples``), :func:`ik_examples` the IK's,
-    :func:`wander_examples` the wander's."""
-    from telehaptic_mj.experiments.cases import case_config
+    (:func:`telehaptic_mj.backend.aot.build`) for the arguments of runs of one simulation
+    and of batches stepped on one thread: short runs of cases 3, 2, 1, 4, 3ff, 3field and
+    3id (the compensators, free space, the tube, the field, the identified feedforward), of
+    cases 3, 2 and 4 with their objects rendered by the servos, of case 3 with a felt curve
+    (a lesson) and of every case with two seeds on one thread, with numba's kernels, give
+    the step's (``simulate``'s ``drive_examples``), :func:`ik_examples` of one and two
+    simulations the IK's, :func:`wander_examples` the wander's."""
+    from telehaptic_mj.experiments.cases import CASES, case_config
 
     drive: list[tuple] = []
     for key in ("3", "2", "1", "4", "3ff", "3field", "3id"):
@@ -58,9 +59,14 @@ def compile_ahead() -> None:
     # case 2 as the chatter reference a servo run compares itself with.
     for key in ("3", "2", "4"):
         simulate(case_config(key, duration=0.02, render="servo"), drive_examples=drive)
+    # Batches on one thread (several seeds, a sweep's points): rows of MuJoCo's batch are
+    # strided views, not contiguous as a single row's are, so another type for numba.
+    for key in CASES:
+        simulate(case_config(key, duration=0.02, seeds=(0, 1), nthread=1),
+                 drive_examples=drive)
     # A lesson (a curve and felt ones beside it) watches all their objects at once.
     spheres = case_config("3").curve
     felt = dataclasses.replace(spheres, control_points=spheres.control_points - [0, 0, 0.02])
     simulate(case_config("3", duration=0.02, felt=(felt,)), drive_examples=drive)
-    aot.build({drive_steps: drive, closedform._ik_kernel: ik_examples(),
+    aot.build({drive_steps: drive, closedform._ik_kernel: ik_examples() + ik_examples(2),
                wander_kernel: wander_examples()})
