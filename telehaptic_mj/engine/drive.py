@@ -109,38 +109,56 @@ def _drive(
     at it (``batch.warned`` (n_sim,) holds each one's count of warnings so far), or
     (step, 2) when the watchdog's pre-check flagged its new state (the caller judges
     them)."""
+    # Every record, array and view the steps use, taken out of ``parts`` once per call: in
+    # the loop, each ``parts.x`` or slice would be a new value that numba's runtime counts
+    # references to (an atomic increment and decrement of every array the value holds, per
+    # step), the same arrays every step.
     readout, ref = parts.readout, parts.reference
     master, slave = parts.master_sensors, parts.slave_sensors
+    master_hand, slave_hand = parts.master_hand, parts.slave_hand
+    coupling, compensator = parts.coupling, parts.compensator
+    render, field, actuation, log_row = parts.render, parts.field, parts.actuation, parts.log
     watch = parts.watch
-    tip, vtip, f_env = readout.tip, readout.vtip, readout.f_env
+    every, skip, geometry = watch.every, watch.skip, watch.geometry
+    qvel, site_xpos, warnings, warned = batch.qvel, batch.site_xpos, batch.warnings, batch.warned
+    qpos, tips, h = batch.qpos, readout.tips, readout.h
+    tip, vtip, f_env, tau_env = readout.tip, readout.vtip, readout.f_env, readout.tau_env
+    theta_m, theta_s = readout.theta[:, 0:3], readout.theta[:, 3:6]
+    dtheta_m, dtheta_s = readout.dtheta[:, 0:3], readout.dtheta[:, 3:6]
+    tau_env_m, tau_env_s = tau_env[:, 0:3], tau_env[:, 3:6]
+    tip_m, tip_s, vtip_m, vtip_s = tip[:, 0], tip[:, 1], vtip[:, 0], vtip[:, 1]
+    f_env_s = f_env[:, 1]
+    force_trainer, force_trainee = actuation.force_trainer, actuation.force_trainee
+    tau_render = actuation.tau_render
+    master_theta, master_dtheta = master.theta, master.dtheta
+    slave_theta, slave_dtheta, slave_tau_env = slave.theta, slave.dtheta, slave.tau_env
+    theta_ref, rate, tau_cmd = ref.theta_ref, ref.rate, coupling.tau_cmd
     for i in range(i0, i1):
         # 1. Read, and the sensors.
         read_kernel(readout, batch, i)
-        run_report(parts.render, f_env, readout.tau_env)
-        run(master, i, readout.theta[:, 0:3], readout.dtheta[:, 0:3], readout.tau_env[:, 0:3])
-        run(slave, i, readout.theta[:, 3:6], readout.dtheta[:, 3:6], readout.tau_env[:, 3:6])
+        run_report(render, f_env, tau_env)
+        run(master, i, theta_m, dtheta_m, tau_env_m)
+        run(slave, i, theta_s, dtheta_s, tau_env_s)
         # 2. Compute. The people act on the true state (they are physics); the
         # controllers on the sensed one.
-        run(parts.master_hand, i, tip[:, 0], vtip[:, 0], parts.actuation.force_trainer)
-        run(parts.slave_hand, i, tip[:, 1], vtip[:, 1], f_env[:, 1],
-            parts.actuation.force_trainee)
-        reference_kernel(ref, master.theta, readout.h, i > 0)
-        tau_slave = controller_step(parts.coupling, parts.compensator, ref.theta_ref, ref.rate,
-                                    slave.theta, slave.dtheta, slave.tau_env)
-        run(parts.render, master.theta, master.dtheta, slave.theta, slave.dtheta,
-            parts.coupling.tau_cmd, tau_slave, parts.actuation.tau_render)
-        run(parts.field, slave.theta, slave.dtheta, tau_slave)
+        run(master_hand, i, tip_m, vtip_m, force_trainer)
+        run(slave_hand, i, tip_s, vtip_s, f_env_s, force_trainee)
+        reference_kernel(ref, master_theta, h, i > 0)
+        tau_slave = controller_step(coupling, compensator, theta_ref, rate, slave_theta,
+                                    slave_dtheta, slave_tau_env)
+        run(render, master_theta, master_dtheta, slave_theta, slave_dtheta, tau_cmd, tau_slave,
+            tau_render)
+        run(field, slave_theta, slave_dtheta, tau_slave)
         # 3. Apply (and the master's gravity compensation); log the state at t and the
         # commands applied over [t, t + h].
-        apply_kernel(parts.actuation, batch, master.theta, tau_slave)
-        log_kernel(parts.log, log[i - log_c0], tau_slave, batch.qpos)
+        apply_kernel(actuation, batch, master_theta, tau_slave)
+        log_kernel(log_row, log[i - log_c0], tau_slave, qpos)
         # 4. Step.
         if mjb_step_call(fn_step, batch_address, ids, nid, 1, stage) != 0:
             return i, 1
-        if warnings_changed(batch.warnings, batch.warned):  # a warning resets a simulation
+        if warnings_changed(warnings, warned):  # a warning resets a simulation
             return i, 3
-        if i % watch.every == 0 and watch_kernel(batch.qvel, batch.site_xpos, readout.tips,
-                                                 watch.skip, watch.geometry):
+        if i % every == 0 and watch_kernel(qvel, site_xpos, tips, skip, geometry):
             return i, 2
     return i1 - 1, 0
 
