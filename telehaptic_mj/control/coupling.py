@@ -140,8 +140,10 @@ run_finish = hook("finish")
 # Not cached on disk: it is generic over record classes, and numba's cache index of a
 # function holds the types of every compilation, so one compiled for a user's compensator
 # (a class that another process cannot import) would make the index unreadable there. Its
-# callers inline it and are cached themselves (telehaptic_mj.engine.drive.drive_for).
-@njit
+# callers inline it (numba's IR: no frame of its own whose arrays numba's runtime would
+# count references to at every call) and are cached themselves
+# (telehaptic_mj.engine.drive.drive_for).
+@njit(inline="always")
 def controller_step(coupling: NamedTuple, comp: NamedTuple, theta_ref: np.ndarray,
                     dtheta_ref: np.ndarray, theta: np.ndarray, dtheta: np.ndarray,
                     tau_env: np.ndarray) -> np.ndarray:
