@@ -6,12 +6,24 @@ each component's kernel as the step (``telehaptic_mj.engine.drive.drive_steps``)
 repetitions in ns per call (wall time: run it on an idle machine, or compare parts side by
 side). MuJoCo's step is not among them (``telehaptic bench`` times it).
 
-Usage: ``python scripts/measure_loop_kernels.py [case]`` (default 3).
+``--instructions`` counts instead (valgrind's callgrind, which does not move with the
+machine's load): runs of the case of 1 s and 3 s through the ahead-of-time build of the
+step (so none of it is compiled under valgrind; ``telehaptic run --case 3 --duration
+0.05`` makes the build), and prints, per step (the difference of the two runs over 2,000
+steps), the instructions of the whole compiled step, of ``mjb_step`` inside it, of the
+step's own code beyond ``mjb_step``, and the largest of the step's functions and the
+libm calls by their own instructions.
+
+Usage: ``python scripts/measure_loop_kernels.py [--instructions] [case]`` (default 3).
 """
 
 from __future__ import annotations
 
+import os
+import re
+import subprocess
 import sys
+import tempfile
 import time
 from collections.abc import Callable
 
@@ -89,7 +101,101 @@ def _watch(n, batch, parts):  # noqa: ANN001, ANN202
     return k
 
 
+def _run_built(case: str, seconds: float) -> None:
+    """One run of ``case`` (the child of :func:`instructions`); says so on stderr when its
+    compiled step was not the ahead-of-time build's (an export of an extension module)."""
+    chosen: list[object] = []
+    drive = groups.Group.drive
+
+    def note(group: groups.Group, stop: int, c0: int) -> tuple[int, int]:
+        out = drive(group, stop, c0)
+        chosen.append(group.step_fn)
+        return out
+
+    groups.Group.drive = note
+    loop.TelehapticLoop(build_actors(case_config(case, duration=seconds))).run()
+    if not chosen or type(chosen[0]).__name__ != "builtin_function_or_method":
+        print("no ahead-of-time build", file=sys.stderr)
+
+
+def _annotate(path: str, inclusive: bool) -> list[tuple[int, str]]:
+    """callgrind_annotate's (instructions, function) rows of a profile."""
+    args = ["callgrind_annotate", "--threshold=100", f"--inclusive={'yes' if inclusive else 'no'}"]
+    out = subprocess.run([*args, path], capture_output=True, text=True, check=True).stdout
+    rows = []
+    for line in out.splitlines():
+        m = re.match(r"\s*([\d,]+) \([ \d.]+%\)\s+(\S.*)$", line)
+        if m:
+            rows.append((int(m.group(1).replace(",", "")), m.group(2)))
+    return rows
+
+
+def _short(name: str) -> str:
+    """A function's name without numba's mangling, argument types and file: a kernel's
+    module and name, ``libm <function>`` for the maths library's."""
+    name = name.replace("???:", "").split(" [")[0]
+    if "sysdeps" in name or "/math/" in name:
+        return "libm " + re.sub(r"^_+|_fma$|ieee754_", "", name.rsplit(":", 1)[-1])
+    name = re.sub(r"\[abi[^\]]*\]", "", name)
+    name = re.sub(r"B\d+v\d+B\d+\w+", "", name).split("(")[0]
+    name = re.sub(r"\d+(?=[A-Za-z_])", ".", re.sub(r"^_ZN\d+", "", name)).replace("::", ".")
+    name = name.replace("telehaptic_mj.", "")
+    if name.startswith("backend.records.hook"):
+        return "records.hook (a record's kernel called)"
+    return name[:52]
+
+
+def instructions(case: str) -> None:
+    """Print the compiled step's instructions per step (callgrind; see the module's
+    docstring)."""
+    if not _which("valgrind") or not _which("callgrind_annotate"):
+        raise SystemExit("--instructions needs valgrind (callgrind) on the PATH")
+    counts: dict[float, tuple[dict[str, int], dict[str, int]]] = {}
+    with tempfile.TemporaryDirectory(prefix="loop-instructions-") as folder:
+        for seconds in (1.0, 3.0):
+            out = os.path.join(folder, f"run{seconds:.0f}.out")
+            run_child = [sys.executable, __file__, "--run", case, str(seconds)]
+            done = subprocess.run(["valgrind", "--tool=callgrind", f"--callgrind-out-file={out}",
+                                   *run_child], capture_output=True, text=True)
+            if done.returncode != 0 or "no ahead-of-time build" in done.stderr:
+                raise SystemExit("the run did not step through the ahead-of-time build: make it "
+                                 "first (telehaptic run --case 3 --duration 0.05)")
+            incl = {n: v for v, n in _annotate(out, True)}
+            own: dict[str, int] = {}
+            for v, n in _annotate(out, False):
+                if "telehaptic_mj" in n or "NRT_" in n or "libm.so" in n:
+                    own[_short(n)] = own.get(_short(n), 0) + v
+            counts[seconds] = (incl, own)
+    steps = 2000
+
+    def per_step(key: Callable[[str], bool]) -> float:
+        first = sum(v for k, v in counts[1.0][0].items() if key(k))
+        return (sum(v for k, v in counts[3.0][0].items() if key(k)) - first) / steps
+
+    step = per_step(lambda k: "pycc_method__drive" in k)
+    mjb = per_step(lambda k: k.startswith("???:mjb_step "))
+    print(f"case {case}, one simulation, instructions per step (callgrind, {steps} steps):")
+    print(f"  {'the compiled step':<56}{step:7.0f}")
+    print(f"  {'mjb_step inside it':<56}{mjb:7.0f}")
+    print(f"  {'the step beyond mjb_step, of which by own instructions':<56}{step - mjb:7.0f}")
+    own1, own3 = counts[1.0][1], counts[3.0][1]
+    rows = sorted(((own3[k] - own1.get(k, 0)) / steps, k) for k in own3)
+    for v, k in reversed(rows[-16:]):
+        print(f"    {k:<54}{v:7.0f}")
+
+
+def _which(program: str) -> bool:
+    return any(os.access(os.path.join(d, program), os.X_OK)
+               for d in os.environ.get("PATH", "").split(os.pathsep))
+
+
 def main(argv: list[str]) -> None:
+    if argv[:1] == ["--run"]:
+        _run_built(argv[1], float(argv[2]))
+        return
+    if argv[:1] == ["--instructions"]:
+        instructions(argv[1] if len(argv) > 1 else "3")
+        return
     case = argv[0] if argv else "3"
     seen: dict[str, groups.Group] = {}
     drive = groups.Group.drive

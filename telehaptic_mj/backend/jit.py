@@ -54,7 +54,8 @@ class Lazy:
                 if self.options.get("cache"):
                     drop_unreadable_cache_index(self.real)
             elif self.kind == "overload":
-                numba.extending.overload(self.options["target"])(self.func)
+                options = {k: v for k, v in self.options.items() if k != "target"}
+                numba.extending.overload(self.options["target"], **options)(self.func)
                 self.real = self.func
             else:
                 self.real = numba.extending.intrinsic(self.func)
@@ -116,12 +117,13 @@ _OVERLOADS: list[Lazy] = []
 overload through its target, never through a :class:`Lazy` value numba could type)."""
 
 
-def overload(target: Callable) -> Callable[[Callable], Any]:
-    """``numba.extending.overload(target)``, deferred: the typing function it decorates is
-    registered with numba when numba is imported, before anything is compiled."""
+def overload(target: Callable, **options: Any) -> Callable[[Callable], Any]:
+    """``numba.extending.overload(target, **options)``, deferred: the typing function it
+    decorates is registered with numba when numba is imported, before anything is
+    compiled."""
 
     def wrap(typer: Callable) -> Any:
-        lazy = Lazy("overload", typer, {"target": target})
+        lazy = Lazy("overload", typer, {"target": target, **options})
         if _DONE:
             return lazy.make()
         _OVERLOADS.append(lazy)

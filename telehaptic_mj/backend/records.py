@@ -75,28 +75,72 @@ def missing_axes(record_class: type) -> list[str]:
     return [f for f in record_class._fields if f not in axes or axes[f] not in known]
 
 
+MAX_ARGS = 8
+"""The most arguments besides the record a kernel reached through :func:`hook` takes from
+compiled code."""
+
+
+def _given(value: Any) -> bool:
+    """Whether a compiled caller passed an argument (numba types one it left out as
+    ``Omitted`` of its default, None)."""
+    from numba.core import types
+
+    return not (value is None or isinstance(value, (types.Omitted, types.NoneType)))
+
+
+def _impl(kernel: Any, n: int) -> Callable[..., Any]:
+    """The compiled body of a hook's call with ``n`` arguments: ``kernel(record, a0, ...,
+    a<n-1>)``. The arguments are spelled out, as numba's inliner takes no ``*args``."""
+
+    def impl(record: Any, a0: Any = None, a1: Any = None, a2: Any = None, a3: Any = None,
+             a4: Any = None, a5: Any = None, a6: Any = None, a7: Any = None) -> Any:
+        if n == 0:
+            return kernel(record)
+        if n == 1:
+            return kernel(record, a0)
+        if n == 2:
+            return kernel(record, a0, a1)
+        if n == 3:
+            return kernel(record, a0, a1, a2)
+        if n == 4:
+            return kernel(record, a0, a1, a2, a3)
+        if n == 5:
+            return kernel(record, a0, a1, a2, a3, a4)
+        if n == 6:
+            return kernel(record, a0, a1, a2, a3, a4, a5)
+        if n == 7:
+            return kernel(record, a0, a1, a2, a3, a4, a5, a6)
+        return kernel(record, a0, a1, a2, a3, a4, a5, a6, a7)
+
+    return impl
+
+
 def hook(name: str) -> Callable[..., Any]:
     """A function ``call(record, *args)`` that returns
     ``type(record).<name>(record, *args)``: from Python by the record's class, from
     compiled code through numba's ``overload``, resolved when the caller is compiled (the
-    caller is specialised per record class and calls the kernel directly)."""
+    caller is specialised per record class and calls the kernel directly, with at most
+    :data:`MAX_ARGS` arguments)."""
 
     def call(record: NamedTuple, *args: Any) -> Any:
         return getattr(type(record), name)(record, *args)
 
     call.__name__ = call.__qualname__ = f"call_{name}"
 
-    @overload(call)
-    def _typer(record: Any, *args: Any) -> Callable | None:
+    # Inlined into the caller (numba's IR): a call frame of its own would take the record
+    # and the arguments as new values whose arrays numba's runtime increfs and decrefs
+    # (atomically) at every call, only to pass them on to the kernel.
+    @overload(call, inline="always")
+    def _typer(record: Any, a0: Any = None, a1: Any = None, a2: Any = None, a3: Any = None,
+               a4: Any = None, a5: Any = None, a6: Any = None, a7: Any = None
+               ) -> Callable | None:
         kernel = getattr(getattr(record, "instance_class", None), name, None)
         if kernel is None:
             return None
         kernel = materialize(kernel) if isinstance(kernel, Lazy) else kernel
-
-        def impl(record: Any, *args: Any) -> Any:
-            return kernel(record, *args)
-
-        return impl
+        args = (a0, a1, a2, a3, a4, a5, a6, a7)
+        n = sum(1 for a in args if _given(a))
+        return _impl(kernel, n)
 
     return call
 
