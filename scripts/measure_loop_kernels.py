@@ -19,6 +19,7 @@ Usage: ``python scripts/measure_loop_kernels.py [--instructions] [case]`` (defau
 
 from __future__ import annotations
 
+import argparse
 import os
 import re
 import subprocess
@@ -190,13 +191,20 @@ def _which(program: str) -> bool:
 
 
 def main(argv: list[str]) -> None:
-    if argv[:1] == ["--run"]:
-        _run_built(argv[1], float(argv[2]))
+    parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    parser.add_argument("case", nargs="?", default="3", help="the case to measure (default 3)")
+    parser.add_argument("--instructions", action="store_true",
+                        help="count instructions per step under callgrind instead of timing "
+                             "each kernel (needs valgrind and the ahead-of-time build)")
+    parser.add_argument("--run", nargs=2, metavar=("CASE", "SECONDS"), help=argparse.SUPPRESS)
+    args = parser.parse_args(argv)
+    if args.run:
+        _run_built(args.run[0], float(args.run[1]))
         return
-    if argv[:1] == ["--instructions"]:
-        instructions(argv[1] if len(argv) > 1 else "3")
+    if args.instructions:
+        instructions(args.case)
         return
-    case = argv[0] if argv else "3"
+    case = args.case
     seen: dict[str, groups.Group] = {}
     drive = groups.Group.drive
 
