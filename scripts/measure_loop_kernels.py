@@ -72,8 +72,8 @@ def _coupling(n, parts):  # noqa: ANN001, ANN202
     ref, slave, ctl, comp = parts.reference, parts.slave_sensors, parts.coupling, parts.compensator
     for _ in range(n):
         run_servo(ctl, ref.theta_ref, ref.rate, slave.theta, slave.dtheta)
-        tau_c = run(comp, ctl.error, slave.tau_env, ctl.tau_servo)
-        run_finish(ctl, slave.theta, tau_c)
+        run(comp, ctl.error, slave.tau_env, ctl.tau_servo)
+        run_finish(ctl, slave.theta, comp.tau)
         run_applied(comp, ctl.tau_c, ctl.tau_servo)
 
 

@@ -122,10 +122,10 @@ def _compiled_coupling(coupling: NamedTuple, comp: NamedTuple, theta_ref: np.nda
                        dtheta_ref: np.ndarray, theta: np.ndarray, dtheta: np.ndarray,
                        tau_env: np.ndarray) -> np.ndarray:
     run_servo(coupling, theta_ref, dtheta_ref, theta, dtheta)
-    tau_c = run(comp, coupling.error, tau_env, coupling.tau_servo)
-    tau = run_finish(coupling, theta, tau_c)
+    run(comp, coupling.error, tau_env, coupling.tau_servo)
+    run_finish(coupling, theta, comp.tau)
     run_applied(comp, coupling.tau_c, coupling.tau_servo)
-    return tau
+    return coupling.tau
 
 
 @njit
@@ -382,3 +382,24 @@ def test_a_coupling_and_a_hand_law_defined_outside_the_package_run_compiled_in_a
     np.testing.assert_array_equal(tr.force_trainee, -config.trainee.damping * v)
     plain = simulate(dataclasses.replace(config, coupling="pd", trainee_hand="impedance"))
     assert not np.array_equal(tr.tau_slave, plain.trace.tau_slave)
+
+
+def test_the_packages_compiled_step_counts_no_references() -> None:
+    # drive_steps is compiled with numba's private _nrt=False option: the assumption that
+    # it leaves out every reference count (an atomic pair per array and call) is checked in
+    # the compiled code itself, the kernels it calls included; the twin for records defined
+    # elsewhere keeps numba's runtime.
+    examples: list[tuple] = []
+    simulate(case_config("3", duration=0.005), drive_examples=examples)
+    from numba import typeof
+
+    from telehaptic_mj.backend.jit import materialize
+
+    def llvm(kernel: object) -> str:
+        dispatcher = materialize(kernel)
+        types = tuple(typeof(a) for a in examples[0])
+        dispatcher.compile(types)
+        return dispatcher.inspect_llvm(types)
+
+    assert "NRT_incref" not in llvm(drive_module.drive_steps)
+    assert "NRT_incref" in llvm(drive_module._drive_uncached)

@@ -2,7 +2,8 @@
 
 * :class:`Compensator` — what the controller and the loop need of one: its state is a
   record (:mod:`telehaptic_mj.backend.records`) whose class names its two kernels,
-  ``kernel(record, error, tau_env, tau_servo) -> tau_c`` and
+  ``kernel(record, error, tau_env, tau_servo)``, which writes tau_c into the record's
+  ``tau`` (n_sim, 3), and
   ``applied(record, tau_c, tau_servo)``, which :meth:`Compensator.update` and
   :meth:`Compensator.applied` call and the compiled loop calls alike;
 * :class:`NoCompensation` — tau_c = 0 (case 2; :class:`NoCompensationState`);
@@ -61,8 +62,9 @@ class Compensator:
     def update(self, error: np.ndarray, tau_env: np.ndarray, tau_servo: np.ndarray) -> np.ndarray:
         """The correction for this step [N m], (n_sim, 3), from the tracking error e(t)
         [rad], the environment torque of the last step and this step's servo torque [N m],
-        each (n_sim, 3) (the record's ``kernel``)."""
-        return run(self.state, error, tau_env, tau_servo)
+        each (n_sim, 3) (the record's ``kernel``, which writes it into ``state.tau``)."""
+        run(self.state, error, tau_env, tau_servo)
+        return self.state.tau
 
     def applied(self, tau_c: np.ndarray, tau_servo: np.ndarray) -> None:
         """The correction actually applied after saturation and this step's servo torque
@@ -94,9 +96,8 @@ class Compensator:
 
 @njit(cache=True)
 def no_compensation_kernel(comp: NoCompensationState, error: np.ndarray, tau_env: np.ndarray,
-                           tau_servo: np.ndarray) -> np.ndarray:
+                           tau_servo: np.ndarray) -> None:
     """tau_c = 0 (``comp.tau`` stays zero)."""
-    return comp.tau
 
 
 class NoCompensationState(NamedTuple):
@@ -122,13 +123,12 @@ class NoCompensation(Compensator):
 
 @njit(cache=True)
 def feedforward_kernel(comp: FeedforwardState, error: np.ndarray, tau_env: np.ndarray,
-                       tau_servo: np.ndarray) -> np.ndarray:
-    """tau_c(t) = -tau_env(t-1), (n_sim, 3) [N m]."""
+                       tau_servo: np.ndarray) -> None:
+    """tau_c(t) = -tau_env(t-1), (n_sim, 3) [N m], into ``comp.tau``."""
     tau = comp.tau
     for a in range(tau.shape[0]):
         for j in range(3):
             tau[a, j] = -tau_env[a, j]
-    return tau
 
 
 class FeedforwardState(NamedTuple):
@@ -293,7 +293,7 @@ def _rls_correction_kernel(
                 phi[a, j, 2] = hist[a, j, 2]
                 phi[a, j, 3] = hist[a, j, 3]
         if physical:
-            q_prev[...] = q
+            _copy_models(q, q_prev)
         rls_update_kernel(q, phi, error, lam, p_max, work, e_buf, dead_zone, updates)
         # Projection of b1 onto its physical sign and scale (Goodwin and Sin, Sec. 3.7).
         for a in range(n_sim):
@@ -308,7 +308,9 @@ def _rls_correction_kernel(
                     # The model before this step was physical (the prior is, and every
                     # step keeps it so): a model that is not has just been updated.
                     if not physical_arx(th[0, n], th[1, n], th[2, n], th[3, n]):
-                        th[...] = q_prev[a, j]
+                        for r in range(n + 1):  # th <- q_prev[a, j], element by element
+                            for c in range(n + 1):
+                                th[r, c] = q_prev[a, j, r, c]
                         updates[a, j] -= 1
                         rejected[a, j] += 1
     for a in range(n_sim):
@@ -334,6 +336,17 @@ def _rls_correction_kernel(
             hist[a, j, 1] = hist[a, j, 0]
             hist[a, j, 0] = error[a, j]
             hist[a, j, 3] = hist[a, j, 2]
+
+
+@njit(cache=True)
+def _copy_models(q: np.ndarray, out: np.ndarray) -> None:
+    """out <- q for (n_sim, 3, n + 1, n + 1) arrays, element by element: the loop's step is
+    compiled without numba's runtime, which ``out[...] = q`` needs (to check for overlap)."""
+    for a in range(q.shape[0]):
+        for j in range(q.shape[1]):
+            for r in range(q.shape[2]):
+                for c in range(q.shape[3]):
+                    out[a, j, r, c] = q[a, j, r, c]
 
 
 @njit(cache=True)
@@ -468,10 +481,10 @@ class RLSCompensation(Compensator):
 
 @njit(cache=True)
 def rls_compensator_kernel(comp: RLSState, error: np.ndarray, tau_env: np.ndarray,
-                           tau_servo: np.ndarray) -> np.ndarray:
+                           tau_servo: np.ndarray) -> None:
     """One step of :class:`RLSCompensation` (its record ``comp``): the filters updated
     with e(t), tau_env(t-1) and tau_servo(t) (from the third step on, the regressor
-    needing two steps of history), and tau_c(t) [N m] (n_sim, 3) returned
+    needing two steps of history), and tau_c(t) [N m] (n_sim, 3) into ``comp.tau``
     (:func:`_rls_correction_kernel`); ``comp.trace_max`` keeps the largest trace(P) per
     simulation and joint, ``comp.move_max`` the largest |theta - theta(0)| per coefficient,
     ``comp.updates`` and ``comp.rejected`` count the updates kept and undone."""
@@ -493,7 +506,6 @@ def rls_compensator_kernel(comp: RLSState, error: np.ndarray, tau_env: np.ndarra
                 move = abs(comp.q[a, j, i, n] - comp.theta0[a, j, i])
                 comp.move_max[a, j, i] = max(comp.move_max[a, j, i], move)
             comp.trace_max[a, j] = max(comp.trace_max[a, j], trace)
-    return comp.tau
 
 
 @njit(cache=True)

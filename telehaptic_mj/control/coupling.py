@@ -121,20 +121,19 @@ def servo_kernel(ctl: CouplingState, theta_ref: np.ndarray, dtheta_ref: np.ndarr
 
 
 @njit(cache=True)
-def finish_kernel(ctl: CouplingState, theta: np.ndarray, tau_c: np.ndarray) -> np.ndarray:
+def finish_kernel(ctl: CouplingState, theta: np.ndarray, tau_c: np.ndarray) -> None:
     """The coupling's second step: the servo torque, the compensator's correction ``tau_c``
     and the gravity torque at the sensed angles ``theta``, saturated and rounded
     (:func:`_finish_kernel`); returns the joint torques ``ctl.tau`` [N m] (n_sim, 3) and
     leaves the correction let through in ``ctl.tau_c``."""
     _finish_kernel(ctl.c2, ctl.c3, ctl.limit, ctl.quantum, theta, ctl.tau_servo, tau_c, ctl.tau,
                    ctl.tau_c, ctl.tau_cmd)
-    return ctl.tau
 
 
 run_servo = hook("servo")
 """``run_servo(coupling, theta_ref, dtheta_ref, theta, dtheta)``: a coupling's first step."""
 run_finish = hook("finish")
-"""``run_finish(coupling, theta, tau_c) -> tau``: a coupling's second step."""
+"""``run_finish(coupling, theta, tau_c)``: a coupling's second step, into ``coupling.tau``."""
 
 
 # Not cached on disk: it is generic over record classes, and numba's cache index of a
@@ -153,10 +152,10 @@ def controller_step(coupling: NamedTuple, comp: NamedTuple, theta_ref: np.ndarra
     finish (saturation and the DAC) and the compensator's ``applied`` step. Returns the
     joint torques (n_sim, 3) [N m]."""
     run_servo(coupling, theta_ref, dtheta_ref, theta, dtheta)
-    tau_c = run(comp, coupling.error, tau_env, coupling.tau_servo)
-    tau = run_finish(coupling, theta, tau_c)
+    run(comp, coupling.error, tau_env, coupling.tau_servo)
+    run_finish(coupling, theta, comp.tau)
     run_applied(comp, coupling.tau_c, coupling.tau_servo)
-    return tau
+    return coupling.tau
 
 
 class CouplingState(NamedTuple):

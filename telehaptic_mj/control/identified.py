@@ -190,7 +190,7 @@ register_coupling("pd_ref", ReferencePD)
 
 @njit(cache=True)
 def identified_kernel(comp: IdentifiedState, error: np.ndarray, tau_env: np.ndarray,
-                      tau_servo: np.ndarray) -> np.ndarray:
+                      tau_servo: np.ndarray) -> None:
     """tau_ff (n_sim, 3) [N m] (module docstring): the acceleration from the reference's
     rate, one RLS step per joint on y = tau_servo + tau_ff(t-1) applied, the projection
     onto [0, theta_max], theta^T phi, then the energy tank's scale s (:func:`tank_scale`)."""
@@ -227,7 +227,6 @@ def identified_kernel(comp: IdentifiedState, error: np.ndarray, tau_env: np.ndar
                 out += c * comp.phi[a, j, i]
             comp.tau[a, j] = out
         tank_scale(comp, a)
-    return comp.tau
 
 
 @njit(cache=True)

@@ -65,11 +65,12 @@ class Components(NamedTuple):
     :class:`telehaptic_mj.world.hands.ProbeHandState`)."""
     coupling: NamedTuple
     """The slave's coupling: ``servo(coupling, theta_ref, dtheta_ref, theta, dtheta)``, then
-    ``finish(coupling, theta, tau_c) -> tau``, with fields ``error``, ``tau_servo`` and
+    ``finish(coupling, theta, tau_c)`` into ``tau``, with fields ``error``, ``tau_servo`` and
     ``tau_c`` (:class:`telehaptic_mj.control.coupling.CouplingState`)."""
     compensator: NamedTuple
-    """Its compensator, between the two: ``kernel(comp, error, tau_env, tau_servo) -> tau_c``
-    and ``applied(comp, tau_c, tau_servo)`` (:mod:`telehaptic_mj.control.compensators`)."""
+    """Its compensator, between the two: ``kernel(comp, error, tau_env, tau_servo)``, which
+    writes tau_c into ``comp.tau``, and ``applied(comp, tau_c, tau_servo)``
+    (:mod:`telehaptic_mj.control.compensators`)."""
     render: NamedTuple
     """The objects as the devices' servos render them: ``report(render, f_env, tau_env)``
     after the read, ``kernel(render, theta_m, dtheta_m, theta_s, dtheta_s, tau_cmd, tau,
@@ -163,7 +164,16 @@ def _drive(
     return i1 - 1, 0
 
 
-drive_steps = njit(cache=True, nogil=True)(_drive)
+# Compiled without numba's runtime (NRT), and so are the kernels compiled for it (numba's
+# callees inherit the option): the step allocates nothing, and with the runtime numba
+# counts references to every array it takes out of a record or passes to a kernel, an
+# atomic increment and decrement each (some 260 pairs a step), which cost more time than
+# the kernels' arithmetic. Without it no kernel may allocate or return an array (a kernel
+# writes into its record instead). ``_nrt`` is numba's own option (``numba.core.options``),
+# not a public one; tests/test_components.py checks that the compiled step holds no
+# reference counting. A record class from elsewhere (a user's compensator, whose kernel may
+# allocate) runs through :data:`_drive_uncached`, with the runtime.
+drive_steps = njit(cache=True, nogil=True, _nrt=False)(_drive)
 """The compiled drive, which numba caches per combination of record classes."""
 _drive_uncached = njit(nogil=True)(_drive)
 
