@@ -181,9 +181,10 @@ def test_a_read_only_install_builds_in_the_users_cache(tmp_path: Path,
 
 COMPILED = {"telehaptic_mj.engine.drive", "telehaptic_mj.engine.components",
             "telehaptic_mj.backend.cbatch", "telehaptic_mj.devices.closedform",
-            "telehaptic_mj.control.coupling", "telehaptic_mj.engine.watchdog"}
-"""Modules the loop's step calls kernels of by name, as drive.py's code reads (the records'
-kernels are in :func:`aot.records_key`)."""
+            "telehaptic_mj.control.coupling", "telehaptic_mj.engine.watchdog",
+            "telehaptic_mj.backend.records"}
+"""Modules the loop's step calls kernels of by name, as drive.py's code reads, and the
+records' dispatch inlined into it (the records' own kernels are in :func:`aot.records_key`)."""
 
 
 def test_the_build_compiles_the_modules_the_steps_kernels_come_from() -> None:

@@ -57,11 +57,13 @@ def _folder() -> Path:
 
 def _kernel(value: Any) -> FunctionType | None:
     """The Python function behind a kernel: a deferred one (:class:`jit.Lazy`), a numba
-    dispatcher or intrinsic; None for anything else."""
+    dispatcher or intrinsic, or the compiled body of a function numba overloads (its
+    ``overload_body``, :func:`telehaptic_mj.backend.records.hook`'s); None for anything
+    else."""
     space = None if isinstance(value, ModuleType) else getattr(value, "__dict__", None)
     if not isinstance(space, dict):
         return None
-    for attr in ("func", "py_func", "_defn"):  # Lazy's, a dispatcher's, an intrinsic's
+    for attr in ("func", "py_func", "_defn", "overload_body"):
         f = space.get(attr)
         if isinstance(f, FunctionType):
             return f

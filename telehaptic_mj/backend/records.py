@@ -126,6 +126,9 @@ def hook(name: str) -> Callable[..., Any]:
         return getattr(type(record), name)(record, *args)
 
     call.__name__ = call.__qualname__ = f"call_{name}"
+    # What compiled code runs for a call: a build's key hashes this module's source
+    # (backend/aot.py compiled_functions).
+    call.overload_body = _impl  # type: ignore[attr-defined]
 
     # Inlined into the caller (numba's IR): a call frame of its own would take the record
     # and the arguments as new values whose arrays numba's runtime increfs and decrefs
