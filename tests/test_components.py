@@ -386,20 +386,33 @@ def test_a_coupling_and_a_hand_law_defined_outside_the_package_run_compiled_in_a
 
 def test_the_packages_compiled_step_counts_no_references() -> None:
     # drive_steps is compiled with numba's private _nrt=False option: the assumption that
-    # it leaves out every reference count (an atomic pair per array and call) is checked in
-    # the compiled code itself, the kernels it calls included; the twin for records defined
-    # elsewhere keeps numba's runtime.
+    # its own body then holds no reference count (an atomic pair per array and call) is
+    # checked in the compiled code itself, function by function: the step's body has none,
+    # the twin's for records defined elsewhere (numba's runtime kept) has them. The kernels
+    # the step calls are compiled on their own and keep theirs.
     examples: list[tuple] = []
     simulate(case_config("3", duration=0.005), drive_examples=examples)
+    import re
+
+    import numba
     from numba import typeof
 
     from telehaptic_mj.backend.jit import materialize
 
-    def llvm(kernel: object) -> str:
-        dispatcher = materialize(kernel)
+    materialize()
+
+    def body_increfs(kernel: object) -> int:
+        # A fresh compilation with the kernel's own options but numba's disk cache: the
+        # code of a cached one cannot be inspected (numba returns an invalid result).
+        options = {k: v for k, v in kernel.options.items() if k != "cache"}
+        dispatcher = numba.njit(**options)(kernel.func)
         types = tuple(typeof(a) for a in examples[0])
         dispatcher.compile(types)
-        return dispatcher.inspect_llvm(types)
+        functions = re.split(r"\n(?=define )", dispatcher.inspect_llvm(types))
+        step = [f for f in functions if re.match(r'define[^\n]*@"?_ZN13telehaptic_mj6engine'
+                                                 r'5drive6_drive', f)]
+        assert len(step) == 1  # the step's own body, inspected
+        return step[0].count("@NRT_incref(")
 
-    assert "NRT_incref" not in llvm(drive_module.drive_steps)
-    assert "NRT_incref" in llvm(drive_module._drive_uncached)
+    assert body_increfs(drive_module.drive_steps) == 0
+    assert body_increfs(drive_module._drive_uncached) > 0

@@ -164,14 +164,14 @@ def _drive(
     return i1 - 1, 0
 
 
-# Compiled without numba's runtime (NRT), and so are the kernels compiled for it (numba's
-# callees inherit the option): the step allocates nothing, and with the runtime numba
-# counts references to every array it takes out of a record or passes to a kernel, an
-# atomic increment and decrement each (some 260 pairs a step), which cost more time than
-# the kernels' arithmetic. Without it no kernel may allocate or return an array (a kernel
-# writes into its record instead). ``_nrt`` is numba's own option (``numba.core.options``),
-# not a public one; tests/test_components.py checks that the compiled step holds no
-# reference counting. A record class from elsewhere (a user's compensator, whose kernel may
+# Compiled without numba's runtime (NRT): the step allocates nothing, and with the runtime
+# numba counts references to every array it takes out of a record or passes to a kernel,
+# an atomic increment and decrement each, which cost more time than the kernels'
+# arithmetic. Without it no kernel may return an array (a kernel writes into its record
+# instead). The kernels the step calls are compiled on their own and keep their counts.
+# ``_nrt`` is numba's own option (``numba.core.options``), not a public one;
+# tests/test_components.py checks that the compiled step's own body holds no reference
+# count and the twin's does. A record class from elsewhere (a user's compensator, whose kernel may
 # allocate) runs through :data:`_drive_uncached`, with the runtime.
 drive_steps = njit(cache=True, nogil=True, _nrt=False)(_drive)
 """The compiled drive, which numba caches per combination of record classes."""
