@@ -6,7 +6,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from telehaptic_mj.control.compensators import RLSCompensation, RLSSettings, joint_arx_prior
+from telehaptic_mj.control.compensators import RLSCompensation, RLSSettings
+from telehaptic_mj.control.rls import joint_arx_prior
 
 H = 0.001
 INERTIA = np.array([2e-3, 3e-3, 1e-3])  # kg m^2, the order of the slave's joints

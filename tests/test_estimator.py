@@ -9,8 +9,8 @@ import dataclasses
 import numpy as np
 import pytest
 
-from telehaptic_mj.control.compensators import RLSCompensation, RLSSettings, joint_arx_prior
-from telehaptic_mj.control.rls import POLE_RADIUS, physical_arx
+from telehaptic_mj.control.compensators import RLSCompensation, RLSSettings
+from telehaptic_mj.control.rls import POLE_RADIUS, joint_arx_prior, physical_arx
 from telehaptic_mj.engine.actors import build_actors
 from telehaptic_mj.engine.loop import simulate
 from telehaptic_mj.experiments.cases import GUARDED, case_config

@@ -11,7 +11,6 @@
   torque cancelled one step late (baseline ``3ff``; :class:`FeedforwardState`);
 * :class:`RLSCompensation` — the thesis's per-joint RLS filters (Section 4.10, cases 3, 4;
   :class:`RLSState`);
-* :func:`joint_arx_prior` — the filters' start, the Chapter 3 model of a joint;
 * :class:`RLSSettings` — their settings: forgetting, weighting, projection, budget;
 * :data:`COMPENSATORS` — the compensators by ``RunConfig.compensation``: adding one is a
   module with its class, record and kernels, and an entry here (:func:`register`).
@@ -163,9 +162,10 @@ class RLSSettings:
     p_max: float | None = 4e4
     """Wind-up guard on trace(P) (see :class:`telehaptic_mj.control.rls.BatchRLS`)."""
     prior: bool = True
-    """Start the filters from the Chapter 3 model of each joint (``joint_arx_prior``)
-    instead of zero: with zero, a filter whose joint sees no contact (inside the tube)
-    never learns the sign of b1 and stays idle."""
+    """Start the filters from the Chapter 3 model of each joint
+    (:func:`telehaptic_mj.control.rls.joint_arx_prior`) instead of zero: with zero, a
+    filter whose joint sees no contact (inside the tube) never learns the sign of b1 and
+    stays idle."""
     warmup: int = 0
     """Steps of identification before the correction is applied (0: the prior is good
     enough to act on at once; a warm-up leaves a start transient in the error)."""
@@ -382,8 +382,8 @@ class RLSCompensation(Compensator):
     What keeps it coherent and stable:
 
     * the filters start from the Chapter 3 model of each joint with the nominal hand at the
-      tip (:func:`joint_arx_prior`): a joint that sees no contact never learns the sign of b1
-      from closed-loop data alone;
+      tip (:func:`telehaptic_mj.control.rls.joint_arx_prior`): a joint that sees no contact
+      never learns the sign of b1 from closed-loop data alone;
     * b1 is projected onto [b1_ceiling, b1_floor] times the prior's b1 (Goodwin and Sin,
       Sec. 3.7): an estimate of the wrong sign would make the correction positive feedback;
     * ``p_max`` bounds trace(P) (covariance wind-up under poor excitation);
@@ -577,23 +577,6 @@ class RLSState(NamedTuple):
             "theta0": ROW, "move_max": ROW}
     kernel = rls_compensator_kernel
     applied = rls_applied_kernel
-
-
-def joint_arx_prior(inertia: np.ndarray, timestep: float) -> np.ndarray:
-    """ARX(2, 2, 1) coefficients of e = theta_ref - theta for torque d on a joint of
-    inertia ``inertia`` [kg m^2], shape (..., 3) -> (..., 3, 4): the double integrator
-    -1/(M s^2) as the simulation steps it (semi-implicit Euler: q+ = q + h dq+,
-    dq+ = dq + h tau/M), e(t) = 2 e(t-1) - e(t-2) - h^2/M d(t-1), i.e.
-    [a1, a2, b1, b2] = [-2, 1, -h^2/M, 0]. (The zero-order hold's b1 = b2 = -h^2/2M has a
-    zero at z = -1 that a one-step-ahead correction would cancel and ring on.)
-    """
-    inertia = np.asarray(inertia, dtype=float)
-    out = np.empty(inertia.shape + (4,))
-    out[..., 0] = -2.0
-    out[..., 1] = 1.0
-    out[..., 2] = -(timestep**2) / inertia
-    out[..., 3] = 0.0
-    return out
 
 
 COMPENSATORS: dict[str, type[Compensator]] = {

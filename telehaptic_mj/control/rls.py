@@ -10,7 +10,8 @@ joints) at once, allocation-free, for the 1 kHz loop:
 * :func:`rls_update_kernel` — its compiled step (the augmented matrix it updates), for
   compiled callers;
 * :func:`physical_arx` — whether an ARX(2, 2, 1) joint model is physical (stable, the
-  static gain of a joint's sign).
+  static gain of a joint's sign);
+* :func:`joint_arx_prior` — the filters' start, the Chapter 3 model of a joint.
 
 All arrays are float64 with a leading batch axis: ``(n_sim, n_ch, ...)``.
 """
@@ -302,3 +303,20 @@ class BatchRLS:
         guard, lambda^(t-i) is the product of the lambda_t actually used.
         """
         return -self._q[..., self.n_par, self.n_par]
+
+
+def joint_arx_prior(inertia: np.ndarray, timestep: float) -> np.ndarray:
+    """ARX(2, 2, 1) coefficients of e = theta_ref - theta for torque d on a joint of
+    inertia ``inertia`` [kg m^2], shape (..., 3) -> (..., 3, 4): the double integrator
+    -1/(M s^2) as the simulation steps it (semi-implicit Euler: q+ = q + h dq+,
+    dq+ = dq + h tau/M), e(t) = 2 e(t-1) - e(t-2) - h^2/M d(t-1), i.e.
+    [a1, a2, b1, b2] = [-2, 1, -h^2/M, 0]. (The zero-order hold's b1 = b2 = -h^2/2M has a
+    zero at z = -1 that a one-step-ahead correction would cancel and ring on.)
+    """
+    inertia = np.asarray(inertia, dtype=float)
+    out = np.empty(inertia.shape + (4,))
+    out[..., 0] = -2.0
+    out[..., 1] = 1.0
+    out[..., 2] = -(timestep**2) / inertia
+    out[..., 3] = 0.0
+    return out

@@ -21,8 +21,9 @@ import mujoco
 import numpy as np
 
 from telehaptic_mj.control.budget import tip_capped_extra
-from telehaptic_mj.control.compensators import COMPENSATORS, RLSCompensation, joint_arx_prior
+from telehaptic_mj.control.compensators import COMPENSATORS, RLSCompensation
 from telehaptic_mj.control.coupling import COUPLINGS, SlaveController
+from telehaptic_mj.control.rls import joint_arx_prior
 from telehaptic_mj.control.sensing import (
     SensorChain,
     SensorProfile,
