@@ -124,7 +124,7 @@ def servo_kernel(ctl: CouplingState, theta_ref: np.ndarray, dtheta_ref: np.ndarr
 def finish_kernel(ctl: CouplingState, theta: np.ndarray, tau_c: np.ndarray) -> None:
     """The coupling's second step: the servo torque, the compensator's correction ``tau_c``
     and the gravity torque at the sensed angles ``theta``, saturated and rounded
-    (:func:`_finish_kernel`); returns the joint torques ``ctl.tau`` [N m] (n_sim, 3) and
+    (:func:`_finish_kernel`), into the joint torques ``ctl.tau`` [N m] (n_sim, 3), and
     leaves the correction let through in ``ctl.tau_c``."""
     _finish_kernel(ctl.c2, ctl.c3, ctl.limit, ctl.quantum, theta, ctl.tau_servo, tau_c, ctl.tau,
                    ctl.tau_c, ctl.tau_cmd)

@@ -170,9 +170,10 @@ def _drive(
 # arithmetic. Without it no kernel may return an array (a kernel writes into its record
 # instead). The kernels the step calls are compiled on their own and keep their counts.
 # ``_nrt`` is numba's own option (``numba.core.options``), not a public one;
-# tests/test_components.py checks that the compiled step's own body holds no reference
-# count and the twin's does. A record class from elsewhere (a user's compensator, whose kernel may
-# allocate) runs through :data:`_drive_uncached`, with the runtime.
+# tests/test_components.py checks that the compiled step's own body holds a tenth of the
+# twin's reference counts at most (a few arguments are still counted at entry). A record
+# class from elsewhere (a user's compensator, whose kernel may allocate) runs through
+# :data:`_drive_uncached`, with the runtime.
 drive_steps = njit(cache=True, nogil=True, _nrt=False)(_drive)
 """The compiled drive, which numba caches per combination of record classes."""
 _drive_uncached = njit(nogil=True)(_drive)
